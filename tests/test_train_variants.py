@@ -46,3 +46,38 @@ def test_naive_prepare_keeps_unlabelled_points_filter_removes_them():
     assert len(train.prepare(s, rng, [s], naive).points) == 500
     out = train.prepare(s, rng, [s], filt)
     assert len(out.points) == 100 and (out.instance > 0).all()
+
+
+def test_table1_variants_equal_their_cli_commands():
+    """table1 / reproduce train in-process; the command line they record must train the same preset."""
+    from sal_lite.model import table1
+    for name in table1.VARIANTS:
+        cmd = table1.cli_command(name, "x.pt")
+        p = argparse.ArgumentParser()
+        train.add_arguments(p)
+        args = p.parse_args(cmd[1:])
+        assert train.preset_for_args(args) == table1.variant_preset(name), name
+        assert args.labels == table1.VARIANTS[name][0]
+    assert table1.variant_preset("mix_notoken").train.loss_weights[3:] == (0.0, 0.0)
+    assert table1.variant_preset("naive").train.frustum_filter is False
+
+
+def test_max_targets_keeps_the_largest_segments():
+    """Targets beyond max_targets (the smallest) get no query; the loss then differs."""
+    from sal_lite.model.losses import scan_loss
+    torch.manual_seed(0)
+    inst = torch.tensor([1] * 300 + [2] * 200 + [3] * 100)
+    V, Q = 600, 4
+    out = {"preds": [{"obj": torch.zeros(Q), "masks": torch.randn(Q, V), "tokens": torch.zeros(Q, 0)}],
+           "point2voxel": torch.arange(V), "aux_tokens": None}
+    w = (2.0, 5.0, 5.0, 0.0, 0.0)
+    all3 = scan_loss(out, inst, None, w, 600, torch.Generator().manual_seed(0))[1]
+    cap3 = scan_loss(out, inst, None, w, 600, torch.Generator().manual_seed(0), max_targets=3)[1]
+    cap2 = scan_loss(out, inst, None, w, 600, torch.Generator().manual_seed(0), max_targets=2)[1]
+    assert cap3 == all3 and cap2 != all3
+    # with segment 3 dropped, a query whose mask is exactly segments 1 and 2 scores a perfect Dice
+    m = torch.full((Q, V), -20.0)
+    m[0, :300], m[1, 300:500] = 20.0, 20.0
+    out["preds"][0]["masks"] = m
+    assert scan_loss(out, inst, None, w, 600, torch.Generator().manual_seed(0), max_targets=2)[1]["dice"] < 1e-3
+    assert scan_loss(out, inst, None, w, 600, torch.Generator().manual_seed(0))[1]["dice"] > 0.2

@@ -76,13 +76,14 @@ def layer_loss(pred: dict, targets: torch.Tensor, pts_vox: torch.Tensor, tokens:
 
 def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, weights: tuple,
               n_points: int, gen: torch.Generator | None = None, min_points: int = 0,
-              background: bool = False) -> tuple[torch.Tensor, dict]:
+              background: bool = False, max_targets: int = 0) -> tuple[torch.Tensor, dict]:
     """Weighted loss of one scan summed over all decoder layers.
 
     out: a :class:`SALModel` output of the scan. instance: (N,) int64 ids (0 = unlabelled,
     1..K). tokens: (K, D) float32 unit tokens or None. Segments with fewer than ``min_points``
-    points are not targets (their points stay, as background). Returns (total, final-layer
-    terms as floats). ``background``: unlabelled points are negatives of every mask
+    points are not targets (their points stay, as background); ``max_targets`` > 0 keeps only
+    the largest that many segments (paper Table 1: 100 instances with FrankenFrustum). Returns
+    (total, final-layer terms as floats). ``background``: unlabelled points are negatives of every mask
     (see :func:`sample_points`).
     """
     sel = sample_points(instance, n_points, gen, background)
@@ -90,6 +91,10 @@ def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, we
     targets = one_hot_targets(instance[sel], k)                            # (K, P)
     size = torch.bincount(instance, minlength=k + 1)[1:]                    # (K,) points per segment
     keep = (targets.sum(1) > 0) & (size >= min_points)                     # targets of this scan
+    if max_targets and int(keep.sum()) > max_targets:                       # the largest max_targets (ties: lower id)
+        order = torch.argsort(torch.where(keep, size, -1).to(torch.float64) - 1e-6 * torch.arange(k), descending=True)
+        keep = torch.zeros_like(keep)
+        keep[order[:max_targets]] = True
     targets = targets[keep]
     tok = tokens[keep] if tokens is not None and len(tokens) else None
     pts_vox = out["point2voxel"][sel]

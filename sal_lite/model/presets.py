@@ -33,6 +33,8 @@ class TrainConfig:
     loss_weights: tuple      # (obj, mask BCE, dice, token, token_aux)
     loss_points: int         # points sampled per scan for mask BCE + Dice (MaskPLS)
     min_target_points: int = 50  # segments with fewer points are not targets (SemanticKITTI evaluator min_points 50; not in Table A.1)
+    max_targets: int = 0         # at most this many targets per cloud, the largest (0 = all); paper Table 1
+                                 # "# Queries / # Inst. 300 / 100" for the FrankenFrustum rows; which 100 is assumed
     frustum_filter: bool = True  # remove unlabelled points before training (paper §3.4); False = "naive" (kept as background)
     franken_p: float = 0.5   # probability of FrankenFrustum on a partially labelled scan
     franken_mix_p: float = 0.5  # probability that copies come from other scans ("mix")
@@ -96,14 +98,16 @@ CLASSROOM = Preset(
         blocks=1,                   # one residual block per level
         d_model=64,                 # small decoder width
         heads=4,                    # 16 dims per head
-        num_queries=100,            # sample scans hold ~30-40 segments of >= 50 points (paper Table A.4: mean 19 GT, 40 pseudo)
+        num_queries=300,            # as the paper (Table A.1): FrankenFrustum clouds hold 100-130 targets; measured: 100
+                                    # queries gave +mix PQ 6.1, 300 gave 8.5 (960 steps; sal_lite/assets/README.md)
         num_layers=2,               # two decoder layers (+ the initial prediction)
         ffn_dim=128,                # 2 x d_model
     ),
     train=TrainConfig(
-        lr=1e-3,                    # higher than the paper's 3e-4: few steps, small batch
-        epochs=40,                  # 12 scans x 40 epochs / batch 2 = 240 steps, ~5-10 min on 2 cores
-        lr_drop=30,                 # drop at 3/4 of training (paper drops at 1/2)
+        lr=3e-3,                    # 10x the paper's 3e-4: few steps, small batch (measured: 1e-3 for 240 steps
+                                    # gave GT-trained PQ 14.2, 3e-3 for 960 steps 49.5; sal_lite/assets/README.md)
+        epochs=160,                 # 12 scans x 160 epochs / batch 2 = 960 steps, ~10-12 min on one core
+        lr_drop=120,                # drop at 3/4 of training (paper drops at 1/2)
         batch_size=2,               # CPU memory / speed
         loss_weights=(2.0, 5.0, 5.0, 5.0, 2.0),  # same as the paper (Table A.1)
         loss_points=4096,           # fewer sampled points per scan than the paper's setup

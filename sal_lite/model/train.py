@@ -63,7 +63,8 @@ def train_step(model, opt, batch: list[Sample], t: TrainConfig, gen: torch.Gener
     for s, o in zip(batch, outs):
         tok = torch.from_numpy(s.tokens).to(device) if s.tokens is not None else None
         loss, terms = scan_loss(o, torch.from_numpy(s.instance).to(device), tok, t.loss_weights, t.loss_points,
-                                gen, t.min_target_points, background=not t.frustum_filter)
+                                gen, t.min_target_points, background=not t.frustum_filter,
+                                max_targets=t.max_targets)
         total = total + loss / len(batch)
         for n in NAMES:
             logs[n] += terms[n] / len(batch)
@@ -171,6 +172,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--epochs", type=int, default=None, help="override the preset's epochs")
     p.add_argument("--limit", type=int, default=None, help="at most this many scans per sequence")
     p.add_argument("--seed", type=int, default=None, help="override the preset's seed")
+    p.add_argument("--lr", type=float, default=None, help="override the preset's learning rate")
     p.add_argument("--lr-drop", type=int, default=None, help="override the preset's lr-drop epoch")
     p.add_argument("--loss-weights", type=float, nargs=5, default=None, metavar="W",
                    help="override the loss weights: obj mask dice token token_aux")
@@ -178,6 +180,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
     p.add_argument("--no-frustum-filter", action="store_true",
                    help="keep unlabelled points as background (paper Table 1 'naive')")
+    p.add_argument("--max-targets", type=int, default=None,
+                   help="at most this many (largest) targets per cloud, 0 = all (paper: 100 with FrankenFrustum)")
     p.add_argument("--franken", choices=tuple(FRANKEN), default=None,
                    help="FrankenFrustum: off | same (copies of the scan) | mix (p=0.5 other scans); default: preset")
 
@@ -191,7 +195,9 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
     from dataclasses import replace
     preset = get_preset(args.preset)
     over = {k: v for k, v in (("epochs", args.epochs), ("seed", args.seed),
-                                            ("lr_drop", getattr(args, "lr_drop", None))) if v is not None}
+                                            ("lr_drop", getattr(args, "lr_drop", None)),
+                                            ("lr", getattr(args, "lr", None)),
+                                            ("max_targets", getattr(args, "max_targets", None))) if v is not None}
     if getattr(args, "loss_weights", None):
         over["loss_weights"] = tuple(args.loss_weights)
     if getattr(args, "no_frustum_filter", False):
