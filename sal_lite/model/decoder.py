@@ -60,14 +60,15 @@ class Heads(nn.Module):
         self.token_dim = token_dim
 
     def forward(self, q: torch.Tensor, mask_feats: torch.Tensor) -> dict:
-        """q: (Q, d); mask_feats: (V, d). Returns obj (Q,), masks (Q, V), tokens (Q, D)."""
+        """q: (Q, d); mask_feats: (V, d). Returns obj (Q,), masks (Q, V), tokens (Q, D) and
+        embed (Q, d), the normalised query the heads read (the linear probe's features)."""
         q = self.norm(q)
         masks = self.mask_embed(q) @ mask_feats.T                           # (Q, V)
         if self.token is None:
             tokens = q.new_zeros(len(q), 0)
         else:
             tokens = F.normalize(self.token(q), dim=-1)                     # (Q, D)
-        return {"obj": self.obj(q)[:, 0], "masks": masks, "tokens": tokens}
+        return {"obj": self.obj(q)[:, 0], "masks": masks, "tokens": tokens, "embed": q}
 
 
 def attention_mask(mask_logits: torch.Tensor) -> torch.Tensor:

@@ -116,20 +116,32 @@ def evaluate_zero_shot(seq: str | Path | KittiSequence, source: str | Path | Lab
     (default ``get_encoder()``, LiteCLIP). scans: scan ids (default all). reduce: prompt
     aggregation (:data:`~sal_lite.prompt.zeroshot.REDUCE`).
     """
-    space, encoder, fn = label_space(vocab), _encoder(encoder), label_source(source)
-    ev = space.evaluator(min_points)
-    for frame in _frames(seq, scans):
-        sem, inst = segment_frame(frame, fn, encoder, vocab, prompt_engineering, templates, reduce)
-        gt_sem, gt_inst = gt_learning(frame.labels, f"scan {frame.scan_id!r} GT")
-        gt_sem = space.gt(gt_sem)
-        m = _frustum(frame) if frustum else np.ones(len(sem), bool)
-        ev.add(sem[m], inst[m], gt_sem[m], gt_inst[m], scan=frame.scan_id)
-    res = ev.result()
-    res.settings = {"vocab": space.name, "frustum": bool(frustum), "encoder": encoder.name,
+    encoder, fn = _encoder(encoder), label_source(source)
+    res = evaluate_segmenter(_frames(seq, scans),
+                             lambda f: segment_frame(f, fn, encoder, vocab, prompt_engineering, templates, reduce),
+                             vocab, frustum, min_points)
+    res.settings = {"vocab": label_space(vocab).name, "frustum": bool(frustum), "encoder": encoder.name,
                     "prompt_engineering": bool(prompt_engineering),
                     "templates": len(templates or ()), "reduce": reduce,
                     "source": str(source) if isinstance(source, (str, Path)) else "callable"}
     return res
+
+
+def evaluate_segmenter(frames, segment: Callable[[object], tuple[np.ndarray, np.ndarray]],
+                       vocab: Vocab = "semantic_kitti", frustum: bool = False,
+                       min_points: int = 50) -> PanopticResult:
+    """SemanticKITTI panoptic metrics of ``segment(frame) -> (sem (N,), inst (N,))`` (ids of
+    ``label_space(vocab)``) over ``frames`` (with GT labels); ``frustum``: camera points only.
+    The one evaluation loop of zero-shot prompting and of the linear probe."""
+    space = label_space(vocab)
+    ev = space.evaluator(min_points)
+    for frame in frames:
+        sem, inst = segment(frame)
+        gt_sem, gt_inst = gt_learning(frame.labels, f"scan {frame.scan_id!r} GT")
+        gt_sem = space.gt(gt_sem)
+        m = _frustum(frame) if frustum else np.ones(len(sem), bool)
+        ev.add(sem[m], inst[m], gt_sem[m], gt_inst[m], scan=frame.scan_id)
+    return ev.result()
 
 
 def write_zero_shot_predictions(seq: str | Path, source: str | Path | LabelFn, out: str | Path,

@@ -221,10 +221,20 @@ def zero_shot_segment(instance: np.ndarray, tokens: np.ndarray, encoder,
     tokens = check_token_dim(tokens, encoder)
     inst = check_instance(instance, len(tokens))
     cls, _ = classify_tokens(tokens, vocab, encoder, prompt_engineering, templates, reduce)
-    per_id = np.concatenate([[0], cls + 1])                 # (K+1,) class id of each instance id
-    sem = per_id[inst]
-    out = np.where(np.isin(sem, space.stuff) | (sem == 0), 0, inst)
-    return sem, out
+    return panoptic_from_classes(inst, cls + 1, space)
+
+
+def panoptic_from_classes(instance: np.ndarray, classes: np.ndarray, space: "LabelSpace"
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """Class-agnostic instances + one class per instance -> SemanticKITTI-style panoptic.
+
+    instance: (N,) int 0..K; classes: (K,) ids of ``space`` (1..C), entry i-1 = instance i.
+    Returns (sem (N,), inst (N,)): thing instances keep their id, stuff (and unlabelled)
+    points get instance 0, so each stuff class is one segment.
+    """
+    per_id = np.concatenate([[0], np.asarray(classes, np.int64)])    # (K+1,) class of each id
+    sem = per_id[instance]
+    return sem, np.where(np.isin(sem, space.stuff) | (sem == 0), 0, instance)
 
 
 def lifted_baseline(pseudo_file: str, encoder, vocab: Vocab = "semantic_kitti",
