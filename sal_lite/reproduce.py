@@ -8,7 +8,9 @@ A chain of the repo's own commands and library functions, each stage timed, all 
 3. ``pseudo-label`` - the SAL engine over all scans (paper Alg. 1);
 4. Table 3 - pseudo-label variants, class-agnostic PQ, semantic oracle, frustum, val scans;
 5. Table 1 - the SAL model trained on pseudo-labels (naive, frustum filter, +FrankenFrustum,
-   +mix) and on GT; class-agnostic PQ on the full cloud of the val scans;
+   +mix) and on GT, by the training call of :mod:`sal_lite.model.table1` (two at a time);
+   class-agnostic PQ on the full cloud of the val scans. Table 2 - linear probe of +mix trained
+   with and without the token loss (:mod:`sal_lite.model.probe`);
 6. Table 4 - zero-shot LPS of the +mix model vs the lifted baseline (frustum / full, default /
    super-classes, with and without prompt engineering) and any-text query precision / recall.
 
@@ -34,13 +36,8 @@ from .demo import DATA, VAL_SCANS, cached_source
 
 SYNTH_KNOBS = ["--calib-rot-deg", "0.3", "--calib-trans-m", "0.02", "--ego-speed", "10",
                "--range-noise", "0.02", "--dropout", "0.05"]          # data_samples/kitti/README.md
-#: Table 1 variants -> TrainConfig overrides (sal_lite.model.presets.TrainConfig)
-TABLE1_VARIANTS = {
-    "naive": dict(frustum_filter=False, franken_p=0.0),    # unlabelled points kept as background
-    "frustum": dict(franken_p=0.0),                         # unlabelled points removed (paper §3.4)
-    "+FF": dict(franken_p=0.5, franken_mix_p=0.0),          # FrankenFrustum, copies of the same scan
-    "+mix": dict(franken_p=0.5, franken_mix_p=0.5),         # copies from other scans (preset default)
-}
+#: Table 1 variants of sal_lite.model.table1 -> their names in the report (paper Table 1 rows)
+TABLE1_NAMES = {"naive": "naive", "filter": "frustum", "franken": "+FF", "mix": "+mix", "gt": "GT"}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -50,6 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="shipped samples + LiteCLIP, 4 training epochs")
     p.add_argument("--epochs", type=int, default=None, help="override the training epochs")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 is fastest on a shared 2-core box)")
+    p.add_argument("--jobs", type=int, default=2, help="models trained at once (separate processes, 1 thread each)")
 
 
 class Chain:
@@ -99,23 +97,26 @@ def table3(frames, preset: str, clip: Path | None) -> dict:
     return table3_scores(frames, stages, preset)
 
 
-def train_variant(seq_dir: Path, pseudo_root: Path, out: Path, preset: str, labels: str, epochs, overrides) -> Path:
-    """Train one SAL model on the train scans; returns the checkpoint path."""
-    from .model.data import load_samples
-    from .model.presets import get_preset
-    from .model.train import train
-    p = get_preset(preset)
-    t = replace(p.train, **overrides, **({"epochs": epochs, "lr_drop": max(1, 3 * epochs // 4)} if epochs else {}))
-    samples = load_samples(seq_dir, labels, pseudo_root if labels == "pseudo" else None, limit=12)
-    train(replace(p, train=t), samples, out, progress=True)
-    return out
-
-
 def model_table(frames, ckpts: dict[str, Path]) -> dict:
     """Class-agnostic PQ (semantic oracle, full cloud, all classes) of each checkpoint, percent."""
     from .demo import instance_source
     from .report import model_scores
     return {name: 100 * model_scores(frames, instance_source(ck), frustum=False).pq for name, ck in ckpts.items()}
+
+
+def linear_probe(seq, val_frames, models: Path) -> dict:
+    """Table 2: linear probe of +mix trained with / without the token loss (full cloud, %)."""
+    from .model.probe import evaluate_probe
+    from .model.table1 import TRAIN_IDS
+    train = [seq.frame(s, images=False, labels=True) for s in seq.scan_ids[:TRAIN_IDS]]
+    out = {}
+    for key, name in (("with", "mix"), ("without", "mix_notoken")):
+        try:
+            out[key] = evaluate_probe(models / f"{name}.pt", train, val_frames)
+        except ValueError as e:          # e.g. --quick: a 24-step model predicts no segment
+            print(f"linear probe of {name}: {e}; its Table 2 row is NaN")
+            out[key] = {"full": dict.fromkeys(("pq", "rq", "sq", "miou"), float("nan"))}
+    return out
 
 
 def zero_shot(seq, sal_ckpt: Path, pseudo_dir: Path, encoder, scans) -> tuple[dict, str, dict]:
@@ -146,23 +147,25 @@ def run(args: argparse.Namespace) -> int:
     scans = [s for s in VAL_SCANS if s in seq.scan_ids]
     frames = [seq.frame(s, images=True, labels=True) for s in scans]
     t3 = c.stage("table 3", table3, frames, args.preset, clip)
-    ckpts = {}
-    for name, ov in TABLE1_VARIANTS.items():
-        ckpts[name] = c.stage(f"train {name}", train_variant, seq_dir, pseudo_root, out / f"sal_{name}.pt",
-                              args.preset, "pseudo", epochs, ov)
-    ckpts["GT"] = c.stage("train GT", train_variant, seq_dir, pseudo_root, out / "sal_GT.pt", args.preset, "gt", epochs, {})
+    from .model.table1 import train_variants
+    names = list(TABLE1_NAMES) + ["mix_notoken"]
+    c.stage("train (Table 1, 2)", train_variants, names, seq_dir, pseudo_root, out / "models", args.preset,
+                   epochs, args.jobs)
+    ckpts = {TABLE1_NAMES[n]: out / "models" / f"{n}.pt" for n in TABLE1_NAMES}
     t1 = c.stage("table 1", model_table, frames, ckpts)
+    probe = c.stage("table 2", linear_probe, seq, frames, out / "models")
     from .demo import model_source
     from .report import model_scores
     t3["SAL model"] = model_scores(frames, model_source(ckpts["+mix"], encoder))
     zs, zs_text, q = c.stage("table 4", zero_shot, seq, ckpts["+mix"], pseudo_root / "sequences" / "00" / "pseudo",
                              encoder, scans)
-    c.numbers = flatten_table3(t3) | {f"t1/{k}": v for k, v in t1.items()} | zs
-    write_outputs(c, t3, t1, zs_text, q, args, ordering_rows(c.numbers), table3_text, markdown_table)
+    c.numbers = (flatten_table3(t3) | {f"t1/{k}": v for k, v in t1.items()} | zs
+                 | {f"probe/{k}": v["full"]["pq"] for k, v in probe.items()})
+    write_outputs(c, t3, t1, zs_text, q, args, ordering_rows(c.numbers), table3_text, markdown_table, probe)
     return 0
 
 
-def write_outputs(c: Chain, t3, t1, zs_text, q, args, rows, table3_text, markdown_table) -> None:
+def write_outputs(c: Chain, t3, t1, zs_text, q, args, rows, table3_text, markdown_table, probe) -> None:
     from .prompt.lps import query_table
     from .utils import atomic_write
     wall = round(time.perf_counter() - c.t0, 1)
@@ -176,6 +179,9 @@ def write_outputs(c: Chain, t3, t1, zs_text, q, args, rows, table3_text, markdow
           f"Wall time {wall:.0f} s: " + ", ".join(f"{k} {v:.0f} s" for k, v in c.seconds.items()), "",
           "## Orderings", "", markdown_table(rows), "", "## Table 3 (pseudo-labels)", "", "```", table3_text(t3), "```",
           "", "## Table 1 (class-agnostic PQ, full cloud)", ""] + [f"- {k}: {v:.1f}" for k, v in t1.items()]
+    md += ["", "## Table 2 (linear probe, full cloud)", ""] + [
+        f"- {k} L_token: PQ {v['full']['pq']:.1f}, RQ {v['full']['rq']:.1f}, SQ {v['full']['sq']:.1f}, "
+        f"mIoU {v['full']['miou']:.1f}" for k, v in probe.items()]
     md += ["", "## Table 4 (zero-shot)", "", "```", zs_text, "```", "", "## Queries (SAL)", "", "```", query_table(q), "```"]
     atomic_write(c.out / "report.md", ("\n".join(md) + "\n").encode())
     print(f"wall time {wall:.0f} s; report: {(c.out / 'report.md').resolve()}")

@@ -80,12 +80,13 @@ def test_flatten_table1_reads_the_model_table1_format():
     assert verdict(mix, out) == "no"
 
 
-def test_reproduce_table1_variants_match_the_train_cli():
-    """reproduce trains Table 1's variants with the same settings as ``train --franken ...``
-    (the commands behind sal_lite/assets/table1_classroom.json)."""
-    from sal_lite.model.train import FRANKEN
-    from sal_lite.reproduce import TABLE1_VARIANTS
-    assert TABLE1_VARIANTS["+mix"] == FRANKEN["mix"]
-    assert TABLE1_VARIANTS["+FF"] == FRANKEN["same"]
-    assert TABLE1_VARIANTS["frustum"] == FRANKEN["off"]
-    assert TABLE1_VARIANTS["naive"] == FRANKEN["off"] | {"frustum_filter": False}
+def test_reproduce_trains_table1s_variants_under_the_paper_names():
+    """reproduce trains with sal_lite.model.table1's own variants (one training call; their
+    equality with the train CLI is tests/test_train_variants.py) and reports them under the
+    names of the paper's Table 1."""
+    from sal_lite.model import table1
+    from sal_lite.report import PAPER_TABLE1
+    from sal_lite.reproduce import TABLE1_NAMES
+    assert set(TABLE1_NAMES) == set(table1.PAPER) and set(TABLE1_NAMES) <= set(table1.VARIANTS)
+    assert set(TABLE1_NAMES.values()) == set(PAPER_TABLE1)
+    assert all(table1.PAPER[k] == PAPER_TABLE1[v] for k, v in TABLE1_NAMES.items())
