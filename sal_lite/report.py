@@ -27,7 +27,7 @@ import numpy as np
 from .lidar.engine import PAPER_TABLE3, TABLE3_VARIANTS
 
 #: paper Table 1 (SemanticKITTI val, full cloud, class-agnostic PQ %, App. A.2.1) and Table 2
-#: (linear probe mIoU %, with / without the token loss); Table 4 (zero-shot PQ %)
+#: (linear probe PQ %, with / without the token loss); Table 4 (zero-shot PQ %)
 PAPER_TABLE1 = {"naive": 22.2, "frustum": 59.3, "+FF": 62.5, "+mix": 62.8, "GT": 69.0}
 PAPER_TABLE4 = {"SAL/frustum/semantic_kitti": 33.1, "lifted/frustum/semantic_kitti": 27.5,
                 "SAL/full/semantic_kitti": 24.8, "lifted/full/semantic_kitti": 8.2,
@@ -87,6 +87,8 @@ ORDERINGS: tuple[Ordering, ...] = (
     Ordering("prompt engineering helps (super)", "zero-shot (Tab. A.2)", "zs/SAL/full/super/pq",
              "zs_noeng/SAL/full/super/pq", 48.5, 27.4),
     Ordering("token loss helps the linear probe", "linear probe (Tab. 2)", "probe/with", "probe/without", 33.1, 20.0),
+    Ordering("zero-shot beats the probe without token loss", "linear probe (Tab. 2)",
+             "zs/SAL/full/semantic_kitti/pq", "probe/without", 24.8, 20.0),
 )
 
 
@@ -118,23 +120,27 @@ WHY_NOT: dict[str, str] = {
     "NMS area > +erosion": "erosion by 5 px removes a larger share of our small, low-resolution masks",
     "DBS filter: things up": "few of our unprojected masks find a DBSCAN cluster with IoU > 0.5 (notebook 04)",
     "DBS replace > NMS area": "few of our masks are replaced (notebook 04), so replace changes little",
-    "SAL model > its pseudo-labels": "the classroom model sees 12 scans for a few hundred steps (paper: ~19k scans, "
-                                     "30 epochs, 8 GPUs) and has not learnt to segment beyond its teacher",
-    "frustum filter > naive": "both models are barely trained on 12 scans (one seed each)",
-    "+FrankenFrustum > frustum": "the two lie within a fraction of a PQ point on 4 val scans, one seed each, while both "
-                                 "models are barely trained: too small a difference to order (seed spread not measured)",
+    "SAL model > its pseudo-labels": "a fragmented teacher: the offline masks split a car into 2.5 pseudo-segments "
+                                     "on average and only 38 % of training cars get one at IoU > 0.5; the model does "
+                                     "not learn clean objects from that in 960 steps on 12 scans (notebook 06, "
+                                     "section 7; paper: ~19k scans, 30 epochs)",
+    "frustum filter > naive": "one seed each on 12 scans; the naive model is the one the paper expects to fail",
+    "+FrankenFrustum > frustum": "same-scan copies repeat each fragmented pseudo-object four times per cloud, and the "
+                                 "100-target cap then drops the rest; +mix (other scans) does beat the frustum filter "
+                                 "(one seed each, 4 val scans, seed spread not measured)",
     "+mix > +FrankenFrustum": "the paper's own gap is 0.3 PQ; ours rests on 4 val scans and one seed",
-    "GT-trained > pseudo-trained": "both models are far from converged on 12 scans, so label quality is not yet "
-                                   "what limits them",
-    "SAL > lifted, frustum": "inside the frustum the baseline uses the image tokens directly, while the small "
-                             "model's segments are still far weaker than its teacher's (section 1)",
+    "GT-trained > pseudo-trained": "unexpected: GT labels are complete and exact; check the Table 1 file",
+    "SAL > lifted, frustum": "inside the frustum the baseline uses the image tokens directly, while the model's "
+                             "segments there are weaker than its teacher's (10.6 vs 24.3 class-agnostic PQ)",
     "SAL > lifted, full cloud": "the model's segments outside the camera rarely reach the 0.5-IoU match, so "
                                 "covering the full cloud does not pay off yet",
     "gap grows on the full cloud": "SAL stays below the baseline in both settings: there is no gap in its favour to grow",
     "super-classes > default": "unexpected: coarser classes are easier for any token; check the super-class GT mapping",
     "prompt engineering helps (super)": "LiteCLIP learnt from captions that use the class and super-class names "
                                         "themselves, so Table A.3's extra prompts add little (notebook 02)",
-    "token loss helps the linear probe": "not run here: it needs two more trained models and a linear probe (section 5)",
+    "token loss helps the linear probe": "one seed each; the probe reads the same 12 training scans for both models",
+    "zero-shot beats the probe without token loss": "the probe is fitted on only ~500-800 segments of 12 scans, and "
+                                                    "LiteCLIP's tokens are weaker than CLIP's",
 }
 
 
@@ -217,6 +223,11 @@ def flatten_table1(table: Mapping) -> dict[str, float]:
                 break
     if out and not percent and max(out.values()) <= 1.0:
         out = {k: 100 * v for k, v in out.items()}
+    probe = table.get("probe") if isinstance(table, Mapping) else None
+    if isinstance(probe, Mapping):                  # model.table1: the Table 2 linear probe (percent)
+        for k in ("with", "without"):
+            if isinstance(probe.get(k), Mapping) and "full" in probe[k]:
+                out[f"probe/{k}"] = float(probe[k]["full"]["pq"])
     return out
 
 
