@@ -17,10 +17,15 @@ seeded and recorded in ``frame.meta``:
 from __future__ import annotations
 
 import dataclasses
+import os
 from functools import lru_cache
 
 import numpy as np
-import open3d as o3d
+
+# Open3D 0.20 switches to its WebRTC window system (and prints three lines) when imported in
+# Jupyter unless this is "true"; we only ray-cast, never open a window.
+os.environ.setdefault("OPEN3D_DISABLE_WEB_VISUALIZER", "true")
+import open3d as o3d  # noqa: E402
 
 from .rigs import CameraSpec, Rig
 from .scene import build_street
