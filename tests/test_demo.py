@@ -79,15 +79,11 @@ def test_checkpoint_token_size_mismatch_message(tmp_path):
 
 
 def test_sal_rows_match_direct_computation(tmp_path, samples_dir):
-    """With a checkpoint (an untrained but fixed model, D = 128), the SAL rows of the report
-    equal evaluate_zero_shot on the same checkpoint."""
-    from sal_lite.model.network import SALModel
-    from sal_lite.model.presets import get_preset
+    """With a checkpoint given explicitly (the shipped pseudo-trained one, D = 128), the SAL rows
+    of the report equal evaluate_zero_shot on the same checkpoint."""
+    from sal_lite.model import table1
     from sal_lite.tokens import get_encoder
-    torch.manual_seed(0)
-    p = get_preset("classroom")
-    ck = tmp_path / "d128.pt"
-    torch.save({"model": SALModel(p.model, 128).state_dict(), "preset": p.to_dict(), "token_dim": 128}, ck)
+    ck = table1.ASSETS / "sal_classroom_pseudo.pt"
     assert demo.run(_args(tmp_path / "out", "--ckpt", str(ck))) == 0
     numbers = json.loads((tmp_path / "out" / "results.json").read_text())["numbers"]
     seq = load_sequence(samples_dir / "kitti/sequences/00")
