@@ -81,3 +81,21 @@ def test_max_targets_keeps_the_largest_segments():
     out["preds"][0]["masks"] = m
     assert scan_loss(out, inst, None, w, 600, torch.Generator().manual_seed(0), max_targets=2)[1]["dice"] < 1e-3
     assert scan_loss(out, inst, None, w, 600, torch.Generator().manual_seed(0))[1]["dice"] > 0.2
+
+
+def test_gt_frustum_labels_are_the_gt_inside_the_camera_only(samples_dir):
+    from sal_lite.data import frustum_mask, load_sequence
+    from sal_lite.model.data import load_samples
+    seq_dir = samples_dir / "kitti/sequences/00"
+    gt, part = load_samples(seq_dir, "gt", limit=1)[0], load_samples(seq_dir, "gt-frustum", limit=1)[0]
+    fm = frustum_mask(load_sequence(seq_dir).frame(gt.scan_id, images=False))
+    assert part.partial and not gt.partial and part.tokens is None
+    assert (part.instance[~fm] == 0).all() and ((part.instance > 0) == ((gt.instance > 0) & fm)).all()
+    # same partition inside the frustum: a one-to-one map between the two id sets
+    pairs = {(a, b) for a, b in zip(gt.instance[fm & (gt.instance > 0)], part.instance[fm & (gt.instance > 0)])}
+    assert len(pairs) == len({a for a, _ in pairs}) == len({b for _, b in pairs}) == int(part.instance.max())
+
+
+def test_queries_flag_overrides_the_model_preset():
+    assert train.preset_for_args(_args("--queries", "100")).model.num_queries == 100
+    assert train.preset_for_args(_args()).model.num_queries == 300

@@ -5,6 +5,8 @@ pseudo-labels, one CLIP token per instance. Sources:
 
 * ``gt``: every GT instance is a target — things by (semantic class, instance id), stuff as
   one class-agnostic segment per stuff class; learning class 0 is unlabelled. No tokens.
+* ``gt-frustum``: the same GT, kept only on points that project into a camera (the rest
+  unlabelled, ``partial``): the oracle for training with partial labels — perfect pseudo-labels.
 * ``pseudo``: ``<labels_root>/sequences/XX/pseudo/NNNNNN.npz`` written by the label engine
   (``instance`` (N,) int32, ``tokens`` (K, D) float32, ``version`` 1, ``settings`` json).
 
@@ -18,8 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data import THING_IDS, load_sequence, to_learning
+from ..data import THING_IDS, frustum_mask, load_sequence, to_learning
 from ..lidar.pseudo_io import read_pseudo
+
+
+LABELS = ("gt", "pseudo", "gt-frustum")
 
 
 @dataclass
@@ -72,8 +77,8 @@ def load_samples(data: str | Path, labels: str = "gt", labels_root: str | Path |
                  limit: int | None = None) -> list[Sample]:
     """All scans of ``data`` as Samples. labels: "gt" or "pseudo" (read from
     ``<labels_root or data>/sequences/XX/pseudo``, or ``<seq>/pseudo`` for a sequence folder)."""
-    if labels not in ("gt", "pseudo"):
-        raise ValueError(f"labels must be 'gt' or 'pseudo', got {labels!r}")
+    if labels not in LABELS:
+        raise ValueError(f"labels must be one of {LABELS}, got {labels!r}")
     out = []
     for seq_dir in sequence_dirs(data):
         seq = load_sequence(seq_dir)
@@ -84,11 +89,15 @@ def load_samples(data: str | Path, labels: str = "gt", labels_root: str | Path |
 
 
 def _load_one(seq, sid: str, labels: str, lab_dir: Path) -> Sample:
-    fr = seq.frame(sid, images=False, labels=labels == "gt")
-    if labels == "gt":
+    fr = seq.frame(sid, images=False, labels=labels != "pseudo")
+    if labels != "pseudo":
         if fr.labels is None:
             raise FileNotFoundError(f"{seq.root / 'labels' / (sid + '.label')}: GT labels requested but missing")
-        return Sample(fr.points, gt_instances(fr.labels, f"{seq.root}/labels/{sid}.label"), None, sid, False)
+        inst = gt_instances(fr.labels, f"{seq.root}/labels/{sid}.label")
+        if labels == "gt":
+            return Sample(fr.points, inst, None, sid, False)
+        inst, _ = compact_ids(np.where(frustum_mask(fr), inst, 0), None)
+        return Sample(fr.points, inst, None, sid, True)
     path = lab_dir / f"{sid}.npz"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: pseudo-label file missing for scan {sid}")

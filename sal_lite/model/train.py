@@ -27,7 +27,7 @@ import torch
 
 from ..utils import atomic_write, seed_everything
 from .augment import frankenfrustum, remove_unlabelled, standard_augment
-from .data import Sample, load_samples
+from .data import LABELS, Sample, load_samples
 from .infer import load_checkpoint
 from .losses import NAMES, scan_loss
 from .network import SALModel
@@ -165,7 +165,8 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="classroom", help="model/training preset: classroom | paper")
     p.add_argument("--data", required=True, help="sequence folder or root with sequences/XX")
-    p.add_argument("--labels", choices=("pseudo", "gt"), default="pseudo", help="training targets")
+    p.add_argument("--labels", choices=LABELS, default="pseudo",
+                   help="training targets: pseudo-labels, GT, or GT inside the camera frustum only (partial-label oracle)")
     p.add_argument("--labels-root", default=None, help="root holding sequences/XX/pseudo (default: --data)")
     p.add_argument("--out", required=True, help="checkpoint path, e.g. runs/sal.pt (logs beside it)")
     p.add_argument("--resume", action="store_true", help="continue from --out if it exists")
@@ -173,6 +174,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--limit", type=int, default=None, help="at most this many scans per sequence")
     p.add_argument("--seed", type=int, default=None, help="override the preset's seed")
     p.add_argument("--lr", type=float, default=None, help="override the preset's learning rate")
+    p.add_argument("--queries", type=int, default=None, help="override the preset's number of queries Q")
     p.add_argument("--lr-drop", type=int, default=None, help="override the preset's lr-drop epoch")
     p.add_argument("--loss-weights", type=float, nargs=5, default=None, metavar="W",
                    help="override the loss weights: obj mask dice token token_aux")
@@ -203,6 +205,8 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
     if getattr(args, "no_frustum_filter", False):
         over["frustum_filter"] = False
     over.update(FRANKEN.get(getattr(args, "franken", None) or "", {}))
+    if getattr(args, "queries", None):
+        preset = replace(preset, model=replace(preset.model, num_queries=args.queries))
     return replace(preset, train=replace(preset.train, **over)) if over else preset
 
 
