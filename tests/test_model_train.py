@@ -23,7 +23,7 @@ TINY = replace(
     CLASSROOM, name="tiny",
     model=ModelConfig(voxel_size=0.5, channels=(8, 16), blocks=1, d_model=32, heads=2,
                       num_queries=12, num_layers=1, ffn_dim=64),
-    train=replace(CLASSROOM.train, epochs=2, lr_drop=100, batch_size=1, loss_points=1024,
+    train=replace(CLASSROOM.train, epochs=2, lr_drop=100, lr=1e-3, batch_size=1, loss_points=1024,
                   rot=False, flip=False, scale=(1.0, 1.0), translate=0.0))
 
 
