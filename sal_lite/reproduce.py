@@ -17,12 +17,13 @@ A chain of the repo's own commands and library functions, each stage timed, all 
 Writes ``tables.json`` (all numbers, percent), ``table1.json`` and ``report.md`` (the
 orderings of :mod:`sal_lite.report`, with the wall time of each stage).
 ``--quick`` skips 1-2 (uses the shipped samples and LiteCLIP) and trains ``--epochs 4``: a
-check of the chain in ~2 min; 24 steps are too few for the model to predict any segment (measured:
-every model row 0.0), so only its pseudo-label rows are meaningful. Stage 1 alone reproduces the
-shipped sample byte for byte (16 s measured).
+check of the chain (1675 s measured with ``--jobs 1`` while two other trainings shared the 2-core
+machine); 24 steps are too few for the model to predict any segment (measured: every model row
+0.0), so only its pseudo-label rows are meaningful. Stage 1 alone reproduces the shipped sample
+byte for byte (16 s measured).
 
-    python -m sal_lite reproduce --preset classroom            # full chain (~20-30 min on 2 cores)
-    python -m sal_lite reproduce --preset classroom --quick    # chain check, ~2 min
+    python -m sal_lite reproduce --preset classroom            # full chain (not timed; ~1 h expected: six 960-step trainings, two at a time)
+    python -m sal_lite reproduce --preset classroom --quick    # chain check
 """
 from __future__ import annotations
 
