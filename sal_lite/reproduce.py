@@ -107,17 +107,10 @@ def model_table(frames, ckpts: dict[str, Path]) -> dict:
 
 def linear_probe(seq, val_frames, models: Path) -> dict:
     """Table 2: linear probe of +mix trained with / without the token loss (full cloud, %)."""
-    from .model.probe import evaluate_probe
+    from .model.probe import probe_pair
     from .model.table1 import TRAIN_IDS
     train = [seq.frame(s, images=False, labels=True) for s in seq.scan_ids[:TRAIN_IDS]]
-    out = {}
-    for key, name in (("with", "mix"), ("without", "mix_notoken")):
-        try:
-            out[key] = evaluate_probe(models / f"{name}.pt", train, val_frames)
-        except ValueError as e:          # e.g. --quick: a 24-step model predicts no segment
-            print(f"linear probe of {name}: {e}; its Table 2 row is NaN")
-            out[key] = {"full": dict.fromkeys(("pq", "rq", "sq", "miou"), float("nan"))}
-    return out
+    return probe_pair(models, train, val_frames, strict=False)      # --quick: 24-step models may predict nothing
 
 
 def zero_shot(seq, sal_ckpt: Path, pseudo_dir: Path, encoder, scans) -> tuple[dict, str, dict]:

@@ -58,3 +58,12 @@ def coverage_summary(rows: np.ndarray) -> dict[str, float]:
                 "best_precision": float("nan"), "pieces": float("nan")}
     return {"objects": int(len(rows)), "best_iou": float(rows[:, 1].mean()), "found": float((rows[:, 1] > 0.5).mean()),
             "best_precision": float(rows[:, 2].mean()), "pieces": float(rows[:, 3].mean())}
+
+
+def coverage_table(rows: dict[str, dict], title: str = "objects") -> str:
+    """Text table of named :func:`coverage_summary` dicts."""
+    out = [f"{title:32s}{'objects':>8s}{'IoU>0.5':>9s}{'best IoU':>9s}{'precision':>10s}{'pieces':>8s}"]
+    for name, s in rows.items():
+        out.append(f"{name:32s}{s['objects']:8d}{s['found']:9.2f}{s['best_iou']:9.2f}"
+                   f"{s['best_precision']:10.2f}{s['pieces']:8.2f}")
+    return "\n".join(out)

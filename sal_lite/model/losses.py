@@ -92,7 +92,7 @@ def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, we
     size = torch.bincount(instance, minlength=k + 1)[1:]                    # (K,) points per segment
     keep = (targets.sum(1) > 0) & (size >= min_points)                     # targets of this scan
     if max_targets and int(keep.sum()) > max_targets:                       # the largest max_targets (ties: lower id)
-        order = torch.argsort(torch.where(keep, size, -1).to(torch.float64) - 1e-6 * torch.arange(k), descending=True)
+        order = torch.argsort(torch.where(keep, size, -1), descending=True, stable=True)
         keep = torch.zeros_like(keep)
         keep[order[:max_targets]] = True
     targets = targets[keep]

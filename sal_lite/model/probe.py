@@ -102,6 +102,38 @@ def evaluate_probe(ckpt: str | Path, train_frames, val_frames, C: float = 1.0) -
     return out
 
 
+#: Table 2 rows -> the Table-1 variant probed (sal_lite.model.table1.VARIANTS)
+PROBED = {"with": "mix", "without": "mix_notoken"}
+METRICS = ("pq", "rq", "sq", "miou")
+
+
+def probe_pair(models: str | Path, train_frames, val_frames, strict: bool = True) -> dict:
+    """Table 2: {"with": ..., "without": ...} probes of ``models/mix.pt`` and
+    ``models/mix_notoken.pt``. ``strict=False``: a model without segments to fit on (e.g. a
+    24-step check run) gets NaN rows and a printed message instead of the ValueError."""
+    out = {}
+    for key, name in PROBED.items():
+        try:
+            out[key] = evaluate_probe(Path(models) / f"{name}.pt", train_frames, val_frames)
+        except ValueError as e:
+            if strict:
+                raise
+            print(f"linear probe of {name}: {e}; its Table 2 row is NaN")
+            out[key] = {"full": dict.fromkeys(METRICS, float("nan"))}
+    return out
+
+
+def probe_table(probe: dict, paper: dict | None = None) -> str:
+    """Text table of :func:`probe_pair` rows (full cloud), with the paper's numbers if given."""
+    lines = [f"{'probe':22s}" + "".join(f"{m.upper() if m != 'miou' else 'mIoU':>6s}" for m in METRICS)
+             + ("   paper PQ / RQ / SQ / mIoU" if paper else "")]
+    for key in PROBED:
+        r = probe[key]["full"]
+        lines.append(f"{key + ' L_token':22s}" + "".join(f"{r[m]:6.1f}" for m in METRICS)
+                     + ("   " + " / ".join(f"{paper[key][m]:.1f}" for m in METRICS) if paper else ""))
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     from .table1 import train_frames, val_frames
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -126,6 +126,32 @@ def val_frames():
     return [seq.frame(sid, images=False, labels=True) for sid in VAL_IDS]
 
 
+def load_result(path: str | Path = ASSETS / "table1_classroom.json") -> dict:
+    """The JSON this module writes, plus ``shipped_variant``: {shipped file stem: variant}."""
+    res = json.loads(Path(path).read_text())
+    res["shipped_variant"] = {stem: v["variant"] for stem, v in res.get("shipped", {}).items()}
+    return res
+
+
+def car_coverage(val: list | None = None, train: list | None = None) -> dict[str, dict]:
+    """How whole the cars are (:mod:`sal_lite.evaluate.fragments`, camera frustum): the shipped
+    pseudo-labels on the train and val scans, and both shipped models on the val scans."""
+    from ..evaluate.fragments import coverage_summary, object_coverage
+    val, train = val or val_frames(), train or train_frames()
+    pseudo = ROOT / PSEUDO_ROOT / "sequences" / "00" / "pseudo"
+
+    def cars(preds, frames):
+        return coverage_summary(np.concatenate([object_coverage(p, f.labels, mask=frustum_mask(f))
+                                                for p, f in zip(preds, frames)]))
+
+    def labels(frames):
+        return [read_pseudo(pseudo / f"{f.scan_id}.npz", len(f.points))[0] for f in frames]
+    return {f"pseudo-labels ({len(train)} train scans)": cars(labels(train), train),
+            f"pseudo-labels ({len(val)} val scans)": cars(labels(val), val),
+            "pseudo-trained (val)": cars(predict_frames(ASSETS / f"{SHIPPED['mix']}.pt", val), val),
+            "GT-trained (val)": cars(predict_frames(ASSETS / f"{SHIPPED['gt']}.pt", val), val)}
+
+
 def train_frames():
     seq = load_sequence(ROOT / SEQ)
     return [seq.frame(sid, images=False, labels=True) for sid in seq.scan_ids[:TRAIN_IDS]]
@@ -211,13 +237,10 @@ def main(argv=None) -> int:
         res["orderings"] = orderings(res)
         res["pseudo_over_gt"] = round(res["mix"]["full"]["pq_all"] / max(res["gt"]["full"]["pq_all"], 1e-9), 3)
     if "mix" in res and "mix_notoken" in res:
-        from .probe import evaluate_probe
-        tr = train_frames()
-        res["probe"] = {"paper": PAPER_PROBE, "with": evaluate_probe(out_dir / "mix.pt", tr, frames),
-                        "without": evaluate_probe(out_dir / "mix_notoken.pt", tr, frames),
+        from .probe import probe_pair, probe_table
+        res["probe"] = {"paper": PAPER_PROBE, **probe_pair(out_dir, train_frames(), frames),
                         "command": "python -m sal_lite.model.probe --ckpt runs/table1/mix.pt runs/table1/mix_notoken.pt"}
-        print("probe full PQ: with L_token {:.1f}, without {:.1f}".format(
-            res["probe"]["with"]["full"]["pq"], res["probe"]["without"]["full"]["pq"]))
+        print(probe_table(res["probe"], PAPER_PROBE))
     if all(k in res for k in SHIPPED):
         res["shipped"] = ship(out_dir)
     atomic_write(ASSETS / "table1_classroom.json", json.dumps(res, indent=1).encode())
