@@ -31,8 +31,6 @@ DATA = ROOT / "data_samples" / "kitti" / "sequences" / "00"
 CKPT = Path(__file__).resolve().parent / "assets" / "sal_classroom_pseudo.pt"
 VAL_SCANS = ("000012", "000013", "000014", "000015")   # the sample's val split (data_samples README)
 QUERIES = ("trash bin", "fire hydrant", "tram")          # outside SemanticKITTI's vocabulary
-TRAIN_CMD = ("python -m sal_lite train --preset classroom --data data_samples/kitti/sequences/00 "
-             "--labels pseudo --labels-root data_samples/pseudo/kitti --limit 12 --out sal_lite/assets/sal_classroom_pseudo.pt")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -99,6 +97,12 @@ def instance_source(ckpt: str | Path) -> Callable:
     return cached_source(lambda frame: predict_points(model, frame.points))
 
 
+def train_command() -> str:
+    """The command that trains the shipped checkpoint (Table 1's ``mix`` variant)."""
+    from .model.table1 import cli_command
+    return "python -m sal_lite " + " ".join(cli_command("mix", "sal_lite/assets/sal_classroom_pseudo.pt"))
+
+
 def load_checkpoint_source(arg: Path | None, encoder) -> tuple[Callable | None, str]:
     """(label source or None, message). A missing *shipped* checkpoint is not an error."""
     path = arg or CKPT
@@ -106,7 +110,7 @@ def load_checkpoint_source(arg: Path | None, encoder) -> tuple[Callable | None, 
         if arg is not None:
             raise SystemExit(f"--ckpt {arg}: checkpoint not found")
         return None, (f"NOTE: the shipped SAL checkpoint {path} is absent: the SAL model rows are "
-                      f"skipped, the lifted baseline is still reported. Build it with:\n  {TRAIN_CMD}")
+                      f"skipped, the lifted baseline is still reported. Build it with:\n  {train_command()}")
     try:
         return model_source(path, encoder), f"SAL checkpoint: {path}"
     except ValueError as e:

@@ -75,7 +75,7 @@ def sequence_dirs(data: str | Path) -> list[Path]:
 
 def load_samples(data: str | Path, labels: str = "gt", labels_root: str | Path | None = None,
                  limit: int | None = None) -> list[Sample]:
-    """All scans of ``data`` as Samples. labels: "gt" or "pseudo" (read from
+    """All scans of ``data`` as Samples. labels: one of :data:`LABELS` ("pseudo" is read from
     ``<labels_root or data>/sequences/XX/pseudo``, or ``<seq>/pseudo`` for a sequence folder)."""
     if labels not in LABELS:
         raise ValueError(f"labels must be one of {LABELS}, got {labels!r}")
