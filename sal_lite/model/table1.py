@@ -216,11 +216,10 @@ def main(argv=None) -> int:
     out_dir = ROOT / args.out_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     runs_path = out_dir / "runs.json"
-    runs = json.loads(runs_path.read_text()) if runs_path.is_file() else {}
-    if not args.evaluate_only:
-        new = train_variants(args.variants, ROOT / SEQ, ROOT / PSEUDO_ROOT, out_dir, jobs=args.jobs)
-        runs = json.loads(runs_path.read_text()) if runs_path.is_file() else {}   # another run may have written
-        runs.update(new)
+    new = {} if args.evaluate_only else train_variants(args.variants, ROOT / SEQ, ROOT / PSEUDO_ROOT, out_dir,
+                                                       jobs=args.jobs)
+    runs = (json.loads(runs_path.read_text()) if runs_path.is_file() else {}) | new   # read after training: another run may have written
+    if new:
         atomic_write(runs_path, json.dumps(runs, indent=1).encode())
     torch.set_num_threads(1)
     frames = val_frames()
