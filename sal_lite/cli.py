@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("sal_lite.data.synth.cli", "generate synthetic SemanticKITTI-layout scans"),
     "tour": ("sal_lite.data.tour", "render the data-tour figures of one scan"),
     "train-clip": ("sal_lite.tokens.train", "train the offline LiteCLIP image/text encoder on captioned synthetic crops"),
+    "train-sam": ("sal_lite.masks.litesam_train", "train the offline LiteSAM promptable segmenter on synthetic 2D masks"),
     "pseudo-label": ("sal_lite.lidar.runner", "run the SAL pseudo-label engine over a dataset (resumable, sharded)"),
     "evaluate": ("sal_lite.evaluate.cli", "panoptic quality (PQ/SQ/RQ/PQ†/mIoU) of prediction .label files"),
     "train": ("sal_lite.model.train", "train the SAL zero-shot model on pseudo or GT labels"),

@@ -15,7 +15,7 @@ status=0
 if [ "${SAL_TEST_FOUNDATION:-0}" = "1" ]; then
   [ -x .venv-foundation/bin/python ] && .venv-foundation/bin/python -c "import segment_anything, open_clip" 2>/dev/null \
     || bash scripts/setup_foundation.sh
-  .venv-foundation/bin/python -m pytest tests/test_sam_backend.py tests/test_openclip_backend.py \
+  .venv-foundation/bin/python -m pytest tests/test_sam_backend.py tests/test_openclip_backend.py tests/test_amg_reference.py \
     -p no:cacheprovider -rs || status=$?
 fi
 exit $status

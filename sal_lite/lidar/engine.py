@@ -40,9 +40,9 @@ STAGE_KEYS = ("masks", "tokens", "unprojection", "ground", "dbscan", "refine", "
 class EngineConfig:
     """All settings of one pseudo-labelling run (stored in every output file)."""
 
-    mask_backend: str = "offline"        # "offline" (classical hierarchy) | "sam"
+    mask_backend: str = "litesam"        # "litesam" (shipped) | "classical" (hierarchy) | "sam"
     mask_preset: str = "paper"            # mask generator preset (sal_lite.masks; Table A.1)
-    sam_checkpoint: str | None = None     # SAM weights (sam backend only)
+    sam_checkpoint: str | None = None     # SAM or LiteSAM weights (None: $SAL_SAM_CHECKPOINT / shipped LiteSAM)
     token_backend: str = "liteclip"       # "liteclip" (shipped) | "openclip"
     clip_checkpoint: str | None = None
     flatten_sort: str = "area"            # NMS order, paper App. A.1 ("area" beats "score")
@@ -158,7 +158,10 @@ def model_fingerprint(config: EngineConfig) -> dict[str, Any]:
     if clip is None and config.token_backend == "liteclip":
         from ..tokens.liteclip import ASSET
         clip = ASSET
-    sam = config.sam_checkpoint if config.mask_backend == "sam" else None
+    sam = config.sam_checkpoint if config.mask_backend in ("sam", "litesam") else None
+    if sam is None and config.mask_backend == "litesam":
+        from ..masks.litesam import default_checkpoint
+        sam = default_checkpoint()
     return {"clip_weights": file_digest(clip), "sam_weights": file_digest(sam)}
 
 

@@ -1,8 +1,11 @@
 """Mask stage of the pseudo-label engine (paper §3.2, Alg. 1 L6-L7, App. A.1).
 
 ``get_mask_generator`` returns an object with ``generate(image) -> list[mask record]``:
-the real SAM (``backend="sam"``, optional extra, local checkpoint) or the offline
-classical hierarchy (``backend="offline"``, default). ``flatten_masks`` is the paper's
+LiteSAM, the learned offline stand-in with SAM's automatic mask generator
+(``backend="litesam"``, default; :mod:`.litesam`, :mod:`.amg`, weights shipped), the
+real SAM (``backend="sam"``, optional extra, local checkpoint) or the classical
+colour/edge hierarchy (``backend="classical"``, the teaching baseline; ``"offline"`` is a
+deprecated alias of it, kept so old scripts run). ``flatten_masks`` is the paper's
 NMS (sort by area, IoU 0.01) that turns SAM's overlapping hierarchy into disjoint masks;
 ``erode_masks`` is the "SAM + erosion" baseline of Table 3. The record format is
 documented in :mod:`sal_lite.masks.records`.
@@ -16,27 +19,34 @@ from .flatten import flatten_masks, max_overlap, pairwise_iou
 from .records import make_record, mask_bbox, validate_masks
 
 ENV_BACKEND = "SAL_MASK_BACKEND"
-BACKENDS = ("offline", "sam")
+BACKENDS = ("litesam", "classical", "sam")
+ALIASES = {"offline": "classical"}   # deprecated name of the classical hierarchy (before LiteSAM)
+DEFAULT_BACKEND = "litesam"
 
 __all__ = ["get_mask_generator", "flatten_masks", "erode_masks", "pairwise_iou", "max_overlap",
-           "make_record", "mask_bbox", "validate_masks", "BACKENDS", "ENV_BACKEND"]
+           "make_record", "mask_bbox", "validate_masks", "BACKENDS", "ALIASES", "DEFAULT_BACKEND", "ENV_BACKEND"]
 
 
 def get_mask_generator(backend: str | None = None, checkpoint: str | None = None,
                        preset: str = "paper", **overrides):
     """A mask generator: ``.generate((H, W, 3) uint8 RGB) -> list of mask records``.
 
-    ``backend``: ``"offline"`` (classical hierarchy, :mod:`.offline`) or ``"sam"``
-    (:mod:`.sam`); None reads ``$SAL_MASK_BACKEND`` and falls back to ``"offline"``.
-    ``checkpoint``: SAM checkpoint path (else ``$SAL_SAM_CHECKPOINT``); ignored offline.
-    ``preset``: ``"paper"`` (Table A.1) or ``"classroom"``; ``overrides`` replace preset values.
+    ``backend``: ``"litesam"`` (:mod:`.amg`), ``"classical"`` (:mod:`.offline`; alias
+    ``"offline"``) or ``"sam"`` (:mod:`.sam`); None reads ``$SAL_MASK_BACKEND`` and falls
+    back to ``"litesam"``. ``checkpoint``: LiteSAM or SAM weights (else the shipped LiteSAM
+    / ``$SAL_SAM_CHECKPOINT``); ignored by ``classical``. ``preset``: ``"paper"`` (Table A.1)
+    or ``"classroom"``; ``overrides`` replace preset values.
     """
     source = "backend" if backend else f"${ENV_BACKEND}"
-    backend = backend or os.environ.get(ENV_BACKEND) or "offline"
-    if backend == "offline":
+    backend = backend or os.environ.get(ENV_BACKEND) or DEFAULT_BACKEND
+    backend = ALIASES.get(backend, backend)
+    if backend == "litesam":
+        from .amg import LiteSamMaskGenerator
+        return LiteSamMaskGenerator(checkpoint=checkpoint, preset=preset, **overrides)
+    if backend == "classical":
         from .offline import OfflineMaskGenerator
         return OfflineMaskGenerator(preset=preset, **overrides)
     if backend == "sam":
         from .sam import SamMaskGenerator
         return SamMaskGenerator(checkpoint=checkpoint, preset=preset, **overrides)
-    raise ValueError(f"{source}: expected one of {BACKENDS}, got {backend!r}")
+    raise ValueError(f"{source}: expected one of {BACKENDS} (or the alias 'offline'), got {backend!r}")

@@ -89,6 +89,8 @@ def check_image(image: Any, name: str = "image") -> np.ndarray:
             or image.dtype != np.uint8:
         got = f"{type(image).__name__} {getattr(image, 'dtype', '')} {getattr(image, 'shape', '')}"
         raise ValueError(f"{name}: expected a (H, W, 3) uint8 RGB array, got {got}")
+    if image.shape[0] == 0 or image.shape[1] == 0:
+        raise ValueError(f"{name}: expected a non-empty (H, W, 3) uint8 RGB image, got an empty one {image.shape}")
     return image
 
 

@@ -84,7 +84,8 @@ def render(cast, occluded, mesh: dict, cam: CameraSpec, T_world_cam: np.ndarray,
     occluded:  ``occluded(origins, dirs) -> (M,) bool`` any hit along the ray.
     salt:      picks the cloud pattern (the world seed).
     Returns ``image`` (H, W, 3) uint8 RGB, ``sem`` and ``inst`` (H, W) uint16 (0 = sky),
-    ``depth`` (H, W) float32 metres along the optical axis (0 = sky).
+    ``depth`` (H, W) float32 metres along the optical axis (0 = sky), and ``part`` /
+    ``group`` (H, W) uint32 (the mesh's part and group ids, 0 = sky; see :mod:`.mesh`).
     """
     o, d = pixel_rays(cam, T_world_cam)
     hit = cast(o, d)
@@ -108,8 +109,13 @@ def render(cast, occluded, mesh: dict, cam: CameraSpec, T_world_cam: np.ndarray,
     sem = np.zeros(H * W, np.uint16)
     inst = np.zeros(H * W, np.uint16)
     depth = np.zeros(H * W, np.float32)
+    part = np.zeros(H * W, np.uint32)
+    group = np.zeros(H * W, np.uint32)
     sem[ok], inst[ok] = mesh["sem"][prim], mesh["inst"][prim]
+    if "part" in mesh:
+        part[ok], group[ok] = mesh["part"][prim], mesh["group"][prim]
     depth[ok] = t * (d[ok] @ T_world_cam[:3, 2])
     rgb = rgb.reshape(H, W, 3) * _vignette(cam)[..., None]
     img = np.round(np.clip(rgb, 0, 1) * 255).astype(np.uint8)
-    return {"image": img, "sem": sem.reshape(H, W), "inst": inst.reshape(H, W), "depth": depth.reshape(H, W)}
+    return {"image": img, "sem": sem.reshape(H, W), "inst": inst.reshape(H, W), "depth": depth.reshape(H, W),
+            "part": part.reshape(H, W), "group": group.reshape(H, W)}

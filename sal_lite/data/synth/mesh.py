@@ -4,8 +4,13 @@ Pipeline stage: data (DESIGN.md §5, the synthetic sensor world). Every primitiv
 returns ``(V, F)``: V (n, 3) float64 vertices in metres, F (m, 3) int64 vertex
 indices, counter-clockwise seen from outside. :class:`MeshBuilder` concatenates
 primitives into one mesh and keeps, per triangle, the SemanticKITTI label, the
-instance id, a material id and an RGB albedo, so that a ray hit's
-``primitive_id`` gives all ground truth at once.
+instance id, a material id, an RGB albedo, a *part* id (one per primitive added:
+a car's body, cabin, each wheel) and a *group* id (one per object or stuff
+structure: a building with its windows, a tree's trunk and canopy; 0 = ground
+surfaces, grouped by label), so that a ray hit's ``primitive_id`` gives all
+ground truth at once. Part and group ids are what LiteSAM's nested 2D training
+masks are made of (:mod:`sal_lite.masks.litesam_data`); they use no random
+numbers, so adding them changed no rendered byte.
 """
 from __future__ import annotations
 
@@ -117,6 +122,19 @@ class MeshBuilder:
     def __init__(self) -> None:
         self._V, self._F, self._attr = [], [], []
         self._n = 0
+        self._n_groups = 0
+        self._group = 0        # group of the primitives being added (0 = none: grouped by label)
+
+    def begin_group(self) -> int:
+        """Start a new group (one object or stuff structure); primitives added until
+        :meth:`end_group` belong to it. Returns its id (>= 1, unique in this builder)."""
+        self._n_groups += 1
+        self._group = self._n_groups
+        return self._group
+
+    def end_group(self) -> None:
+        """Primitives added from now on belong to no group (0) again."""
+        self._group = 0
 
     def add(self, V, F, sem: int, inst: int, mat: int, color) -> None:
         V = np.asarray(V, float)
@@ -124,19 +142,24 @@ class MeshBuilder:
         self._V.append(V)
         self._F.append(F + self._n)
         self._n += len(V)
-        self._attr.append(np.tile(np.r_[sem, inst, mat, np.asarray(color, float)], (len(F), 1)))
+        part = len(self._F)    # 1-based primitive index: the part id
+        self._attr.append(np.tile(np.r_[sem, inst, mat, np.asarray(color, float), part, self._group], (len(F), 1)))
 
     def add_parts(self, parts: list[Part], inst: int, yaw: float, t, sem: int | None = None) -> None:
-        """Place an object's parts (optionally forcing one label ``sem`` for all of them)."""
+        """Place an object's parts as one group (optionally forcing one label ``sem`` for all)."""
+        self.begin_group()
         for p in parts:
             self.add(transform(p.V, yaw, t), p.F, p.sem if sem is None else sem, inst, p.mat, p.color)
+        self.end_group()
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """Merged mesh: vertices (n,3) f32, triangles (m,3) u32, per-triangle sem/inst/mat/color."""
+        """Merged mesh: vertices (n,3) f32, triangles (m,3) u32, per-triangle sem/inst/mat/color and
+        ``part`` / ``group`` (uint32, ids local to this builder, group 0 = none)."""
         if not self._F:
             raise ValueError("MeshBuilder is empty: the scene has no triangles")
         A = np.vstack(self._attr)
         return {"vertices": np.vstack(self._V).astype(np.float32),
                 "triangles": np.vstack(self._F).astype(np.uint32),
                 "sem": A[:, 0].astype(np.uint16), "inst": A[:, 1].astype(np.uint16),
-                "mat": A[:, 2].astype(np.uint8), "color": A[:, 3:6].astype(np.float32)}
+                "mat": A[:, 2].astype(np.uint8), "color": A[:, 3:6].astype(np.float32),
+                "part": A[:, 6].astype(np.uint32), "group": A[:, 7].astype(np.uint32)}

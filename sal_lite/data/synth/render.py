@@ -151,3 +151,30 @@ def _check(seed, scan_index, speed, noise, interval) -> None:
     for name, v in (("ego_speed_mps", speed), ("range_noise_m", noise), ("scan_interval_s", interval)):
         if not np.isfinite(v) or v < 0:
             raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+
+
+def render_camera_views(rig: str = "kitti", seed: int = 0, scan_index: int = 0, image_scale: float = 1.0,
+                        shadows: bool = True, ego_speed_mps: float = 10.0,
+                        scan_interval_s: float = 0.5) -> list[dict[str, np.ndarray]]:
+    """The camera images of one scan and their per-pixel 2D ground truth, without the lidar sweep.
+
+    For image-only uses (training LiteSAM, :mod:`sal_lite.masks.litesam_data`): the same
+    images :func:`render_frame_gt` renders for these arguments (pixel-identical), at a
+    fraction of the cost. Returns one dict per camera of the rig: ``name``, ``image``
+    (H, W, 3) uint8 RGB, ``sem`` / ``inst`` (H, W) uint16 (original label id, instance id;
+    0 = sky / stuff), ``part`` / ``group`` (H, W) uint32 (mesh primitive and structure ids,
+    see :mod:`.mesh`; 0 = sky), ``depth`` (H, W) float32 metres (0 = sky).
+    """
+    R = get_rig(rig)
+    _check(seed, scan_index, ego_speed_mps, 0.0, scan_interval_s)
+    t_ref = scan_index * scan_interval_s
+    x_lidar = ego_pose(R, t_ref, ego_speed_mps)[0]
+    caster, _ = world_at(int(seed), x_lidar[0])
+    sun = sun_direction(int(seed))
+    views = []
+    for spec in R.cameras:
+        spec = scaled(spec, image_scale)
+        out = C.render(caster.cast, caster.occluded, caster.mesh, spec, _T_world(R, x_lidar, spec.T_cam_lidar()),
+                       sun, shadows, salt=int(seed))
+        views.append({"name": spec.name, **out})
+    return views

@@ -77,6 +77,7 @@ def _building(mb: MeshBuilder, rng: np.random.Generator, s: int, xa: float, xb: 
     col = tuple(rng.choice([[0.75, 0.68, 0.55], [0.6, 0.35, 0.28], [0.82, 0.8, 0.75],
                             [0.55, 0.57, 0.6], [0.85, 0.75, 0.5], [0.45, 0.4, 0.38]]) * rng.uniform(0.85, 1.1))
     cx, cy = (xa + xb) / 2, y_f + s * depth / 2
+    mb.begin_group()
     mb.add(*box((xb - xa, depth, H), (cx, cy, H / 2)), 50, 0, A.FACADE, col)
     mb.add(*box((xb - xa, depth, 0.05), (cx, cy, H + 0.02)), 50, 0, A.ROOF, (0.3, 0.28, 0.27))
     step = rng.uniform(2.4, 3.2)
@@ -93,6 +94,7 @@ def _building(mb: MeshBuilder, rng: np.random.Generator, s: int, xa: float, xb: 
             mb.add(*box((min(w, step - 0.5) + 0.2, 0.16, 0.08), (x, y_w, z - h / 2 - 0.04)), 50, 0, A.FACADE,
                    (0.85, 0.85, 0.82))
     _facade_details(mb, rng, s, xa, xb, y_f, H, floors, cols, col)
+    mb.end_group()
 
 
 def _facade_details(mb: MeshBuilder, rng: np.random.Generator, s: int, xa: float, xb: float, y_f: float,
@@ -116,6 +118,7 @@ def _facade_details(mb: MeshBuilder, rng: np.random.Generator, s: int, xa: float
 def _tree(mb: MeshBuilder, rng: np.random.Generator, x: float, y: float) -> None:
     """Trunk (71) and a canopy of 2-4 rough ellipsoids (70)."""
     ht, rt = rng.uniform(2.0, 3.5), rng.uniform(0.12, 0.25)
+    mb.begin_group()
     mb.add(*cylinder(rt, ht + 0.8, (x, y, CURB_H + (ht + 0.8) / 2), n=10, radius_top=rt * 0.7), 71, 0,
            A.BARK, (0.3, 0.22, 0.15))
     R = rng.uniform(1.4, 2.6)
@@ -124,22 +127,34 @@ def _tree(mb: MeshBuilder, rng: np.random.Generator, x: float, y: float) -> None
         c = (x + rng.uniform(-0.6, 0.6) * R, y + rng.uniform(-0.6, 0.6) * R, CURB_H + ht + R * rng.uniform(0.5, 1.1))
         r = R * rng.uniform(0.6, 1.0) * np.array([1, 1, rng.uniform(0.7, 1.0)])
         mb.add(*sphere(r, c, n=12, jitter=0.12, rng=rng), 70, 0, A.FOLIAGE, tuple(green * rng.uniform(0.85, 1.15)))
+    mb.end_group()
 
 
 def _fence(mb: MeshBuilder, rng: np.random.Generator, xa: float, xb: float, y: float) -> None:
     """Posts every ~2 m and two rails (51)."""
     h, col = rng.uniform(1.0, 1.8), tuple(rng.choice([[0.2, 0.22, 0.2], [0.5, 0.35, 0.2], [0.6, 0.6, 0.6]]))
+    mb.begin_group()
     for x in np.arange(xa, xb + 1e-6, 2.0):
         mb.add(*box((0.08, 0.08, h), (x, y, CURB_H + h / 2)), 51, 0, A.METAL, col)
     for z in (0.35 * h, 0.9 * h):
         mb.add(*box((xb - xa, 0.05, 0.08), ((xa + xb) / 2, y, CURB_H + z)), 51, 0, A.METAL, col)
     if rng.random() < 0.5:   # mesh panel
         mb.add(*box((xb - xa, 0.02, 0.8 * h), ((xa + xb) / 2, y, CURB_H + 0.5 * h)), 51, 0, A.METAL, col)
+    mb.end_group()
 
 
 def _pole_and_sign(mb: MeshBuilder, rng: np.random.Generator, x: float, s: int) -> None:
     """Street light (pole 80 with an arm over the road) or a traffic sign (pole 80 + plate 81)."""
     y = s * 6.4
+    mb.begin_group()
+    try:
+        _pole_or_sign(mb, rng, x, y, s)
+    finally:
+        mb.end_group()
+
+
+def _pole_or_sign(mb: MeshBuilder, rng: np.random.Generator, x: float, y: float, s: int) -> None:
+    """The primitives of :func:`_pole_and_sign` (one group)."""
     if rng.random() < 0.5:
         h = rng.uniform(6.5, 8.5)
         mb.add(*cylinder(0.09, h, (x, y, CURB_H + h / 2), n=10, radius_top=0.06), 80, 0, A.POLE, (0.4, 0.42, 0.45))
@@ -270,5 +285,9 @@ def build_street(seed: int, x_min: float, x_max: float) -> tuple[dict, dict]:
     offs = np.cumsum([0] + [len(t[0]["vertices"]) for t in tiles])
     mesh = {k: np.concatenate([t[0][k] for t in tiles]) for k in tiles[0][0] if k != "triangles"}
     mesh["triangles"] = np.concatenate([t[0]["triangles"] + np.uint32(o) for t, o in zip(tiles, offs)])
+    for key in ("part", "group"):   # builder-local ids -> unique over the street (group 0 stays 0)
+        base = np.cumsum([0] + [int(t[0][key].max()) for t in tiles])
+        mesh[key] = np.concatenate([np.where(t[0][key] > 0, t[0][key] + np.uint32(b), 0).astype(np.uint32)
+                                    for t, b in zip(tiles, base)])
     inst = {k: v for t in tiles for k, v in t[1].items()}
     return mesh, inst

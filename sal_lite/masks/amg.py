@@ -1,0 +1,276 @@
+"""SAM's automatic mask generator, for LiteSAM (paper §3.2, Alg. 1 L6; Table A.1).
+
+SAM (Kirillov et al., ICCV 2023, §7.1 and App. A "automatic mask generation") turns a
+promptable segmenter into an "everything" segmenter. This module writes that algorithm
+out for :class:`~sal_lite.masks.litesam.LiteSAM`, step by step, with SAM's parameter
+names (``segment_anything/automatic_mask_generator.py``):
+
+1. **Point grid** (``points_per_side``): an n × n grid of clicks at the centres of an
+   n × n tiling of the image (:func:`build_point_grid`); Table A.1: n = 32, 1024 clicks.
+2. **Encode** the image once; **decode** the clicks in batches of ``points_per_batch``,
+   three masks (sub-part, part, whole) and three predicted IoUs per click.
+3. **Filter by predicted IoU**: keep masks with ``predicted_iou > pred_iou_thresh``
+   (Table A.1: 0.84).
+4. **Stability score** (:func:`stability_score`): the IoU between the mask thresholded at
+   ``mask_threshold + stability_score_offset`` and at ``mask_threshold −
+   stability_score_offset`` (SAM: logits 0 ± 1); keep ``> stability_score_thresh``
+   (Table A.1: 0.86). A stable mask does not change when the threshold moves.
+5. **Binarise** at ``mask_threshold`` (0), drop empty masks, compute boxes
+   (:func:`mask_to_box`, XYXY with inclusive max, SAM's ``batched_mask_to_box``).
+6. **Box NMS** within the image (:func:`box_nms`, IoU > ``box_nms_thresh`` = 0.7 is
+   suppressed, higher predicted IoU first): the grid clicks each object many times.
+7. **Small regions** (``min_mask_region_area``, Table A.1: 100 px): per mask, fill holes
+   and then remove islands smaller than that (:func:`remove_small_regions`, 8-connected
+   components); a second box NMS prefers masks that did not change (SAM's
+   ``postprocess_small_regions``).
+8. **Records** in the project's format (:mod:`.records`): ``segmentation``, ``area``,
+   ``bbox``, ``predicted_iou``, ``stability_score``, ``point_coords`` and ``level``
+   (0 sub-part, 1 part, 2 whole).
+
+One deliberate difference, for speed on a CPU: steps 3–6 run on LiteSAM's stride-4
+logits (SAM upsamples every mask to full resolution first); only the masks that survive
+the box NMS are decoded again, upsampled (bilinear,
+:func:`~sal_lite.masks.litesam.upsample_logits`) and binarised at full resolution. No crop layers (SAM's default ``crop_n_layers=0``).
+"""
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+import torch
+
+from .litesam import LiteSAM, load_litesam, prepare_image, upsample_logits
+from .records import check_image, make_record
+
+#: AutomaticMaskGenerator parameters (SAM's names).
+PRESETS: dict[str, dict] = {
+    "paper": dict(
+        points_per_side=32,            # Table A.1
+        pred_iou_thresh=0.84,          # Table A.1
+        stability_score_thresh=0.86,   # Table A.1
+        min_mask_region_area=100,      # Table A.1
+        stability_score_offset=1.0,    # SAM's default
+        box_nms_thresh=0.7,            # SAM's default
+        mask_threshold=0.0,            # SAM's default (logit 0 = probability 0.5)
+        points_per_batch=128,          # SAM: 64; a CPU runs larger batches faster
+    ),
+}
+PRESETS["classroom"] = dict(PRESETS["paper"])
+
+
+def build_point_grid(n: int) -> np.ndarray:
+    """(n², 2) float (x, y) in [0, 1]: centres of an n × n tiling, row by row (SAM's grid)."""
+    if int(n) != n or n < 1:
+        raise ValueError(f"points_per_side: expected a positive integer, got {n!r}")
+    c = (np.arange(n) + 0.5) / n
+    xx, yy = np.meshgrid(c, c)
+    return np.stack([xx.ravel(), yy.ravel()], -1)
+
+
+def stability_score(logits: torch.Tensor, mask_threshold: float, offset: float) -> torch.Tensor:
+    """(..., h, w) logits -> (...) IoU of the masks at ``threshold ± offset``.
+
+    The high-threshold mask lies inside the low-threshold one, so the IoU is the ratio of
+    their areas; an empty low-threshold mask gives 0/0, returned as NaN like SAM does
+    (it is filtered out either way).
+    """
+    hi = (logits > mask_threshold + offset).sum((-1, -2), dtype=torch.int32)
+    lo = (logits > mask_threshold - offset).sum((-1, -2), dtype=torch.int32)
+    return hi.float() / lo.float()
+
+
+def mask_to_box(masks: torch.Tensor) -> torch.Tensor:
+    """(..., h, w) bool -> (..., 4) XYXY boxes (inclusive max index); [0, 0, 0, 0] for empty masks."""
+    if masks.numel() == 0:
+        return torch.zeros(*masks.shape[:-2], 4)
+    h, w = masks.shape[-2:]
+    rows, cols = masks.any(-1), masks.any(-2)                                      # (..., h), (..., w)
+    ar_h = torch.arange(h)
+    ar_w = torch.arange(w)
+    y1 = torch.where(rows, ar_h, -1).amax(-1)
+    y0 = torch.where(rows, ar_h, h).amin(-1)
+    x1 = torch.where(cols, ar_w, -1).amax(-1)
+    x0 = torch.where(cols, ar_w, w).amin(-1)
+    box = torch.stack([x0, y0, x1, y1], -1)
+    empty = ~rows.any(-1)
+    return torch.where(empty[..., None], torch.zeros_like(box), box)
+
+
+def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(N, 4), (M, 4) XYXY -> (N, M) IoU, areas (x1 − x0)·(y1 − y0) as torchvision computes them."""
+    area = lambda x: (x[:, 2] - x[:, 0]).clamp(min=0) * (x[:, 3] - x[:, 1]).clamp(min=0)
+    lt = torch.maximum(a[:, None, :2], b[None, :, :2])
+    rb = torch.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = (rb - lt).clamp(min=0).prod(-1)
+    return inter / (area(a)[:, None] + area(b)[None, :] - inter).clamp(min=1e-9)
+
+
+def box_nms(boxes: torch.Tensor, scores: torch.Tensor, iou_thresh: float) -> torch.Tensor:
+    """Indices kept by greedy NMS, by descending score (ties: input order): a box is dropped
+    when its IoU with a kept box exceeds ``iou_thresh``."""
+    order = torch.argsort(scores, descending=True, stable=True)
+    iou = box_iou(boxes[order].float(), boxes[order].float())
+    keep = torch.ones(len(order), dtype=torch.bool)
+    for i in range(len(order)):
+        if keep[i]:
+            keep[i + 1:] &= iou[i, i + 1:] <= iou_thresh
+    return order[keep]
+
+
+def remove_small_regions(mask: np.ndarray, area_thresh: float, mode: str) -> tuple[np.ndarray, bool]:
+    """Fill holes (``mode="holes"``) or remove islands (``"islands"``) under ``area_thresh`` px.
+
+    (H, W) bool -> (mask, changed), SAM's ``remove_small_regions`` semantics: components
+    are 8-connected; a hole is any connected component of the background with fewer than
+    ``area_thresh`` pixels (filled); an island is a connected component of the mask with
+    fewer (removed), except that when every island is small the largest one is kept.
+    """
+    if mode not in ("holes", "islands"):
+        raise ValueError(f"mode: expected 'holes' or 'islands', got {mode!r}")
+    work = (~mask if mode == "holes" else mask).astype(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(work, connectivity=8)
+    sizes = stats[1:, cv2.CC_STAT_AREA]
+    small = np.flatnonzero(sizes < area_thresh) + 1
+    if small.size == 0:
+        return mask, False
+    if mode == "holes":
+        return mask | np.isin(lab, small), True
+    keep = np.setdiff1d(np.arange(1, n), small)
+    if keep.size == 0:
+        keep = np.array([int(np.argmax(sizes)) + 1])
+    return np.isin(lab, keep), True
+
+
+def _clean_small(mask: np.ndarray, area: int) -> tuple[np.ndarray, bool]:
+    """Holes then islands of one full-resolution mask, computed inside its box (+1 px ring)."""
+    ys, xs = np.nonzero(mask.any(1))[0], np.nonzero(mask.any(0))[0]
+    if ys.size == 0:
+        return mask, False
+    y0, y1 = max(ys[0] - 1, 0), min(ys[-1] + 2, mask.shape[0])
+    x0, x1 = max(xs[0] - 1, 0), min(xs[-1] + 2, mask.shape[1])
+    crop = np.zeros((y1 - y0 + 2, x1 - x0 + 2), bool)          # a background ring around the box
+    crop[1:-1, 1:-1] = mask[y0:y1, x0:x1]
+    crop, c1 = _fill_holes_inside(crop, area)
+    crop, c2 = remove_small_regions(crop, area, "islands")
+    if not (c1 or c2):
+        return mask, False
+    out = np.zeros_like(mask)
+    out[y0:y1, x0:x1] = crop[1:-1, 1:-1]
+    return out, True
+
+
+def _fill_holes_inside(crop: np.ndarray, area: int) -> tuple[np.ndarray, bool]:
+    """:func:`remove_small_regions` ``"holes"`` on a crop whose border ring is background: the
+    ring's component continues outside the crop (it is the image's outer background), so it
+    is never a hole, however small the crop."""
+    n, lab, stats, _ = cv2.connectedComponentsWithStats((~crop).astype(np.uint8), connectivity=8)
+    small = np.flatnonzero(stats[1:, cv2.CC_STAT_AREA] < area) + 1
+    small = small[small != lab[0, 0]]
+    if small.size == 0:
+        return crop, False
+    return crop | np.isin(lab, small), True
+
+
+class LiteSamMaskGenerator:
+    """``generate((H, W, 3) uint8 RGB) -> list of mask records`` with LiteSAM (module docstring).
+
+    ``checkpoint``: LiteSAM weights (default: the shipped ``sal_lite/assets/litesam.pt``);
+    ``model``: an already loaded :class:`LiteSAM` instead. ``preset``: ``"paper"`` (Table
+    A.1 values) or ``"classroom"``; ``overrides`` replace preset values. ``last_timing``
+    holds the seconds per stage of the last call.
+    """
+
+    def __init__(self, checkpoint=None, preset: str = "paper", model: LiteSAM | None = None, **overrides):
+        if preset not in PRESETS:
+            raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {preset!r}")
+        unknown = set(overrides) - set(PRESETS[preset])
+        if unknown:
+            raise TypeError(f"LiteSamMaskGenerator: unknown parameters {sorted(unknown)}; "
+                            f"known: {sorted(PRESETS[preset])}")
+        self.params = {**PRESETS[preset], **overrides}
+        self.preset = preset
+        self.model, self.meta = (model.eval(), {}) if model is not None else load_litesam(checkpoint)
+        self.last_timing: dict[str, float] = {}
+
+    @torch.no_grad()
+    def generate(self, image: np.ndarray) -> list[dict]:
+        """Mask records of one image, in descending predicted IoU (see the module docstring)."""
+        p, t = self.params, [time.perf_counter()]
+        image = check_image(image)
+        H, W = image.shape[:2]
+        x, _ = prepare_image(image, self.model.cfg.input_scale)
+        state = self.model.encode(x)
+        t.append(time.perf_counter())
+        pts = torch.from_numpy(build_point_grid(p["points_per_side"]) * np.array([W, H])).float()
+        cand = self._candidates(state, pts, (H, W))
+        t.append(time.perf_counter())
+        keep = box_nms(cand["box"], cand["iou"], p["box_nms_thresh"])
+        cand = {k: v[keep] for k, v in cand.items()}
+        cand["logits"] = self._decode_again(state, cand, (H, W)) if len(keep) else torch.zeros(0)
+        records = self._full_resolution(cand, state["stride"], (H, W))
+        t.append(time.perf_counter())
+        self.last_timing = dict(zip(("encode", "decode+filter", "nms+upsample+small"), np.diff(t)))
+        return records
+
+    def _candidates(self, state: dict, pts: torch.Tensor, size: tuple[int, int]) -> dict:
+        """Steps 2-5 over batches of clicks: scores, full-res boxes, clicks and levels of the
+        masks that pass the filters (their logits are not kept: survivors are decoded again)."""
+        p = self.params
+        out = {k: [] for k in ("iou", "stab", "box", "point", "level")}
+        H, W = size
+        stride = state["stride"]
+        h, w = int(np.ceil(H / stride)), int(np.ceil(W / stride))
+        for b in range(0, len(pts), p["points_per_batch"]):
+            q = pts[b:b + p["points_per_batch"]]
+            z, iou = self.model.decode(state, q[None], size)
+            z, iou = z[0, :, :, :h, :w].flatten(0, 1), iou[0].flatten()              # (P·3, h, w), (P·3,)
+            stab = stability_score(z, p["mask_threshold"], p["stability_score_offset"])
+            ok = (iou > p["pred_iou_thresh"]) & (stab > p["stability_score_thresh"])  # NaN (empty) fails
+            idx = torch.nonzero(ok).flatten()
+            m = z[idx] > p["mask_threshold"]
+            nonempty = m.flatten(1).any(1)
+            idx, m = idx[nonempty], m[nonempty]
+            box = mask_to_box(m).float()
+            box = torch.stack([box[:, 0] * stride, box[:, 1] * stride, (box[:, 2] + 1) * stride - 1,
+                               (box[:, 3] + 1) * stride - 1], -1)                   # full-res XYXY
+            out["iou"].append(iou[idx])
+            out["stab"].append(stab[idx])
+            out["box"].append(box)
+            out["point"].append(q[idx // 3])
+            out["level"].append(idx % 3)
+        return {k: torch.cat(v) if v else torch.zeros(0) for k, v in out.items()}
+
+    def _decode_again(self, state: dict, cand: dict, size: tuple[int, int]) -> torch.Tensor:
+        """(K, h, w) low-res logits of the kept candidates (their click, their level)."""
+        z, _ = self.model.decode(state, cand["point"][None], size)
+        return z[0, torch.arange(len(cand["level"])), cand["level"].long()]
+
+    def _full_resolution(self, cand: dict, stride: float, size: tuple[int, int]) -> list[dict]:
+        """Steps 7-8: upsample, binarise, small-region clean-up, second NMS, records."""
+        p = self.params
+        masks, changed = [], []
+        for i in range(0, len(cand["iou"]), 32):
+            z = upsample_logits(cand["logits"][i:i + 32], stride, size)
+            for m in (z > p["mask_threshold"]).numpy():
+                if p["min_mask_region_area"] > 0:
+                    m, c = _clean_small(m, p["min_mask_region_area"])
+                else:
+                    c = False
+                masks.append(m)
+                changed.append(c)
+        if not masks:
+            return []
+        if any(changed):   # SAM: prefer unchanged masks, NMS on the recomputed boxes
+            boxes = mask_to_box(torch.from_numpy(np.stack(masks))).float()
+            keep = box_nms(boxes, torch.tensor([0.0 if c else 1.0 for c in changed]), p["box_nms_thresh"])
+            order = sorted(keep.tolist(), key=lambda k: -float(cand["iou"][k]))
+        else:
+            order = list(range(len(masks)))
+        out = []
+        for k in order:
+            if masks[k].any():
+                out.append(make_record(masks[k], float(cand["iou"][k]), float(cand["stab"][k]),
+                                       point_coords=[[float(v) for v in cand["point"][k]]],
+                                       level=int(cand["level"][k])))
+        return out
