@@ -3,21 +3,26 @@
 Pipeline stage: data (DESIGN.md §4). Layout of one sequence folder::
 
     sequences/XX/
-      velodyne/NNNNNN.bin     float32 (N, 4): x y z remission, lidar frame, metres
-      labels/NNNNNN.label     uint32 (N,): (inst << 16) | sem, original label ids
-      image_2/NNNNNN.png      front camera (KITTI rig)
+      velodyne/NNNNNN.bin     float32 (N, C): x y z remission [extra columns...], lidar frame
+                              (x forward, y left, z up), metres; C = point_columns (default 4)
+      labels/NNNNNN.label     uint32 (N,): (inst << 16) | sem, original label ids (optional)
+      image_2/NNNNNN.png      front camera (KITTI rig); .png, .jpg or .jpeg
       calib.txt               P0..P3 and Tr (3x4 each); pixel = P2 · Tr · [x y z 1]
-      poses.txt               one 3x4 pose per scan (KITTI convention: camera-0 poses)
-      cameras.json            multi-camera rig only: [{name, P, T_cam_lidar, size}];
-                              images then live in <name>/NNNNNN.png
+      poses.txt               optional: one 3x4 pose per scan (KITTI convention: camera-0 poses)
+      cameras.json            multi-camera rig only, see :func:`read_cameras_json`;
+                              images then live in <image_dir>/NNNNNN.{png,jpg,jpeg}
+      layout.json             optional: {"point_columns": C} for scans with C != 4 columns
       meta/NNNNNN.json        optional per-scan metadata (synthetic ground truth)
 
-Every reader checks its input and raises ``ValueError`` naming the file and what
-was expected. Every writer writes atomically (:func:`sal_lite.utils.atomic_write`).
+Every reader checks its input and raises ``ValueError`` (``FileNotFoundError`` for a missing
+file) naming the file and what was expected. Optional files the engine does not need
+(``poses.txt``, ``meta/*.json``) that are malformed give one :class:`DataWarning` naming the
+file and are ignored. Every writer writes atomically (:func:`sal_lite.utils.atomic_write`).
 """
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,19 +33,35 @@ from ..utils import atomic_write
 from .frame import Camera, Frame
 
 KITTI_CAMERA = "image_2"
+POINT_COLUMNS = 4                          # SemanticKITTI: x y z remission
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg")
+LAYOUT_FILE = "layout.json"
+
+
+class DataWarning(UserWarning):
+    """An optional input file is malformed and is ignored (the message names it)."""
 
 
 # --------------------------------------------------------------------------- scans
-def read_bin(path: str | Path) -> np.ndarray:
-    """Read a ``.bin`` scan: (N, 4) float32. Errors on a truncated file or non-finite values."""
+def read_bin(path: str | Path, columns: int = POINT_COLUMNS) -> np.ndarray:
+    """Read a ``.bin`` scan: (N, columns) float32 (x y z remission first, lidar frame, metres).
+
+    The column count comes from the dataset (``layout.json`` / ``--point-columns``), never from
+    the file size. Errors on a size that is not a multiple of ``4 · columns`` bytes, or on
+    non-finite values.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: scan file not found")
-    size = path.stat().st_size
-    if size % 16:
-        raise ValueError(f"{path}: size {size} bytes is not a multiple of 16 "
-                         f"(4 float32 per point: x y z remission); the file looks truncated")
-    pts = np.fromfile(path, np.float32).reshape(-1, 4)
+    if int(columns) < 4:
+        raise ValueError(f"{path}: point_columns is {columns}, expected >= 4 (x y z remission ...)")
+    size, row = path.stat().st_size, 4 * int(columns)
+    if size % row:
+        raise ValueError(f"{path}: size {size} bytes is not a multiple of {row} "
+                         f"({columns} float32 columns per point, x y z remission first); the file is "
+                         f"truncated or has another column count (set point_columns in {LAYOUT_FILE} "
+                         f"or --point-columns)")
+    pts = np.fromfile(path, np.float32).reshape(-1, int(columns))
     if not np.isfinite(pts).all():
         bad = int((~np.isfinite(pts).all(1)).sum())
         raise ValueError(f"{path}: {bad} of {len(pts)} points contain NaN or inf")
@@ -77,16 +98,30 @@ def write_label(path: str | Path, labels: np.ndarray) -> Path:
 
 # --------------------------------------------------------------------------- images
 def read_image(path: str | Path, expected_size: tuple[int, int] | None = None) -> np.ndarray:
-    """Read an image as (H, W, 3) uint8 RGB; check (width, height) against ``expected_size``."""
+    """Read a PNG or JPEG image as (H, W, 3) uint8 RGB; check (width, height) against ``expected_size``."""
     path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: image not found")
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
-        raise FileNotFoundError(f"{path}: image not found or not readable")
+        raise ValueError(f"{path}: not a readable image ({path.stat().st_size} bytes; "
+                         f"expected PNG or JPEG)")
     img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
     if expected_size is not None and (img.shape[1], img.shape[0]) != tuple(expected_size):
         raise ValueError(f"{path}: image is {img.shape[1]}x{img.shape[0]}, "
                          f"expected {expected_size[0]}x{expected_size[1]} (width x height)")
     return img
+
+
+def image_path(folder: str | Path, scan_id: str) -> Path:
+    """The image of ``scan_id`` in ``folder``: the first of ``NNNNNN.png / .jpg / .jpeg`` that exists."""
+    folder = Path(folder)
+    for ext in IMAGE_EXTENSIONS:
+        p = folder / f"{scan_id}{ext}"
+        if p.is_file():
+            return p
+    raise FileNotFoundError(f"{folder / scan_id}.{{png,jpg,jpeg}}: image not found "
+                            f"(tried {', '.join(IMAGE_EXTENSIONS)})")
 
 
 def write_image(path: str | Path, image: np.ndarray) -> Path:
@@ -167,13 +202,17 @@ def write_calib(path: str | Path, P2: np.ndarray, Tr: np.ndarray) -> Path:
 def read_poses(path: str | Path) -> np.ndarray:
     """(S, 4, 4) float64 poses from a KITTI poses.txt (12 values a line)."""
     path = Path(path)
-    rows = [l.split() for l in path.read_text().splitlines() if l.strip()]
-    for n, r in enumerate(rows, 1):
+    rows = [(n, l.split()) for n, l in enumerate(path.read_text().splitlines(), 1) if l.strip()]
+    out = np.tile(np.eye(4), (len(rows), 1, 1))
+    for i, (n, r) in enumerate(rows):
         if len(r) != 12:
             raise ValueError(f"{path}:{n}: {len(r)} values, expected 12 (a 3x4 pose)")
-    out = np.tile(np.eye(4), (len(rows), 1, 1))
-    if rows:
-        out[:, :3, :4] = np.array(rows, np.float64).reshape(-1, 3, 4)
+        try:
+            out[i, :3, :4] = np.array(r, np.float64).reshape(3, 4)
+        except ValueError:
+            raise ValueError(f"{path}:{n}: non-numeric value in a pose line") from None
+    if not np.isfinite(out).all():
+        raise ValueError(f"{path}: poses contain NaN or inf")
     return out
 
 
@@ -183,12 +222,95 @@ def write_poses(path: str | Path, poses: np.ndarray) -> Path:
     return atomic_write(path, text.encode())
 
 
+# --------------------------------------------------------------------------- cameras.json
+def read_cameras_json(path: str | Path) -> list[tuple[Camera, str]]:
+    """Read a multi-camera rig: a list of (camera geometry, image folder name).
+
+    Accepted forms: ``{"cameras": [CAM, ...]}`` (what :func:`write_rig` writes) or a bare
+    ``[CAM, ...]``. Each CAM is ``{"name": str, "P": 3x4 | "K": 3x3, "T_cam_lidar": 4x4,
+    "size": [W, H], "image_dir": str (optional, default name)}``; ``K`` stands for
+    ``P = K · [I | 0]``. P/K in pixels, T_cam_lidar lidar -> camera frame, metres.
+    """
+    path = Path(path)
+    try:
+        spec = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not valid JSON ({e.msg} at line {e.lineno}, column {e.colno}); "
+                         f'expected {{"cameras": [...]}} or a list of cameras') from None
+    cams = spec.get("cameras") if isinstance(spec, dict) else spec
+    if not isinstance(cams, list) or not cams:
+        raise ValueError(f'{path}: expected {{"cameras": [...]}} or a non-empty list of cameras, '
+                         f"got {type(spec).__name__}" + (f" with keys {sorted(spec)}" if isinstance(spec, dict) else ""))
+    return [_camera_entry(c, i, path) for i, c in enumerate(cams)]
+
+
+def _camera_entry(c, i: int, path: Path) -> tuple[Camera, str]:
+    """One camera of cameras.json, each key checked (name, P or K, T_cam_lidar, size)."""
+    if not isinstance(c, dict):
+        raise ValueError(f"{path}: camera {i} is a {type(c).__name__}, expected an object with "
+                         f"name, P (or K), T_cam_lidar, size")
+    where = f"{path}: camera {i} ({c.get('name', '?')!r})"
+    for key in ("name", "T_cam_lidar", "size"):
+        if key not in c:
+            raise ValueError(f"{where}: key {key!r} is missing (has {sorted(c)})")
+    if "P" in c:
+        P = _json_matrix(c["P"], (3, 4), f"{where}: key 'P'")
+    elif "K" in c:
+        P = np.c_[_json_matrix(c["K"], (3, 3), f"{where}: key 'K'"), np.zeros(3)]
+    else:
+        raise ValueError(f"{where}: key 'P' (3x4) or 'K' (3x3) is missing (has {sorted(c)})")
+    T = _json_matrix(c["T_cam_lidar"], (4, 4), f"{where}: key 'T_cam_lidar'")
+    size = c["size"]
+    if (not isinstance(size, list) or len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size)):
+        raise ValueError(f"{where}: key 'size' is {size!r}, expected [width, height] (two positive integers, pixels)")
+    return Camera(str(c["name"]), P, T, tuple(size)), str(c.get("image_dir", c["name"]))
+
+
+def _json_matrix(value, shape: tuple[int, int], where: str) -> np.ndarray:
+    """A nested JSON list -> float64 array of ``shape``, or ValueError naming ``where``."""
+    try:
+        m = np.array(value, np.float64)
+    except (ValueError, TypeError):
+        raise ValueError(f"{where}: not a numeric {shape[0]}x{shape[1]} matrix (ragged or non-numeric rows)") from None
+    if m.shape != shape:
+        raise ValueError(f"{where}: has shape {m.shape}, expected {shape}")
+    if not np.isfinite(m).all():
+        raise ValueError(f"{where}: contains NaN or inf")
+    return m
+
+
+def read_layout(root: str | Path) -> dict:
+    """The optional ``layout.json`` of a sequence folder: ``{"point_columns": C}`` (C >= 4).
+
+    Absent -> ``{"point_columns": 4}`` (SemanticKITTI).
+    """
+    path = Path(root) / LAYOUT_FILE
+    if not path.is_file():
+        return {"point_columns": POINT_COLUMNS}
+    try:
+        spec = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not valid JSON ({e.msg} at line {e.lineno}); "
+                         f'expected {{"point_columns": C}}') from None
+    cols = spec.get("point_columns", POINT_COLUMNS) if isinstance(spec, dict) else None
+    if not isinstance(cols, int) or isinstance(cols, bool) or cols < 4:
+        raise ValueError(f"{path}: point_columns is {cols!r}, expected an integer >= 4 "
+                         f"(x y z remission, then any extra columns)")
+    return {"point_columns": cols}
+
+
+def write_layout(root: str | Path, point_columns: int) -> Path:
+    """Write ``layout.json`` (only needed when the scans do not have 4 columns)."""
+    return atomic_write(Path(root) / LAYOUT_FILE, json.dumps({"point_columns": int(point_columns)}).encode())
+
+
 # --------------------------------------------------------------------------- sequences
 @dataclass
 class Sequence:
     """A SemanticKITTI-layout sequence folder; :meth:`frame` loads one scan.
 
     root: the ``sequences/XX`` folder. ``scan_ids`` are the stems of ``velodyne/*.bin``.
+    point_columns: float32 columns per point in the ``.bin`` files (frames keep the first 4).
     """
 
     root: Path
@@ -196,60 +318,108 @@ class Sequence:
     cameras: list[Camera]          # geometry only (image=None)
     image_dirs: dict[str, str]     # camera name -> image folder name
     poses_lidar: np.ndarray | None  # (S, 4, 4) lidar -> world, or None
+    point_columns: int = POINT_COLUMNS
 
     def __len__(self) -> int:
         return len(self.scan_ids)
 
+    def scan_id(self, index_or_id: int | str) -> str:
+        """The scan id of an index (0..len-1) or an id; errors name the folder and the range."""
+        if isinstance(index_or_id, str):
+            if index_or_id not in self.scan_ids:
+                raise FileNotFoundError(f"{self.root}: no scan {index_or_id!r} in velodyne/ "
+                               f"(has {len(self)} scans: {_id_range(self.scan_ids)})")
+            return index_or_id
+        if not -len(self) <= int(index_or_id) < len(self):
+            raise IndexError(f"{self.root}: scan index {index_or_id} out of range; the sequence has "
+                             f"{len(self)} scans (indices 0..{len(self) - 1}, ids {_id_range(self.scan_ids)})")
+        return self.scan_ids[int(index_or_id)]
+
     def frame(self, index_or_id: int | str, images: bool = True, labels: bool = True) -> Frame:
-        sid = index_or_id if isinstance(index_or_id, str) else self.scan_ids[index_or_id]
-        pts = read_bin(self.root / "velodyne" / f"{sid}.bin")
+        sid = self.scan_id(index_or_id)
+        pts = read_bin(self.root / "velodyne" / f"{sid}.bin", self.point_columns)
+        pts = np.ascontiguousarray(pts[:, :4])                        # (N, 4) x y z remission
         lab_path = self.root / "labels" / f"{sid}.label"
         lab = read_label(lab_path, len(pts)) if labels and lab_path.is_file() else None
         cams = []
         for c in self.cameras:
-            img = None
-            if images:
-                img = read_image(self.root / self.image_dirs[c.name] / f"{sid}.png", c.size)
+            img = read_image(image_path(self.root / self.image_dirs[c.name], sid), c.size) if images else None
             cams.append(Camera(c.name, c.P, c.T_cam_lidar, c.size, img))
-        meta_path = self.root / "meta" / f"{sid}.json"
-        meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
         pose = None
         if self.poses_lidar is not None:
             i = self.scan_ids.index(sid)
             if i < len(self.poses_lidar):
                 pose = self.poses_lidar[i]
-        return Frame(points=pts, labels=lab, cameras=cams, pose=pose, scan_id=sid, meta=meta)
+        return Frame(points=pts, labels=lab, cameras=cams, pose=pose, scan_id=sid,
+                     meta=_read_meta(self.root / "meta" / f"{sid}.json"))
 
     def __iter__(self):
         for sid in self.scan_ids:
             yield self.frame(sid)
 
 
+def _id_range(ids: list[str]) -> str:
+    return f"{ids[0]}..{ids[-1]}" if ids else "none"
+
+
+def _read_meta(path: Path) -> dict:
+    """Optional per-scan metadata; a malformed file warns (naming it) and is ignored."""
+    if not path.is_file():
+        return {}
+    try:
+        meta = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        warnings.warn(f"{path}: not valid JSON ({e.msg} at line {e.lineno}); optional metadata ignored",
+                      DataWarning, stacklevel=3)
+        return {}
+    if not isinstance(meta, dict):
+        warnings.warn(f"{path}: expected a JSON object, got {type(meta).__name__}; optional metadata ignored",
+                      DataWarning, stacklevel=3)
+        return {}
+    return meta
+
+
 def _image_size(folder: Path) -> tuple[int, int] | None:
-    first = next(iter(sorted(folder.glob("*.png"))), None)
-    if first is None:
+    files = sorted(p for ext in IMAGE_EXTENSIONS for p in folder.glob(f"*{ext}"))
+    if not files:
         return None
-    img = read_image(first)
+    img = read_image(files[0])
     return img.shape[1], img.shape[0]
 
 
-def load_sequence(root: str | Path) -> Sequence:
-    """Open a sequence folder (``.../sequences/XX``) in KITTI or multi-camera layout."""
+def _read_optional_poses(path: Path, n_scans: int) -> np.ndarray | None:
+    """poses.txt is optional for the engine: a malformed one warns (naming it) and is ignored."""
+    if not path.is_file():
+        return None
+    try:
+        poses = read_poses(path)
+    except ValueError as e:
+        warnings.warn(f"{e}; optional poses.txt ignored", DataWarning, stacklevel=3)
+        return None
+    if len(poses) != n_scans:
+        warnings.warn(f"{path}: {len(poses)} poses for {n_scans} scans in velodyne/; scans beyond "
+                      f"the poses have no pose", DataWarning, stacklevel=3)
+    return poses
+
+
+def load_sequence(root: str | Path, point_columns: int | None = None) -> Sequence:
+    """Open a sequence folder (``.../sequences/XX``) in KITTI or multi-camera layout.
+
+    point_columns: float32 columns per point of the ``.bin`` files; None = the folder's
+    ``layout.json`` (:func:`read_layout`), else 4.
+    """
     root = Path(root)
     if not (root / "velodyne").is_dir():
         raise FileNotFoundError(f"{root}: no velodyne/ folder; expected a SemanticKITTI sequence folder")
+    cols = read_layout(root)["point_columns"] if point_columns is None else int(point_columns)
     scan_ids = sorted(p.stem for p in (root / "velodyne").glob("*.bin"))
     cameras: list[Camera] = []
     image_dirs: dict[str, str] = {}
     Tr = None
     if (root / "cameras.json").is_file():
-        spec = json.loads((root / "cameras.json").read_text())
-        for c in spec["cameras"]:
-            for key in ("name", "P", "T_cam_lidar", "size"):
-                if key not in c:
-                    raise ValueError(f"{root / 'cameras.json'}: camera entry lacks {key!r}")
-            cameras.append(Camera(c["name"], c["P"], c["T_cam_lidar"], tuple(c["size"])))
-            image_dirs[c["name"]] = c.get("image_dir", c["name"])
+        for cam, folder in read_cameras_json(root / "cameras.json"):
+            cameras.append(cam)
+            image_dirs[cam.name] = folder
     elif (root / "calib.txt").is_file():
         calib = read_calib(root / "calib.txt")
         Tr = _hom(_mat(calib, "Tr", (3, 4), root / "calib.txt")) if "Tr" in calib else None
@@ -257,12 +427,10 @@ def load_sequence(root: str | Path) -> Sequence:
         if size is not None:
             cameras.append(calib_to_camera(calib, root / "calib.txt", size))
             image_dirs[KITTI_CAMERA] = KITTI_CAMERA
-    poses = None
-    if (root / "poses.txt").is_file():
-        poses = read_poses(root / "poses.txt")
-        if Tr is not None:  # KITTI poses are camera-0 poses: lidar pose = Tr^-1 · pose · Tr
-            poses = np.linalg.inv(Tr) @ poses @ Tr
-    return Sequence(root, scan_ids, cameras, image_dirs, poses)
+    poses = _read_optional_poses(root / "poses.txt", len(scan_ids))
+    if poses is not None and Tr is not None:  # KITTI poses are camera-0 poses: lidar = Tr^-1 · pose · Tr
+        poses = np.linalg.inv(Tr) @ poses @ Tr
+    return Sequence(root, scan_ids, cameras, image_dirs, poses, cols)
 
 
 def write_frame(root: str | Path, frame: Frame, multi_camera: bool | None = None) -> None:

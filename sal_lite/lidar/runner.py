@@ -74,15 +74,17 @@ def _same_config(settings: dict, config: EngineConfig) -> bool:
 
 def input_files(folder: str | Path, sid: str) -> list[Path]:
     """The files a scan's pseudo-labels depend on: the ``.bin``, the rig calibration
-    (``calib.txt`` / ``cameras.json``) and the scan's camera images."""
+    (``calib.txt`` / ``cameras.json``, ``layout.json``) and the scan's camera images
+    (``.png``, ``.jpg`` or ``.jpeg``)."""
+    from ..data.kitti import IMAGE_EXTENSIONS, read_cameras_json
     folder = Path(folder)
     files = [folder / "velodyne" / f"{sid}.bin"]
-    files += [folder / c for c in ("calib.txt", "cameras.json") if (folder / c).is_file()]
+    files += [folder / c for c in ("calib.txt", "cameras.json", "layout.json") if (folder / c).is_file()]
     dirs = ["image_2"]
     if (folder / "cameras.json").is_file():
-        dirs = [c.get("image_dir", c.get("name", "")) for c in
-                json.loads((folder / "cameras.json").read_text()).get("cameras", [])]
-    return files + [folder / d / f"{sid}.png" for d in dirs if (folder / d / f"{sid}.png").is_file()]
+        dirs = [d for _, d in read_cameras_json(folder / "cameras.json")]
+    return files + [folder / d / f"{sid}{e}" for d in dirs for e in IMAGE_EXTENSIONS
+                    if (folder / d / f"{sid}{e}").is_file()]
 
 
 def inputs_sha256(folder: str | Path, sid: str) -> str:
@@ -101,7 +103,9 @@ def check_done(path: Path, folder: str | Path, sid: str, config: EngineConfig, o
     if not path.is_file():
         return False
     try:
-        _, _, settings = read_pseudo(path, (Path(folder) / "velodyne" / f"{sid}.bin").stat().st_size // 16)
+        from ..data.kitti import read_layout
+        row = 4 * read_layout(folder)["point_columns"]                   # bytes per point
+        _, _, settings = read_pseudo(path, (Path(folder) / "velodyne" / f"{sid}.bin").stat().st_size // row)
     except ValueError as e:
         log.warning("redoing %s: %s", path, e)
         return False
