@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reproduce": ("sal_lite.reproduce", "regenerate every table of notebook 08 from scratch"),
     "synth": ("sal_lite.data.synth.cli", "generate synthetic SemanticKITTI-layout scans"),
     "tour": ("sal_lite.data.tour", "render the data-tour figures of one scan"),
+    "convert": ("sal_lite.data.convert", "convert nuScenes (devkit dataroot or toolbox info .pkl) to the project's multi-camera layout"),
     "train-clip": ("sal_lite.tokens.train", "train the offline LiteCLIP image/text encoder on captioned synthetic crops"),
     "pseudo-label": ("sal_lite.lidar.runner", "run the SAL pseudo-label engine over a dataset (resumable, sharded)"),
     "evaluate": ("sal_lite.evaluate.cli", "panoptic quality (PQ/SQ/RQ/PQ†/mIoU) of prediction .label files"),

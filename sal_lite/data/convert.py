@@ -1,0 +1,330 @@
+"""Converters from nuScenes data to the project's multi-camera sequence layout; ``convert`` command.
+
+Pipeline stage: data (paper §3.1: a lidar scan with calibrated cameras; §4: the paper also
+pseudo-labels nuScenes). Two sources, one output:
+
+* ``python -m sal_lite convert nuscenes --dataroot D --version v1.0-mini --out OUT
+  [--scenes scene-0061 ...]``: a nuScenes dataroot read with the official ``nuscenes-devkit``
+  (optional: ``pip install --no-deps nuscenes-devkit==1.2.0 pyquaternion cachetools``), one
+  sequence per scene, one scan per keyframe;
+* ``python -m sal_lite convert toolbox-info --info PKL --out OUT``: the info ``.pkl`` (version
+  1.1: ``{metainfo, data_list}``, ``cam2img``, ``lidar2cam``, ``lidar2ego``, ``ego2global``,
+  ``instances``) of a widely used 3D-detection toolbox; file paths relative to the pkl's folder.
+
+Output: ``OUT/sequences/NN/`` exactly as :mod:`sal_lite.data.kitti` reads it (the layout of
+``data_samples/nuscenes/sequences/00``): ``velodyne/NNNNNN.bin`` (N, 4) float32 x y z
+remission with remission = intensity / 255 in 0..1; ``<CAM>/NNNNNN.png``; ``cameras.json``
+(``P = K · [I | 0]``, ``T_cam_lidar``); ``poses.txt`` (lidar -> global); ``meta/NNNNNN.json``
+(source tokens, box names); and, where boxes exist, ``labels/NNNNNN.label``.
+
+**Axes.** nuScenes' lidar frame is x right, y forward, z up; the project's is x forward,
+y left, z up. Points are rotated by :data:`R_XFWD_NUSC` (90° about z) and every transform
+is composed with it, so all downstream code keeps one convention:
+``T_cam_lidar = T_cam_lidar_nusc · R_XFWD_NUSC⁻¹`` and ``pose = pose_nusc · R_XFWD_NUSC⁻¹``.
+
+**Cameras.** Camera and lidar are exposed at different instants (up to ~43 ms), while the
+ego vehicle moves, so the lidar -> camera transform goes through the global frame:
+``T_cam_lidar_nusc = (cam2ego)⁻¹ · (ego2global at camera time)⁻¹ · (ego2global at lidar
+time) · lidar2ego`` (the toolbox's ``lidar2cam`` is this product already).
+
+**Box-derived labels** (for class-agnostic evaluation of *things*): a point inside a 3D box
+gets the box's SemanticKITTI original class id and instance id = box index + 1; all other
+points get 0 (unlabelled). Categories (devkit name / toolbox name -> SemanticKITTI id):
+
+============================================================  ==========================
+nuScenes category                                             SemanticKITTI id
+============================================================  ==========================
+vehicle.car / car, vehicle.emergency.police                   10 car
+vehicle.bicycle / bicycle (with or without rider)             11 bicycle
+vehicle.bus.bendy, vehicle.bus.rigid / bus                    13 bus
+vehicle.motorcycle / motorcycle (with or without rider)       15 motorcycle
+vehicle.truck / truck                                         18 truck
+vehicle.trailer / trailer, vehicle.construction /             20 other-vehicle
+construction_vehicle, vehicle.emergency.ambulance
+human.pedestrian.* / pedestrian                               30 person
+movable_object.* (traffic_cone, barrier, ...), static_object  99 other-object (not a
+.*, animal, anything else                                     thing: ignored in evaluation)
+============================================================  ==========================
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pickle
+from pathlib import Path
+
+import numpy as np
+
+from ..utils import atomic_write
+from .frame import Camera, Frame
+from .kitti import read_bin, read_image, write_frame, write_lidar_poses, write_rig
+from .labels import encode_labels
+
+#: (4, 4) nuScenes lidar frame (x right, y forward, z up) -> project lidar frame (x forward, y left, z up)
+R_XFWD_NUSC = np.array([[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], np.float64)
+INTENSITY_MAX = 255.0          # nuScenes lidar intensity range 0..255 -> remission 0..1
+
+#: nuScenes category prefix -> SemanticKITTI original id (first matching prefix wins)
+CATEGORY_TO_SEMKITTI: tuple[tuple[str, int], ...] = (
+    ("vehicle.car", 10), ("car", 10), ("vehicle.emergency.police", 10),
+    ("vehicle.bicycle", 11), ("bicycle", 11), ("vehicle.bus", 13), ("bus", 13),
+    ("vehicle.motorcycle", 15), ("motorcycle", 15), ("vehicle.truck", 18), ("truck", 18),
+    ("vehicle.trailer", 20), ("trailer", 20), ("vehicle.construction", 20),
+    ("construction_vehicle", 20), ("vehicle.emergency.ambulance", 20),
+    ("human.pedestrian", 30), ("pedestrian", 30),
+)
+OTHER_OBJECT = 99
+
+
+def semkitti_id(category: str) -> int:
+    """SemanticKITTI original id of a nuScenes category name (devkit or toolbox spelling)."""
+    for prefix, sid in CATEGORY_TO_SEMKITTI:
+        if category == prefix or category.startswith(prefix + "."):
+            return sid
+    return OTHER_OBJECT
+
+
+# --------------------------------------------------------------------------- geometry
+def to_xforward(points: np.ndarray) -> np.ndarray:
+    """(N, >=4) nuScenes lidar points (x right, y forward; intensity 0..255 in column 3) ->
+    (N, 4) float32 project frame (x forward, y left, z up, metres; remission 0..1)."""
+    xyz = points[:, :3].astype(np.float64) @ R_XFWD_NUSC[:3, :3].T
+    rem = np.clip(points[:, 3] / INTENSITY_MAX, 0.0, 1.0)
+    return np.c_[xyz, rem].astype(np.float32)
+
+
+def camera_from_nusc(name: str, K: np.ndarray, T_cam_lidar_nusc: np.ndarray, image: np.ndarray,
+                     image_scale: float = 1.0) -> Camera:
+    """A project camera from nuScenes intrinsics K (3, 3) and a lidar(nuScenes) -> camera (4, 4).
+
+    image_scale < 1 resizes the image (area interpolation) and scales the first two rows of
+    ``P = K · [I | 0]`` by the same factor (pixel u spans [u, u+1), as in :func:`project_points`).
+    """
+    P = np.c_[np.asarray(K, np.float64).reshape(3, 3), np.zeros(3)]
+    T = np.asarray(T_cam_lidar_nusc, np.float64) @ np.linalg.inv(R_XFWD_NUSC)
+    if image_scale != 1.0:
+        if not 0 < image_scale <= 1:
+            raise ValueError(f"image_scale must be in (0, 1], got {image_scale}")
+        import cv2
+        w, h = round(image.shape[1] * image_scale), round(image.shape[0] * image_scale)
+        P[0] *= w / image.shape[1]
+        P[1] *= h / image.shape[0]
+        image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+    return Camera(name, P, T, (image.shape[1], image.shape[0]), image)
+
+
+def lidar_to_camera(lidar2ego: np.ndarray, ego2global_lidar: np.ndarray, ego2global_cam: np.ndarray,
+                    cam2ego: np.ndarray) -> np.ndarray:
+    """(4, 4) lidar -> camera through the global frame (ego pose at each sensor's own time)."""
+    return np.linalg.inv(cam2ego) @ np.linalg.inv(ego2global_cam) @ ego2global_lidar @ lidar2ego
+
+
+def points_in_boxes(xyz: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """(N,) int64 index of the first box containing each point, -1 for none.
+
+    xyz: (N, 3) metres; boxes: (B, 7) x y z (box centre) l w h yaw (rad, about z, from the
+    x axis to the box's length axis), same frame as xyz.
+    """
+    out = np.full(len(xyz), -1, np.int64)
+    for b in range(len(boxes) - 1, -1, -1):           # reverse: the first box wins
+        x, y, z, l, w, h, yaw = boxes[b]
+        d = xyz - np.array([x, y, z])
+        c, s = np.cos(yaw), np.sin(yaw)
+        u, v = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]      # box-local axes
+        inside = (np.abs(u) <= l / 2) & (np.abs(v) <= w / 2) & (np.abs(d[:, 2]) <= h / 2)
+        out[inside] = b
+    return out
+
+
+def box_labels(box_index: np.ndarray, categories: list[str]) -> np.ndarray:
+    """(N,) uint32 SemanticKITTI labels from per-point box indices (-1 = none): instance =
+    box index + 1, class = :func:`semkitti_id` of its category; 0 outside every box."""
+    sem_of_box = np.array([semkitti_id(c) for c in categories] + [0], np.int64)   # [-1] -> 0
+    sem = sem_of_box[box_index]
+    inst = np.where(box_index >= 0, box_index + 1, 0)
+    return encode_labels(sem, inst)
+
+
+def write_scan(root: str | Path, frame: Frame, pose: np.ndarray | None = None) -> Path:
+    """Write one converted scan (multi-camera layout, calibration in ``cameras.json``)."""
+    root = Path(root)
+    write_frame(root, frame, multi_camera=True)
+    write_rig(root, frame.cameras, multi_camera=True)
+    return root
+
+
+# --------------------------------------------------------------------------- toolbox info .pkl
+def read_toolbox_info(path: str | Path) -> dict:
+    """Load a toolbox info ``.pkl`` ({metainfo, data_list}); errors name the file and the key."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: info file not found")
+    with open(path, "rb") as f:
+        try:
+            info = pickle.load(f)
+        except Exception as e:  # noqa: BLE001 - any unpickling failure is a bad file
+            raise ValueError(f"{path}: not a readable pickle ({type(e).__name__}: {e})") from None
+    if not isinstance(info, dict) or "data_list" not in info:
+        raise ValueError(f"{path}: expected a dict with 'metainfo' and 'data_list' (info version 1.1), "
+                         f"got {type(info).__name__}" + (f" with keys {sorted(info)}" if isinstance(info, dict) else ""))
+    return info
+
+
+def _need(d: dict, key: str, where: str):
+    if key not in d:
+        raise ValueError(f"{where}: key {key!r} is missing (has {sorted(d)})")
+    return d[key]
+
+
+def toolbox_frame(item: dict, folder: Path, categories: list[str], where: str,
+                  image_scale: float = 1.0) -> tuple[Frame, np.ndarray]:
+    """One ``data_list`` entry -> (Frame in the project's frame, (4, 4) lidar -> global pose)."""
+    lp = _need(item, "lidar_points", where)
+    cols = int(lp.get("num_pts_feats", 5))
+    raw = read_bin(folder / _need(lp, "lidar_path", f"{where}['lidar_points']"), cols)   # (N, cols)
+    cams = []
+    for name, im in _need(item, "images", where).items():
+        w = f"{where}['images'][{name!r}]"
+        image = read_image(folder / _need(im, "img_path", w))
+        cams.append(camera_from_nusc(name, _need(im, "cam2img", w), _need(im, "lidar2cam", w), image, image_scale))
+    boxes = [b for b in item.get("instances", []) if b.get("bbox_3d_isvalid", True)]
+    labels, names = None, {}
+    if boxes:
+        bb = np.array([b["bbox_3d"] for b in boxes], np.float64)      # (B, 7) lidar frame, z = centre
+        cats = [categories[int(b["bbox_label_3d"])] for b in boxes]
+        labels = box_labels(points_in_boxes(raw[:, :3].astype(np.float64), bb), cats)
+        names = {str(i + 1): {"name": c, "label": semkitti_id(c)} for i, c in enumerate(cats)}
+    pose = np.asarray(item.get("ego2global", np.eye(4)), np.float64) @ np.asarray(
+        _need(lp, "lidar2ego", f"{where}['lidar_points']"), np.float64)
+    meta = {"source": "toolbox-info", "token": item.get("token", ""), "instances": names}
+    sid = f"{int(item.get('sample_idx', 0)):06d}"
+    return Frame(to_xforward(raw), labels, cams, pose @ np.linalg.inv(R_XFWD_NUSC), sid, meta), pose
+
+
+def convert_toolbox_info(info: str | Path, out: str | Path, sequence: str = "00",
+                         image_scale: float = 1.0) -> Path:
+    """Convert every sample of a toolbox info ``.pkl`` into ``out/sequences/<sequence>``; returns it.
+
+    image_scale: resize factor of the images (calibration scaled to match), 1 = as recorded.
+    """
+    info = Path(info)
+    spec = read_toolbox_info(info)
+    cat_map = spec.get("metainfo", {}).get("categories", {})
+    categories = [n for n, _ in sorted(cat_map.items(), key=lambda kv: kv[1])]
+    root = Path(out) / "sequences" / sequence
+    poses = []
+    for i, item in enumerate(spec["data_list"]):
+        frame, _ = toolbox_frame(item, info.parent, categories, f"{info}: data_list[{i}]", image_scale)
+        write_scan(root, frame)
+        poses.append(frame.pose)
+    write_lidar_poses(root, np.stack(poses), None)
+    return root
+
+
+# --------------------------------------------------------------------------- nuScenes devkit
+def _devkit():
+    """Import the official nuScenes devkit lazily, with a clear message when it is missing."""
+    try:
+        from nuscenes.nuscenes import NuScenes
+        from nuscenes.utils.geometry_utils import points_in_box, transform_matrix
+        from pyquaternion import Quaternion
+    except ImportError as e:
+        raise ImportError(f"convert nuscenes needs the official nuScenes devkit ({e.name} is missing): "
+                          "pip install --no-deps nuscenes-devkit==1.2.0 pyquaternion cachetools") from None
+    return NuScenes, points_in_box, transform_matrix, Quaternion
+
+
+def _pose(record: dict, transform_matrix, Quaternion) -> np.ndarray:
+    return transform_matrix(record["translation"], Quaternion(record["rotation"]))
+
+
+def nuscenes_frame(nusc, sample: dict, sid: str, image_scale: float = 1.0) -> tuple[Frame, np.ndarray]:
+    """One keyframe (``sample`` record) -> (Frame in the project's frame, (4, 4) lidar -> global)."""
+    _, points_in_box, transform_matrix, Quaternion = _devkit()
+    from nuscenes.utils.data_classes import LidarPointCloud
+    lidar = nusc.get("sample_data", sample["data"]["LIDAR_TOP"])
+    l2e = _pose(nusc.get("calibrated_sensor", lidar["calibrated_sensor_token"]), transform_matrix, Quaternion)
+    e2g_l = _pose(nusc.get("ego_pose", lidar["ego_pose_token"]), transform_matrix, Quaternion)
+    path, boxes, _ = nusc.get_sample_data(lidar["token"])             # boxes in the lidar frame
+    raw = LidarPointCloud.from_file(path).points.T                     # (N, 4) x y z intensity
+    cams = []
+    for ch in sorted(c for c, t in sample["data"].items() if nusc.get("sample_data", t)["sensor_modality"] == "camera"):
+        sd = nusc.get("sample_data", sample["data"][ch])
+        cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
+        T = lidar_to_camera(l2e, e2g_l, _pose(nusc.get("ego_pose", sd["ego_pose_token"]), transform_matrix, Quaternion),
+                            _pose(cs, transform_matrix, Quaternion))
+        image = read_image(nusc.get_sample_data_path(sd["token"]), (sd["width"], sd["height"]))
+        cams.append(camera_from_nusc(ch, cs["camera_intrinsic"], T, image, image_scale))
+    index = np.full(len(raw), -1, np.int64)
+    for b in range(len(boxes) - 1, -1, -1):                            # the first box wins
+        index[points_in_box(boxes[b], raw[:, :3].T.astype(np.float64))] = b
+    cats = [b.name for b in boxes]
+    meta = {"source": "nuscenes", "token": sample["token"], "lidar_token": lidar["token"],
+            "instances": {str(i + 1): {"name": c, "label": semkitti_id(c), "token": b.token}
+                          for i, (c, b) in enumerate(zip(cats, boxes))}}
+    pose = e2g_l @ l2e
+    return Frame(to_xforward(raw), box_labels(index, cats) if boxes else None, cams,
+                 pose @ np.linalg.inv(R_XFWD_NUSC), sid, meta), pose
+
+
+def convert_nuscenes(dataroot: str | Path, version: str, out: str | Path,
+                     scenes: list[str] | None = None, image_scale: float = 1.0) -> list[Path]:
+    """Convert the keyframes of each scene (all, or those named) into ``out/sequences/NN``.
+
+    image_scale: resize factor of the images (calibration scaled to match), 1 = as recorded.
+    Writes ``out/scenes.json`` (sequence -> scene name, sample tokens); returns the sequence folders.
+    """
+    NuScenes = _devkit()[0]
+    dataroot = Path(dataroot)
+    if not (dataroot / version).is_dir():
+        raise FileNotFoundError(f"{dataroot / version}: no nuScenes tables (expected "
+                                f"{dataroot}/{version}/scene.json, sample.json, ...)")
+    nusc = NuScenes(version=version, dataroot=str(dataroot), verbose=False)
+    chosen = [s for s in nusc.scene if scenes is None or s["name"] in scenes]
+    missing = sorted(set(scenes or []) - {s["name"] for s in chosen})
+    if missing:
+        raise ValueError(f"{dataroot / version}/scene.json: no scene {missing} (has "
+                         f"{[s['name'] for s in nusc.scene][:10]}...)")
+    index, roots = {}, []
+    for k, scene in enumerate(chosen):
+        root = Path(out) / "sequences" / f"{k:02d}"
+        tokens, poses, token = [], [], scene["first_sample_token"]
+        while token:
+            sample = nusc.get("sample", token)
+            frame, _ = nuscenes_frame(nusc, sample, f"{len(tokens):06d}", image_scale)
+            write_scan(root, frame)
+            poses.append(frame.pose)
+            tokens.append(token)
+            token = sample["next"]
+        write_lidar_poses(root, np.stack(poses), None)
+        index[f"{k:02d}"] = {"scene": scene["name"], "samples": tokens}
+        roots.append(root)
+    atomic_write(Path(out) / "scenes.json", json.dumps(index, indent=1).encode())
+    return roots
+
+
+# --------------------------------------------------------------------------- CLI
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="source", required=True, metavar="SOURCE")
+    n = sub.add_parser("nuscenes", help="a nuScenes dataroot (official devkit)",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    n.add_argument("--dataroot", required=True, help="folder holding v1.0-*/ tables, samples/, sweeps/")
+    n.add_argument("--version", default="v1.0-mini", help="table version folder")
+    n.add_argument("--out", required=True, help="output root (sequences/NN/, one per scene)")
+    n.add_argument("--scenes", nargs="*", default=None, help="scene names (default: all)")
+    n.add_argument("--image-scale", type=float, default=1.0, help="resize images (and calibration) by this factor")
+    t = sub.add_parser("toolbox-info", help="a 3D-detection toolbox info .pkl (version 1.1)",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    t.add_argument("--info", required=True, help="the .pkl; lidar and image paths are relative to its folder")
+    t.add_argument("--out", required=True, help="output root (sequences/00/)")
+    t.add_argument("--image-scale", type=float, default=1.0, help="resize images (and calibration) by this factor")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.source == "nuscenes":
+        roots = convert_nuscenes(args.dataroot, args.version, args.out, args.scenes, args.image_scale)
+    else:
+        roots = [convert_toolbox_info(args.info, args.out, image_scale=args.image_scale)]
+    for r in roots:
+        print(f"wrote {r} ({len(list((r / 'velodyne').glob('*.bin')))} scans)")
+    return 0
