@@ -249,3 +249,13 @@ def test_devkit_missing_gives_clear_message(monkeypatch, tmp_path):
     monkeypatch.setattr(builtins, "__import__", no_nuscenes)
     with pytest.raises(ImportError, match="pip install --no-deps nuscenes-devkit==1.2.0 pyquaternion cachetools"):
         convert_nuscenes(tmp_path, "v1.0-mini", tmp_path / "out")
+
+
+def test_tour_on_converted_real_scan(nusc_sample, tmp_path, capsys):
+    """tour on the converted keyframe: x-forward BEV, six-camera ring, box-label panoptic overlay."""
+    from sal_lite.cli import main
+    root = convert_toolbox_info(nusc_sample / PKL, tmp_path / "out", image_scale=0.2)
+    assert main(["tour", "--data", str(root), "--out", str(tmp_path / "fig")]) == 0
+    assert sorted(p.stem for p in (tmp_path / "fig").glob("*.png")) == [
+        "bev", "camera_ring", "depth_overlay", "image", "panoptic"]
+    assert "34688 points, 58.3% in a camera frustum, 66 instances"   # 69 boxes, 3 hold no point in capsys.readouterr().out

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from sal_lite.data import Camera, Frame
+from sal_lite.data import Camera, Frame, load_sequence
 from sal_lite.data import tour
 from sal_lite.data.labels import encode_labels
 from sal_lite.data.synth import generate_sequence, render_frame
@@ -78,3 +78,63 @@ def test_tour_cli_writes_figures(tmp_path, rig, n_figs, capsys):
     assert img.shape[0] > 300 and img.std() > 10          # a real figure, not a blank canvas
     n = len(np.fromfile(root / "velodyne" / "000000.bin", np.float32)) // 4
     assert f"{n} points" in capsys.readouterr().out
+
+
+def _unlabelled_copy(tmp_path, rig: str, columns: int = 4):
+    """A generated sequence with labels, meta and gt2d removed (and, for columns > 4, the scans
+    rewritten with extra zero columns and a layout.json)."""
+    import shutil
+
+    from sal_lite.data.kitti import write_layout
+    root = generate_sequence(tmp_path / "data", rig, 1, seed=1, azimuth_steps=128, image_scale=0.25)
+    for d in ("labels", "meta", "gt2d"):
+        shutil.rmtree(root / d, ignore_errors=True)
+    if columns > 4:
+        f = root / "velodyne" / "000000.bin"
+        pts = np.fromfile(f, np.float32).reshape(-1, 4)
+        np.c_[pts, np.zeros((len(pts), columns - 4), np.float32)].tofile(f)
+        write_layout(root, columns)
+    return root
+
+
+@pytest.mark.parametrize("rig,n_figs", [("kitti", 3), ("nuscenes", 4)])
+def test_tour_on_unlabelled_scan(tmp_path, rig, n_figs, capsys):
+    """Unlabelled scans: image, BEV by height, depth overlay (+ camera ring); no class legend."""
+    root = _unlabelled_copy(tmp_path, rig, columns=5)
+    p = argparse.ArgumentParser()
+    tour.add_arguments(p)
+    assert tour.run(p.parse_args(["--data", str(root), "--out", str(tmp_path / "fig")])) == 0
+    names = sorted(q.stem for q in (tmp_path / "fig").glob("*.png"))
+    assert names == sorted(["image", "bev", "depth_overlay"] + (["camera_ring"] if rig == "nuscenes" else []))
+    assert len(names) == n_figs and "no labels" in capsys.readouterr().out
+    frame = load_sequence(root).frame(0)
+    s = tour.scan_summary(frame)
+    assert s["labelled"] is False and s["classes"] == {} and s["instances"] == 0 and s["points"] > 1000
+
+
+def test_bev_unlabelled_has_colourbar_not_legend():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sal_lite import viz
+    f = render_frame("kitti", 0, 0, azimuth_steps=128, image_scale=0.2)
+    g = Frame(f.points, cameras=f.cameras)
+    ax = viz.data.bev(g)
+    assert ax.get_legend() is None and len(ax.figure.axes) == 2          # the plot and its colour bar
+    assert ax.figure.axes[1].get_ylabel() == "height z (m)" and ax.get_xlabel() == "x forward (m)"
+    ax2 = viz.data.bev(f)
+    assert ax2.get_legend() is not None                                  # labelled: legend of classes
+    ax3 = viz.lidar.bev(g.xyz)
+    assert ax3.get_ylabel() == "x (m, forward)" and len(ax3.figure.axes) == 2
+    with pytest.raises(ValueError, match="has no labels: panoptic_overlay needs labels"):
+        viz.data.panoptic_overlay(g)
+    plt.close("all")
+
+
+def test_tour_scan_out_of_range(tmp_path):
+    root = generate_sequence(tmp_path / "data", "kitti", 1, seed=1, azimuth_steps=128, image_scale=0.25)
+    p = argparse.ArgumentParser()
+    tour.add_arguments(p)
+    with pytest.raises(IndexError, match=r"scan index 99 out of range; the sequence has 1 scans"):
+        tour.run(p.parse_args(["--data", str(root), "--scan", "99", "--out", str(tmp_path / "fig")]))

@@ -1,7 +1,10 @@
 """Figures of the data tour (notebook 00, ``python -m sal_lite tour``): scans, images, projections.
 
 Pipeline stage: data (paper §3.1: lidar scan P_t, images I_k, calibration). Every
-projection goes through :func:`sal_lite.data.project_points`. Colours follow the
+projection goes through :func:`sal_lite.data.project_points`. Every scan is in the project's
+lidar frame, x forward, y left, z up (converted nuScenes scans are rotated into it by
+:mod:`sal_lite.data.convert`), so the bird's-eye axes are labelled that way. Unlabelled scans
+are drawn by height (or remission) with a colour bar instead of a legend of classes. Colours follow the
 SemanticKITTI colour map (``labels.CLASS_COLORS_RGB``); the two original ids that the
 19-class map folds away get their own colours: 99 other-object (cyan, ignored in
 evaluation) and 16 on-rails (blue, evaluated as other-vehicle).
@@ -47,20 +50,37 @@ def show_image(image: np.ndarray, title: str = "", ax=None):
     return ax
 
 
-def bev(frame: Frame, extent_m: float = 40.0, ax=None, title: str | None = None, s: float = 0.4):
-    """Bird's-eye view (lidar frame, metres) of a labelled scan coloured by GT class, with a legend
-    and the field of view of each camera."""
+def bev(frame: Frame, extent_m: float = 40.0, ax=None, title: str | None = None, s: float = 0.4,
+        color_by: str | None = None):
+    """Bird's-eye view (lidar frame: x forward, y left, metres) with the field of view of each camera.
+
+    color_by: ``"labels"`` (GT class, with a legend; the default when the scan has labels),
+    ``"height"`` (z, m; the default for an unlabelled scan) or ``"remission"`` (0..1), with a colour bar.
+    """
     ax = _ax(ax, (7, 7))
-    xyz, sem = frame.xyz, frame.sem
+    color_by = color_by or ("labels" if frame.labels is not None else "height")
+    if color_by not in ("labels", "height", "remission"):
+        raise ValueError(f"color_by must be 'labels', 'height' or 'remission', got {color_by!r}")
+    xyz = frame.xyz
     keep = (np.abs(xyz[:, 0]) < extent_m) & (np.abs(xyz[:, 1]) < extent_m)
     order = np.argsort(xyz[keep, 2])                    # draw high points last
-    ax.scatter(xyz[keep, 0][order], xyz[keep, 1][order], c=label_colors(sem[keep][order]), s=s, lw=0)
+    x, y = xyz[keep, 0][order], xyz[keep, 1][order]
+    if color_by == "labels":
+        sem = frame.sem[keep][order]
+        ax.scatter(x, y, c=label_colors(sem), s=s, lw=0)
+    else:
+        v = xyz[keep, 2][order] if color_by == "height" else frame.points[keep, 3][order]
+        lo, hi = (np.percentile(v, [1, 99]) if len(v) else (0, 1)) if color_by == "height" else (0, 1)
+        sc = ax.scatter(x, y, c=v, s=s, lw=0, cmap="viridis", vmin=lo, vmax=hi)
+        plt.colorbar(sc, ax=ax, fraction=0.04, pad=0.02, label="height z (m)" if color_by == "height" else "remission")
     for cam in frame.cameras:
         _fov(ax, cam, extent_m)
+    what = "GT class" if color_by == "labels" else ("height" if color_by == "height" else "remission")
     ax.set(xlim=(-extent_m, extent_m), ylim=(-extent_m, extent_m), aspect="equal", xlabel="x forward (m)",
-           ylabel="y left (m)", title=title or f"scan {frame.scan_id}: bird's-eye view by GT class")
-    _legend(ax, np.unique(sem[keep]), loc="center left", ncol=1)
-    ax.legend_.set_bbox_to_anchor((1.01, 0.5))
+           ylabel="y left (m)", title=title or f"scan {frame.scan_id}: bird's-eye view by {what}")
+    if color_by == "labels":
+        _legend(ax, np.unique(frame.sem[keep]), loc="center left", ncol=1)
+        ax.legend_.set_bbox_to_anchor((1.01, 0.5))
     return ax
 
 
@@ -111,6 +131,9 @@ def panoptic_overlay(frame: Frame, camera: str | None = None, ax=None, s: float 
     """Projected lidar points: stuff in its class colour (faint), things / objects by instance id,
     each instance labelled with its fine-grained name from ``frame.meta["instances"]``."""
     cam = _camera(frame, camera)
+    if frame.labels is None:
+        raise ValueError(f"scan {frame.scan_id!r} has no labels: panoptic_overlay needs labels "
+                         "(use depth_overlay for an unlabelled scan)")
     ax = show_image((cam.image * 0.6).astype(np.uint8), ax=ax)
     pr = project_points(frame.xyz, cam)
     v = pr.valid

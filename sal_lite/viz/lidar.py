@@ -40,16 +40,22 @@ def image_points(camera: Camera, xyz: np.ndarray, instance: np.ndarray, ax=None,
     return ax
 
 
-def bev(xyz: np.ndarray, instance: np.ndarray, ax=None, title: str = "", extent: float = 40.0,
-        size: float = 1.0):
-    """Bird's-eye view (x forward, y left, metres) coloured by instance id (grey = unlabelled)."""
+def bev(xyz: np.ndarray, instance: np.ndarray | None = None, ax=None, title: str = "",
+        extent: float = 40.0, size: float = 1.0):
+    """Bird's-eye view (lidar frame: x forward up the page, y left; metres) coloured by instance
+    id (grey = unlabelled), or by height z with a colour bar when ``instance`` is None."""
     ax = ax if ax is not None else plt.subplots(figsize=(5, 5), dpi=80)[1]
     sel = (np.abs(xyz[:, 0]) < extent) & (np.abs(xyz[:, 1]) < extent)
-    order = np.argsort(np.asarray(instance)[sel] > 0, kind="stable")   # labelled points on top
-    pts, col = xyz[sel][order], instance_colours(instance)[sel][order]
-    ax.scatter(-pts[:, 1], pts[:, 0], c=col, s=size, linewidths=0)
+    if instance is None:
+        pts = xyz[sel][np.argsort(xyz[sel, 2])]                      # high points on top
+        sc = ax.scatter(-pts[:, 1], pts[:, 0], c=pts[:, 2], s=size, linewidths=0, cmap="viridis")
+        plt.colorbar(sc, ax=ax, fraction=0.04, pad=0.02, label="height z (m)")
+    else:
+        order = np.argsort(np.asarray(instance)[sel] > 0, kind="stable")   # labelled points on top
+        pts, col = xyz[sel][order], instance_colours(instance)[sel][order]
+        ax.scatter(-pts[:, 1], pts[:, 0], c=col, s=size, linewidths=0)
     ax.set(aspect="equal", xlabel="-y (m, right)", ylabel="x (m, forward)",
-           title=title or "pseudo-labels, bird's-eye view")
+           title=title or ("bird's-eye view by height" if instance is None else "pseudo-labels, bird's-eye view"))
     return ax
 
 
