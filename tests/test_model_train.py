@@ -124,8 +124,11 @@ def test_train_and_predict_commands_on_a_gt_sequence(tmp_path, monkeypatch):
     assert ck.with_suffix(".log.csv").read_text().count("\n") == 3     # header + 2 steps
     q = argparse.ArgumentParser()
     infer.add_arguments(q)
+    monkeypatch.chdir(tmp_path / "run")                    # the default --out is relative: out/predict
     assert infer.run(q.parse_args(["--ckpt", str(ck), "--data", str(seq), "--obj-threshold", "0.0"])) == 0
-    inst, tok, settings = read_pseudo(seq / "predictions_sal" / "000001.npz", n_points=len(_scene(11)[0]))
+    assert not (seq / "predictions_sal").exists()          # nothing written into the input dataset
+    pred = tmp_path / "run" / "out" / "predict" / "sequences" / "00" / "pseudo" / "000001.npz"
+    inst, tok, settings = read_pseudo(pred, n_points=len(_scene(11)[0]))
     assert tok.shape == (int(inst.max()), 0) and settings["preset"] == "classroom"
 
 

@@ -4,9 +4,14 @@ Per point, the instance is the argmax over kept queries of objectness × mask pr
 queries with objectness below ``obj_threshold`` are dropped; the overlap filter removes a
 query whose flattened segment keeps less than ``overlap_threshold`` of its own mask
 (paper Table A.1: 0.0 = off). Output: instance ids (0 = no segment, 1..K contiguous) and one
-token per instance, written in the pseudo-label format (``sal_lite.lidar.pseudo_io``).
+token per instance, written in the pseudo-label format (``sal_lite.lidar.pseudo_io``) and
+layout: ``OUT/sequences/XX/pseudo/NNNNNN.npz``, as ``pseudo-label`` writes it, so every reader
+of pseudo-labels (``train --labels pseudo --labels-root OUT``, ``prompt --labels``, the
+zero-shot evaluation) reads predictions too. OUT defaults to ``out/predict``, never the
+input dataset.
 
     python -m sal_lite predict --ckpt runs/classroom.pt --data data_samples/kitti/sequences/00
+    # -> out/predict/sequences/00/pseudo/000000.npz ...
 """
 from __future__ import annotations
 
@@ -16,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..lidar.pseudo_io import write_pseudo
+from ..lidar.pseudo_io import pseudo_path, write_pseudo
 from .network import SALModel
 from .presets import InferConfig, Preset, preset_from_dict
 
@@ -109,7 +114,10 @@ def predict_points(model: SALModel, points: np.ndarray, cfg: InferConfig | None 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ckpt", required=True, help="checkpoint written by 'train'")
     p.add_argument("--data", required=True, help="sequence folder or root with sequences/XX")
-    p.add_argument("--out", default=None, help="output dir (default: <sequence>/predictions_sal; one sub-folder per sequence when several)")
+    p.add_argument("--out", default="out/predict",
+                   help="output root: predictions go to OUT/sequences/XX/pseudo/NNNNNN.npz (the pseudo-label layout)")
+    p.add_argument("--point-columns", type=int, default=None,
+                   help="float32 columns per point in velodyne/*.bin (default: the folder's layout.json, else 4)")
     p.add_argument("--limit", type=int, default=None, help="at most this many scans per sequence")
     p.add_argument("--obj-threshold", type=float, default=None, help="override the preset's objectness cut")
     p.add_argument("--overlap-threshold", type=float, default=None, help="override the overlap filter (0 = off)")
@@ -128,13 +136,12 @@ def run(args: argparse.Namespace) -> int:
                       preset.infer.overlap_threshold if args.overlap_threshold is None else args.overlap_threshold)
     seqs = sequence_dirs(args.data)
     for seq_dir in seqs:
-        seq = load_sequence(seq_dir)
-        out_dir = seq_dir / "predictions_sal" if not args.out else (
-            Path(args.out) / seq_dir.name if len(seqs) > 1 else Path(args.out))
+        seq = load_sequence(seq_dir, args.point_columns)
         for sid in tqdm(seq.scan_ids[:args.limit], desc=f"predict {seq_dir.name}"):
             inst, tok = predict_points(model, seq.frame(sid, images=False, labels=False).points, cfg)
-            write_pseudo(out_dir / f"{sid}.npz", inst, tok,
+            write_pseudo(pseudo_path(args.out, seq_dir.name, sid), inst, tok,
                          {"source": "sal_model", "ckpt": str(args.ckpt), "preset": preset.name,
                           "obj_threshold": cfg.obj_threshold, "overlap_threshold": cfg.overlap_threshold})
-        print(f"wrote {min(len(seq.scan_ids), args.limit or 10**9)} predictions to {out_dir}")
+        print(f"wrote {min(len(seq.scan_ids), args.limit or 10**9)} predictions to "
+              f"{pseudo_path(args.out, seq_dir.name, 'x').parent}")
     return 0

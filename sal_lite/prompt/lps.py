@@ -10,7 +10,7 @@ A **label source** gives, per frame, class-agnostic ``(instance (N,), tokens (K,
 * a folder of ``NNNNNN.npz`` files in the pseudo-label format
   (:mod:`sal_lite.lidar.pseudo_io`) - the pseudo-labels themselves (lifted baseline,
   ``<out>/sequences/XX/pseudo``) or saved model predictions (``predict`` writes the same
-  format to ``<sequence>/predictions_sal``);
+  format and layout, by default to ``out/predict/sequences/XX/pseudo``);
 * a model checkpoint ``*.pt`` (predicted on the fly with :mod:`sal_lite.model.infer`);
 * a callable ``frame -> (instance, tokens)``.
 
