@@ -247,6 +247,7 @@ def test_devkit_missing_gives_clear_message(monkeypatch, tmp_path):
             raise ImportError(name=name)
         return real(name, *a, **k)
     monkeypatch.setattr(builtins, "__import__", no_nuscenes)
+    (tmp_path / "v1.0-mini").mkdir()
     with pytest.raises(ImportError, match="pip install --no-deps nuscenes-devkit==1.2.0 pyquaternion cachetools"):
         convert_nuscenes(tmp_path, "v1.0-mini", tmp_path / "out")
 

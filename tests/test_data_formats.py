@@ -21,6 +21,7 @@ if __name__ == "__main__":                      # run as a script: this checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sal_lite.data import Camera, Frame, load_sequence, read_bin, write_frame, write_rig
+from sal_lite.data.convert import convert_nuscenes, convert_toolbox_info
 from sal_lite.data.kitti import DataWarning, read_image, write_layout
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -76,7 +77,7 @@ CASES = [
      r"layout\.json: point_columns is 3, expected an integer >= 4", ValueError),
     ("image-missing", "`CAM_BACK/000000.png` deleted",
      lambda r: (r / "CAM_BACK" / "000000.png").unlink(),
-     r"CAM_BACK/000000\.\{png,jpg,jpeg\}: image not found \(tried \.png, \.jpg, \.jpeg\)", FileNotFoundError),
+     r"CAM_BACK/000000\.png: image not found \(also tried \.jpg, \.jpeg\)", FileNotFoundError),
     ("image-garbage", "`CAM_BACK/000000.png` is not an image", _bad_png,
      r"CAM_BACK/000000\.png: not a readable image \(19 bytes; expected PNG or JPEG\)", ValueError),
     ("cameras-truncated", "`cameras.json` cut in half", _truncate_cameras,
@@ -120,6 +121,78 @@ WARN_CASES = [
      lambda r: (r / "meta").mkdir() or (r / "meta" / "000000.json").write_text('{"instances": {'),
      r"meta/000000\.json: not valid JSON \(.*\); optional metadata ignored"),
 ]
+
+
+def _pkl(tmp: Path, obj) -> Path:
+    import pickle
+    (tmp / "info.pkl").write_bytes(pickle.dumps(obj))
+    return tmp / "info.pkl"
+
+
+def _junk(path: Path) -> Path:
+    path.write_bytes(b"junk")
+    return path
+
+
+def _no_lidar2cam(tmp: Path):
+    np.zeros(10, np.float32).tofile(tmp / "scan.pcd.bin")
+    convert_toolbox_info(_pkl(tmp, {"data_list": [{**_ITEM, "images": {"CAM_FRONT": {"img_path": "f.jpg"}}}]}),
+                         tmp / "out")
+
+
+def _no_devkit(tmp: Path):
+    saved = {k: sys.modules.get(k) for k in ("nuscenes", "nuscenes.nuscenes")}
+    sys.modules.update({k: None for k in saved})                # import now raises ImportError
+    (tmp / "v1.0-mini").mkdir()
+    try:
+        convert_nuscenes(tmp, "v1.0-mini", tmp / "out")
+    finally:
+        for k, v in saved.items():
+            sys.modules.pop(k) if v is None else sys.modules.__setitem__(k, v)
+
+
+_ITEM = {"sample_idx": 0, "lidar_points": {"num_pts_feats": 5, "lidar_path": "scan.pcd.bin", "lidar2ego": np.eye(4)},
+         "images": {"CAM_FRONT": {"img_path": "front.jpg", "cam2img": np.eye(3), "lidar2cam": np.eye(4)}}}
+
+
+def _pkl_with_files(tmp: Path, scan_floats: int, image: bool) -> None:
+    np.zeros(scan_floats, np.float32).tofile(tmp / "scan.pcd.bin")
+    if image:
+        cv2.imwrite(str(tmp / "front.jpg"), np.zeros((8, 8, 3), np.uint8))
+    convert_toolbox_info(_pkl(tmp, {"metainfo": {}, "data_list": [_ITEM]}), tmp / "out")
+
+
+#: (id, command / input, fn(tmp) that raises, expected message (regex), error type)
+CONVERT_CASES = [
+    ("pkl-junk", "`convert toolbox-info --info info.pkl`, not a pickle",
+     lambda t: convert_toolbox_info(_junk(t / "info.pkl"), t / "out"),
+     r"info\.pkl: not a readable pickle", ValueError),
+    ("pkl-no-data-list", "`convert toolbox-info`, a pickle without `data_list`",
+     lambda t: convert_toolbox_info(_pkl(t, {"infos": []}), t / "out"),
+     r"info\.pkl: expected a dict with 'metainfo' and 'data_list' \(info version 1\.1\), got dict with keys \['infos'\]",
+     ValueError),
+    ("pkl-no-lidar2cam", "`convert toolbox-info`, a camera without `cam2img` / `lidar2cam`",
+     _no_lidar2cam,
+     r"info\.pkl: data_list\[0\]\['images'\]\['CAM_FRONT'\]: key 'cam2img' is missing", ValueError),
+    ("pkl-scan-columns", "`convert toolbox-info`, a scan of 7 floats (`num_pts_feats` 5)",
+     lambda t: _pkl_with_files(t, 7, True), r"scan\.pcd\.bin: size 28 bytes is not a multiple of 20 \(5 float32",
+     ValueError),
+    ("pkl-image-missing", "`convert toolbox-info`, an image file missing",
+     lambda t: _pkl_with_files(t, 10, False), r"front\.jpg: image not found", FileNotFoundError),
+    ("nusc-no-tables", "`convert nuscenes --dataroot D --version v1.0-mini`, no `D/v1.0-mini/`",
+     lambda t: convert_nuscenes(t, "v1.0-mini", t / "out"),
+     r"v1\.0-mini: no nuScenes tables \(expected .*/v1\.0-mini/scene\.json", FileNotFoundError),
+    ("nusc-no-devkit", "`convert nuscenes ...` without nuscenes-devkit installed", _no_devkit,
+     r"convert nuscenes needs the official nuScenes devkit \(nuscenes(\.nuscenes)? is missing\): pip install --no-deps "
+     r"nuscenes-devkit==1\.2\.0 pyquaternion cachetools", ImportError),
+]
+
+
+@pytest.mark.parametrize("case", CONVERT_CASES, ids=[c[0] for c in CONVERT_CASES])
+def test_convert_error_names_file_and_expectation(tmp_path, case):
+    _, _, fn, pattern, exc = case
+    with pytest.raises(exc, match=pattern):
+        fn(tmp_path)
 
 
 def _load(root: Path, case_id: str):
@@ -208,12 +281,18 @@ def doc_table(tmp: Path) -> str:
     """The markdown table of every case: input, and the one-line message the tool prints."""
     rows = ["# Bad inputs: dataset readers (`sal_lite.data.kitti`)", "",
             "Generated by `python tests/test_data_formats.py` from its test cases; `SEQ` is a "
-            "sequence folder. Commands that read a dataset (`tour`, `pseudo-label`, `predict`, "
+            "sequence folder, `D` the folder of a converter's input. Commands that read a dataset (`tour`, `pseudo-label`, `predict`, "
             "`train`, `evaluate`, `prompt`) go through the same readers.", "",
             "| command / input | message |", "|---|---|"]
     for i, case in enumerate(CASES + WARN_CASES):
         msg = _message(tmp / f"c{i}", case).replace("|", "\\|")
         rows.append(f"| {case[1]} | `{msg}` |")
+    for i, (_, what, fn, _, _) in enumerate(CONVERT_CASES):
+        (tmp / f"v{i}").mkdir()
+        try:
+            fn(tmp / f"v{i}")
+        except Exception as e:  # noqa: BLE001
+            rows.append(f"| {what} | `error: {str(e).replace(str(tmp / f'v{i}'), 'D')}` |")
     return "\n".join(rows) + "\n"
 
 

@@ -185,8 +185,8 @@ def toolbox_frame(item: dict, folder: Path, categories: list[str], where: str,
     cams = []
     for name, im in _need(item, "images", where).items():
         w = f"{where}['images'][{name!r}]"
-        image = read_image(folder / _need(im, "img_path", w))
-        cams.append(camera_from_nusc(name, _need(im, "cam2img", w), _need(im, "lidar2cam", w), image, image_scale))
+        K, T = _need(im, "cam2img", w), _need(im, "lidar2cam", w)             # checked before any reading
+        cams.append(camera_from_nusc(name, K, T, read_image(folder / _need(im, "img_path", w)), image_scale))
     boxes = [b for b in item.get("instances", []) if b.get("bbox_3d_isvalid", True)]
     labels, names = None, {}
     if boxes:
@@ -274,11 +274,11 @@ def convert_nuscenes(dataroot: str | Path, version: str, out: str | Path,
     image_scale: resize factor of the images (calibration scaled to match), 1 = as recorded.
     Writes ``out/scenes.json`` (sequence -> scene name, sample tokens); returns the sequence folders.
     """
-    NuScenes = _devkit()[0]
     dataroot = Path(dataroot)
     if not (dataroot / version).is_dir():
         raise FileNotFoundError(f"{dataroot / version}: no nuScenes tables (expected "
                                 f"{dataroot}/{version}/scene.json, sample.json, ...)")
+    NuScenes = _devkit()[0]
     nusc = NuScenes(version=version, dataroot=str(dataroot), verbose=False)
     chosen = [s for s in nusc.scene if scenes is None or s["name"] in scenes]
     missing = sorted(set(scenes or []) - {s["name"] for s in chosen})

@@ -120,8 +120,8 @@ def image_path(folder: str | Path, scan_id: str) -> Path:
         p = folder / f"{scan_id}{ext}"
         if p.is_file():
             return p
-    raise FileNotFoundError(f"{folder / scan_id}.{{png,jpg,jpeg}}: image not found "
-                            f"(tried {', '.join(IMAGE_EXTENSIONS)})")
+    raise FileNotFoundError(f"{folder / scan_id}{IMAGE_EXTENSIONS[0]}: image not found "
+                            f"(also tried {', '.join(IMAGE_EXTENSIONS[1:])})")
 
 
 def write_image(path: str | Path, image: np.ndarray) -> Path:
