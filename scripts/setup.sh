@@ -36,6 +36,9 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   "$VENV/bin/python" -m pip install -q --upgrade pip
   "$VENV/bin/python" -m pip install -q -r environment.txt
   "$VENV/bin/python" -m pip install -q --no-deps -e .
+  # optional extra 'nuscenes' (convert nuscenes; its tests skip without it). --no-deps: the devkit pins numpy<2.
+  "$VENV/bin/python" -m pip install -q --no-deps nuscenes-devkit==1.2.0 pyquaternion==0.9.9 cachetools==8.0.5 \
+    || echo "[setup] note: optional nuscenes-devkit not installed; 'convert nuscenes' and its tests are skipped"
   echo "$want" > "$stamp"
 fi
 "$VENV/bin/python" -c "import sal_lite, open3d, torch" || { echo "[setup] ERROR: the environment is broken; delete $VENV and re-run" >&2; exit 1; }

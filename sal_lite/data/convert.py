@@ -190,8 +190,9 @@ def toolbox_frame(item: dict, folder: Path, categories: list[str], where: str,
     boxes = [b for b in item.get("instances", []) if b.get("bbox_3d_isvalid", True)]
     labels, names = None, {}
     if boxes:
-        bb = np.array([b["bbox_3d"] for b in boxes], np.float64)      # (B, 7) lidar frame, z = centre
-        cats = [categories[int(b["bbox_label_3d"])] for b in boxes]
+        bb = np.array([b["bbox_3d"][:7] for b in boxes], np.float64)  # (B, 7) lidar frame, z = centre
+        cats = [categories[k] if 0 <= (k := int(b["bbox_label_3d"])) < len(categories) else "unknown"
+                for b in boxes]                                        # -1: a class outside the list
         labels = box_labels(points_in_boxes(raw[:, :3].astype(np.float64), bb), cats)
         names = {str(i + 1): {"name": c, "label": semkitti_id(c)} for i, c in enumerate(cats)}
     pose = np.asarray(item.get("ego2global", np.eye(4)), np.float64) @ np.asarray(

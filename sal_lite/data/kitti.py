@@ -9,9 +9,10 @@ Pipeline stage: data (DESIGN.md §4). Layout of one sequence folder::
       image_2/NNNNNN.png      front camera (KITTI rig); .png, .jpg or .jpeg
       calib.txt               P0..P3 and Tr (3x4 each); pixel = P2 · Tr · [x y z 1]
       poses.txt               optional: one 3x4 pose per scan (KITTI convention: camera-0 poses)
-      cameras.json            multi-camera rig only, see :func:`read_cameras_json`;
+      cameras.json            multi-camera rig only, see :func:`sal_lite.data.rig.read_cameras_json`;
                               images then live in <image_dir>/NNNNNN.{png,jpg,jpeg}
       layout.json             optional: {"point_columns": C} for scans with C != 4 columns
+                              (:func:`sal_lite.data.rig.read_layout`)
       meta/NNNNNN.json        optional per-scan metadata (synthetic ground truth)
 
 Every reader checks its input and raises ``ValueError`` (``FileNotFoundError`` for a missing
@@ -31,11 +32,10 @@ import numpy as np
 
 from ..utils import atomic_write
 from .frame import Camera, Frame
+from .rig import LAYOUT_FILE, POINT_COLUMNS, read_cameras_json, read_layout, write_layout  # noqa: F401 (re-exported)
 
 KITTI_CAMERA = "image_2"
-POINT_COLUMNS = 4                          # SemanticKITTI: x y z remission
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg")
-LAYOUT_FILE = "layout.json"
 
 
 class DataWarning(UserWarning):
@@ -220,88 +220,6 @@ def write_poses(path: str | Path, poses: np.ndarray) -> Path:
     poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
     text = "".join(" ".join(f"{v:.12e}" for v in p[:3].ravel()) + "\n" for p in poses)
     return atomic_write(path, text.encode())
-
-
-# --------------------------------------------------------------------------- cameras.json
-def read_cameras_json(path: str | Path) -> list[tuple[Camera, str]]:
-    """Read a multi-camera rig: a list of (camera geometry, image folder name).
-
-    Accepted forms: ``{"cameras": [CAM, ...]}`` (what :func:`write_rig` writes) or a bare
-    ``[CAM, ...]``. Each CAM is ``{"name": str, "P": 3x4 | "K": 3x3, "T_cam_lidar": 4x4,
-    "size": [W, H], "image_dir": str (optional, default name)}``; ``K`` stands for
-    ``P = K · [I | 0]``. P/K in pixels, T_cam_lidar lidar -> camera frame, metres.
-    """
-    path = Path(path)
-    try:
-        spec = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{path}: not valid JSON ({e.msg} at line {e.lineno}, column {e.colno}); "
-                         f'expected {{"cameras": [...]}} or a list of cameras') from None
-    cams = spec.get("cameras") if isinstance(spec, dict) else spec
-    if not isinstance(cams, list) or not cams:
-        raise ValueError(f'{path}: expected {{"cameras": [...]}} or a non-empty list of cameras, '
-                         f"got {type(spec).__name__}" + (f" with keys {sorted(spec)}" if isinstance(spec, dict) else ""))
-    return [_camera_entry(c, i, path) for i, c in enumerate(cams)]
-
-
-def _camera_entry(c, i: int, path: Path) -> tuple[Camera, str]:
-    """One camera of cameras.json, each key checked (name, P or K, T_cam_lidar, size)."""
-    if not isinstance(c, dict):
-        raise ValueError(f"{path}: camera {i} is a {type(c).__name__}, expected an object with "
-                         f"name, P (or K), T_cam_lidar, size")
-    where = f"{path}: camera {i} ({c.get('name', '?')!r})"
-    for key in ("name", "T_cam_lidar", "size"):
-        if key not in c:
-            raise ValueError(f"{where}: key {key!r} is missing (has {sorted(c)})")
-    if "P" in c:
-        P = _json_matrix(c["P"], (3, 4), f"{where}: key 'P'")
-    elif "K" in c:
-        P = np.c_[_json_matrix(c["K"], (3, 3), f"{where}: key 'K'"), np.zeros(3)]
-    else:
-        raise ValueError(f"{where}: key 'P' (3x4) or 'K' (3x3) is missing (has {sorted(c)})")
-    T = _json_matrix(c["T_cam_lidar"], (4, 4), f"{where}: key 'T_cam_lidar'")
-    size = c["size"]
-    if (not isinstance(size, list) or len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size)):
-        raise ValueError(f"{where}: key 'size' is {size!r}, expected [width, height] (two positive integers, pixels)")
-    return Camera(str(c["name"]), P, T, tuple(size)), str(c.get("image_dir", c["name"]))
-
-
-def _json_matrix(value, shape: tuple[int, int], where: str) -> np.ndarray:
-    """A nested JSON list -> float64 array of ``shape``, or ValueError naming ``where``."""
-    try:
-        m = np.array(value, np.float64)
-    except (ValueError, TypeError):
-        raise ValueError(f"{where}: not a numeric {shape[0]}x{shape[1]} matrix (ragged or non-numeric rows)") from None
-    if m.shape != shape:
-        raise ValueError(f"{where}: has shape {m.shape}, expected {shape}")
-    if not np.isfinite(m).all():
-        raise ValueError(f"{where}: contains NaN or inf")
-    return m
-
-
-def read_layout(root: str | Path) -> dict:
-    """The optional ``layout.json`` of a sequence folder: ``{"point_columns": C}`` (C >= 4).
-
-    Absent -> ``{"point_columns": 4}`` (SemanticKITTI).
-    """
-    path = Path(root) / LAYOUT_FILE
-    if not path.is_file():
-        return {"point_columns": POINT_COLUMNS}
-    try:
-        spec = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{path}: not valid JSON ({e.msg} at line {e.lineno}); "
-                         f'expected {{"point_columns": C}}') from None
-    cols = spec.get("point_columns", POINT_COLUMNS) if isinstance(spec, dict) else None
-    if not isinstance(cols, int) or isinstance(cols, bool) or cols < 4:
-        raise ValueError(f"{path}: point_columns is {cols!r}, expected an integer >= 4 "
-                         f"(x y z remission, then any extra columns)")
-    return {"point_columns": cols}
-
-
-def write_layout(root: str | Path, point_columns: int) -> Path:
-    """Write ``layout.json`` (only needed when the scans do not have 4 columns)."""
-    return atomic_write(Path(root) / LAYOUT_FILE, json.dumps({"point_columns": int(point_columns)}).encode())
 
 
 # --------------------------------------------------------------------------- sequences
