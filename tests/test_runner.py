@@ -219,3 +219,25 @@ def test_new_model_weights_are_noticed(tmp_path):
     settings = read_pseudo(pseudo_path(out, "00", "000000"))[2]
     import hashlib
     assert settings["models"]["clip_weights"] == hashlib.sha256(b"weights v2").hexdigest()
+
+
+def test_five_column_dataset_via_layout_json(tmp_path):
+    """Scans with 5 float32 columns (layout.json) give the same pseudo-labels as their 4-column
+    copy, and a second run verifies and skips them (the point count comes from layout.json)."""
+    from sal_lite.data.kitti import write_layout
+    four = make_dataset(tmp_path / "four", 2)
+    five = make_dataset(tmp_path / "five", 2)
+    seq = five / "sequences" / "00"
+    for f in sorted((seq / "velodyne").glob("*.bin")):
+        pts = np.fromfile(f, np.float32).reshape(-1, 4)
+        np.c_[pts, np.arange(len(pts), dtype=np.float32)].tofile(f)          # + a ring column
+    write_layout(seq, 5)
+    run_dataset(four, tmp_path / "o4", CFG, progress=False, stages_factory=fake_stages)
+    s = run_dataset(five, tmp_path / "o5", CFG, progress=False, stages_factory=fake_stages)
+    assert s["processed"] == 2 and not s["failed"]
+    for sid in ("000000", "000001"):
+        a = read_pseudo(pseudo_path(tmp_path / "o4", "00", sid))[0]
+        b = read_pseudo(pseudo_path(tmp_path / "o5", "00", sid))[0]
+        assert np.array_equal(a, b) and a.max() > 0
+    again = run_dataset(five, tmp_path / "o5", CFG, progress=False, stages_factory=fake_stages)
+    assert (again["processed"], again["skipped"]) == (0, 2)
