@@ -130,6 +130,8 @@ def test_train_and_predict_commands_on_a_gt_sequence(tmp_path, monkeypatch):
     pred = tmp_path / "run" / "out" / "predict" / "sequences" / "00" / "pseudo" / "000001.npz"
     inst, tok, settings = read_pseudo(pred, n_points=len(_scene(11)[0]))
     assert tok.shape == (int(inst.max()), 0) and settings["preset"] == "classroom"
+    again = load_samples(tmp_path, "pseudo", labels_root=tmp_path / "run" / "out" / "predict")   # pseudo layout
+    assert [s.scan_id for s in again] == ["000000", "000001"] and np.array_equal(again[1].instance, inst)
 
 
 def test_pseudo_label_training_with_frankenfrustum_predicts_unit_tokens(tmp_path):
