@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+from .errors import USER_ERRORS
 
 #: command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -37,8 +40,30 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def split_debug(argv: list[str]) -> tuple[list[str], bool]:
+    """(argv without ``--debug`` flags before a ``--``, whether one was given or SAL_DEBUG=1)."""
+    end = argv.index("--") if "--" in argv else len(argv)
+    rest = [a for a in argv[:end] if a != "--debug"] + argv[end:]
+    return rest, len(rest) != len(argv) or os.environ.get("SAL_DEBUG", "") not in ("", "0")
+
+
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
+    """Run one command; -> exit code (2 for a user error, printed as ``error: ...``)."""
+    argv, debug = split_debug(sys.argv[1:] if argv is None else list(argv))
+    try:
+        return _run(argv)
+    except SystemExit as e:                                   # argparse: usage error or --help
+        return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
+    except USER_ERRORS as e:
+        if debug:
+            raise
+        msg = " ".join(str(e).split()) or type(e).__name__
+        print(f"error: {msg}", file=sys.stderr)
+        return 2
+
+
+def _run(argv: list[str]) -> int:
+    """Parse ``argv`` (command first) and run the command."""
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
         _parser().parse_args(argv[:1] or ["--help"])
         return 2
@@ -47,5 +72,6 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=f"python -m sal_lite {name}", description=COMMANDS[name][1],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     module.add_arguments(parser)
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error (or SAL_DEBUG=1)")
     args = parser.parse_args(argv[1:])
     return int(module.run(args) or 0)

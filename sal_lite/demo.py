@@ -55,12 +55,12 @@ def resolve_scans(seq, text: str | None) -> list[str]:
     if t.isdigit() and not t.startswith("0") and t not in seq.scan_ids:    # a count, not an id like 000012
         n = int(text)
         if n < 1:
-            raise SystemExit(f"--scans {text}: expected N >= 1 or scan ids")
+            raise ValueError(f"--scans {text}: expected N >= 1 or scan ids")
         return val[:n] if n <= len(val) else list(seq.scan_ids[-n:])
     ids = [s.strip() for s in text.split(",") if s.strip()]
     bad = [s for s in ids if s not in seq.scan_ids]
     if bad or not ids:
-        raise SystemExit(f"--scans {text}: ids {bad or ids} not in {seq.root / 'velodyne'} "
+        raise ValueError(f"--scans {text}: ids {bad or ids} not in {seq.root / 'velodyne'} "
                          f"(has {seq.scan_ids[0]} .. {seq.scan_ids[-1]})")
     return ids
 
@@ -108,13 +108,10 @@ def load_checkpoint_source(arg: Path | None, encoder) -> tuple[Callable | None, 
     path = arg or CKPT
     if not path.is_file():
         if arg is not None:
-            raise SystemExit(f"--ckpt {arg}: checkpoint not found")
+            raise FileNotFoundError(f"--ckpt {arg}: checkpoint not found")
         return None, (f"NOTE: the shipped SAL checkpoint {path} is absent: the SAL model rows are "
                       f"skipped, the lifted baseline is still reported. Build it with:\n  {train_command()}")
-    try:
-        return model_source(path, encoder), f"SAL checkpoint: {path}"
-    except ValueError as e:
-        raise SystemExit(f"--ckpt {path}: {e}") from e
+    return model_source(path, encoder), f"SAL checkpoint: {path}"
 
 
 def pseudo_label(frames: list, out: Path, bar) -> Callable:
@@ -144,10 +141,7 @@ def remove_stale(out: Path, scans: list[str]) -> None:
 
 def check_queries(texts, encoder) -> list[str]:
     from .prompt.query import check_texts
-    try:
-        return check_texts(list(texts), encoder, "--query")
-    except ValueError as e:
-        raise SystemExit(str(e)) from e
+    return check_texts(list(texts), encoder, "--query")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -63,7 +63,7 @@ def test_missing_checkpoint_is_reported_and_rest_runs(demo_run):
 
 @pytest.mark.parametrize("text, msg", [("", "empty prompt"), ("qwxzy blorf", "only words unknown")])
 def test_bad_query_message(tmp_path, text, msg):
-    with pytest.raises(SystemExit, match=msg):
+    with pytest.raises(ValueError, match=msg):
         demo.run(_args(tmp_path, "--query", text))
     assert not (tmp_path / "report.md").exists()
 
@@ -74,7 +74,7 @@ def test_checkpoint_token_size_mismatch_message(tmp_path):
     p = get_preset("classroom")
     ck = tmp_path / "d64.pt"
     torch.save({"model": SALModel(p.model, 64).state_dict(), "preset": p.to_dict(), "token_dim": 64}, ck)
-    with pytest.raises(SystemExit, match=r"token_dim 64.*D = 128"):
+    with pytest.raises(ValueError, match=r"token_dim 64.*D = 128"):
         demo.run(_args(tmp_path, "--ckpt", str(ck)))
 
 
@@ -104,5 +104,5 @@ def test_scans_argument(samples_dir):
     assert demo.resolve_scans(seq, None) == list(demo.VAL_SCANS)
     assert demo.resolve_scans(seq, "2") == ["000012", "000013"]                  # a count: the first val scans
     assert demo.resolve_scans(seq, "000003,000015") == ["000003", "000015"]
-    with pytest.raises(SystemExit, match="000099"):
+    with pytest.raises(ValueError, match="000099"):
         demo.resolve_scans(seq, "000099")                                        # an id, not a count of 99

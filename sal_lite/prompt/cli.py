@@ -18,6 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..data.checks import load_frame
+from ..errors import UserError
+from ..utils import ensure_writable_file
 from .query import check_texts, query, query_points
 from .vocab import BACKGROUND_PROMPT, TEMPLATES
 from .zeroshot import check_token_dim
@@ -49,7 +52,7 @@ def predict_frame(ckpt: Path, frame, encoder) -> tuple[np.ndarray, np.ndarray]:
     try:
         from ..model.infer import load_model, predict_points
     except ImportError as e:
-        raise SystemExit(f"--ckpt {ckpt}: needs the model module sal_lite.model.infer, which "
+        raise UserError(f"--ckpt {ckpt}: needs the model module sal_lite.model.infer, which "
                          f"failed to import ({e}); use --labels PSEUDO.npz instead") from e
     try:
         model, _ = load_model(ckpt, token_dim=encoder.dim)
@@ -96,14 +99,14 @@ def _sequence_and_scan(args):
     from ..data import load_sequence
     scan = args.scan or (args.labels.stem if args.labels is not None else None)
     if scan is None:
-        raise SystemExit("--scan is required with --ckpt (e.g. --scan 000012)")
+        raise ValueError("--scan: expected a scan id with --ckpt (e.g. --scan 000012), got none")
     seq = load_sequence(args.data)
     if scan not in seq.scan_ids:
-        raise SystemExit(f"--scan {scan}: not in {seq.root / 'velodyne'} "
+        raise ValueError(f"--scan {scan}: not in {seq.root / 'velodyne'} "
                          f"(has {seq.scan_ids[:5]}{' ...' if len(seq) > 5 else ''})")
     names = [c.name for c in seq.cameras]
     if args.camera is not None and args.camera not in names:
-        raise SystemExit(f"--camera {args.camera}: {seq.root} has cameras {names}")
+        raise ValueError(f"--camera {args.camera}: {seq.root} has cameras {names}")
     return seq, scan
 
 
@@ -113,14 +116,13 @@ def run(args: argparse.Namespace) -> int:
     encoder = get_encoder(args.clip, args.clip_checkpoint)
     templates = () if args.no_templates else TEMPLATES
     background = () if args.no_background else tuple(args.background or (BACKGROUND_PROMPT,))
-    try:
-        texts = check_texts(args.texts, encoder)
-        frame = seq.frame(scan, images=args.out is not None, labels=True)
-        instance, tokens, source = load_instances(args, frame, encoder)
-        check_token_dim(tokens, encoder, source)
-        match = query(tokens, texts, encoder, background, templates)
-    except (ValueError, FileNotFoundError) as e:
-        raise SystemExit(str(e)) from e
+    texts = check_texts(args.texts, encoder)
+    if args.out is not None:
+        ensure_writable_file(args.out, "--out")              # before any computation
+    frame = load_frame(seq, scan, images=args.out is not None, labels=True)
+    instance, tokens, source = load_instances(args, frame, encoder)
+    check_token_dim(tokens, encoder, source)
+    match = query(tokens, texts, encoder, background, templates)
     print(f"scan {scan}: {len(tokens)} instances from {source}; encoder {encoder.name}; "
           f"background {list(background)}")
     print("\n".join(describe(frame, instance, match, texts)))
