@@ -1,15 +1,22 @@
-"""Small shared helpers: atomic file writes, seeding, timing.
+"""Small shared helpers: atomic file writes, safe checkpoint loading, output checks,
+argparse types, seeding, timing.
 
 Used by every stage that writes files (no output file is ever left half-written:
-data is written to a temporary file in the same folder, flushed, then renamed).
+data is written to a temporary file in the same folder, flushed, then renamed) and by
+every loader of a torch checkpoint (:func:`load_checkpoint`: tensors and plain values
+only, a checkpoint never runs code).
 """
 from __future__ import annotations
 
+import argparse
 import contextlib
+import glob
 import os
 import random
+import socket
 import tempfile
 import time
+import warnings
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -24,7 +31,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None] | bytes) 
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path), suffix=".tmp" + path.suffix, dir=path.parent)
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)
@@ -43,6 +50,130 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None] | bytes) 
             os.unlink(tmp)
         raise
     return path
+
+
+def temp_prefix(path: str | os.PathLike) -> str:
+    """``.<name>.<host>.<pid>.``: the start of this process's temporary files for ``path``
+    (:func:`atomic_write` adds a random part), so writers never share a temp file name."""
+    return f".{Path(path).name}.{socket.gethostname()}.{os.getpid()}."
+
+
+def remove_stale_temps(path: str | os.PathLike) -> list[Path]:
+    """Delete leftover temp files of ``path`` whose writer is gone; returns those deleted.
+
+    A temp file of a live process of this host (another writer of the same scan) is kept;
+    one of a dead process, or in an older naming without host and pid, is deleted. Temp
+    files of other hosts are kept (their writers cannot be checked from here).
+    """
+    path, gone = Path(path), []
+    mine = f".{path.name}.{socket.gethostname()}."
+    for tmp in path.parent.glob(f".{glob.escape(path.name)}.*.tmp*"):
+        fields = tmp.name[len(path.name) + 2:].split(".")   # [host..., pid, random, "tmp", ...]
+        if tmp.name.startswith(mine):
+            pid = tmp.name[len(mine):].split(".")[0]
+            if pid.isdigit() and _alive(int(pid)):
+                continue                                   # a live writer of this host
+        elif fields[1:2] != ["tmp"]:
+            continue                                       # another host's writer
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+            gone.append(tmp)
+    return gone
+
+
+def _alive(pid: int) -> bool:
+    """True if a process ``pid`` exists on this host."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def load_checkpoint(path: str | os.PathLike, kind: str, map_location: str = "cpu") -> dict:
+    """Load a torch checkpoint with ``weights_only=True`` (tensors, dicts, lists, numbers,
+    strings: a crafted pickle cannot run code) -> the checkpoint dict.
+
+    kind: what the file should be, for messages (e.g. ``"SAL model checkpoint"``).
+    Raises FileNotFoundError / IsADirectoryError, or ValueError naming the file for a
+    pickle that needs other objects (refused), a corrupt / truncated file, or a non-dict.
+    """
+    import pickle
+    import zipfile
+
+    import torch
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: expected a {kind} file, got a directory")
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: {kind} not found")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")                    # pickle-protocol notes
+            ck = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as e:
+        raise ValueError(f"{path}: expected a {kind} (tensors and plain values only), got a "
+                         f"pickle that needs other objects ({_unpickle_reason(e)}); refused: "
+                         f"loading it could run code") from None
+    except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, KeyError, TypeError) as e:
+        first = (str(e).strip().splitlines() or [type(e).__name__])[0][:120]
+        raise ValueError(f"{path}: expected a {kind} written by torch.save, got an unreadable "
+                         f"file (truncated or corrupt: {first or type(e).__name__})") from None
+    if not isinstance(ck, dict):
+        raise ValueError(f"{path}: expected a {kind} (a dict), got a {type(ck).__name__}")
+    return ck
+
+
+def _unpickle_reason(e: Exception) -> str:
+    """The informative line of torch's weights-only unpickling error (e.g. the blocked global)."""
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    useful = [ln for ln in lines if not ln.startswith(("Weights only load failed", "Please file",
+                                                         "Check the documentation"))]
+    return (useful[-1] if useful else "not a torch checkpoint")[:120]
+
+
+def ensure_writable_dir(path: str | os.PathLike, what: str = "--out") -> Path:
+    """Create folder ``path`` (and parents) and prove it writable with a probe file; -> path.
+
+    Called by every command that writes, before any computation. Raises NotADirectoryError
+    (``path`` or a parent is a file) or PermissionError naming ``what`` and the path.
+    """
+    path = Path(path)
+    for p in [path, *path.parents]:
+        if p.exists() and not p.is_dir():
+            raise NotADirectoryError(f"{what} {path}: expected a folder, but {p} is a file")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write_probe.", dir=path)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise PermissionError(f"{what} {path}: expected a writable folder, got "
+                              f"{e.strerror or type(e).__name__}") from None
+    return path
+
+
+def ensure_writable_file(path: str | os.PathLike, what: str = "--out") -> Path:
+    """Check that file ``path`` can be written (its folder via :func:`ensure_writable_dir`,
+    and ``path`` itself not a folder); -> path. Nothing is written to ``path``."""
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{what} {path}: expected a file path, got a folder")
+    ensure_writable_dir(path.parent, what=f"{what} {path}: its folder")
+    return path
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (``--workers``, ``--limit``, ``--scans`` ...)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer (>= 1), got {n}")
+    return n
 
 
 def seed_everything(seed: int) -> np.random.Generator:

@@ -17,20 +17,22 @@ import numpy as np
 import torch
 
 from ..lidar.pseudo_io import write_pseudo
+from ..utils import ensure_writable_dir, positive_int
+from ..utils import load_checkpoint as _load
 from .network import SALModel
 from .presets import InferConfig, Preset, preset_from_dict
 
 
 def load_checkpoint(path: str | Path, preset: str | None = None, token_dim: int | None = None,
                     map_location: str = "cpu") -> dict:
-    """Load a checkpoint dict; raise ValueError naming both sides if ``preset`` / ``token_dim``
-    (when given) differ from the checkpoint's."""
+    """Load a SAL model checkpoint dict (``weights_only``: :func:`sal_lite.utils.load_checkpoint`);
+    raise ValueError naming the file if it is not one, or naming both sides if ``preset`` /
+    ``token_dim`` (when given) differ from the checkpoint's."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: checkpoint not found")
-    ck = torch.load(path, map_location=map_location, weights_only=False)
-    if not isinstance(ck, dict) or "model" not in ck or "preset" not in ck:
-        raise ValueError(f"{path}: not a sal_lite model checkpoint (keys {list(ck)[:5] if isinstance(ck, dict) else type(ck)})")
+    ck = _load(path, "SAL model checkpoint", map_location)
+    if "model" not in ck or "preset" not in ck or "token_dim" not in ck:
+        raise ValueError(f"{path}: expected a SAL model checkpoint (keys model, preset, token_dim), "
+                         f"got keys {sorted(ck)[:6]}")
     have_p, have_d = ck["preset"]["name"], int(ck["token_dim"])
     if (preset is not None and preset != have_p) or (token_dim is not None and int(token_dim) != have_d):
         raise ValueError(f"{path}: checkpoint has preset {have_p!r} with token_dim {have_d}, but preset "
@@ -110,31 +112,45 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ckpt", required=True, help="checkpoint written by 'train'")
     p.add_argument("--data", required=True, help="sequence folder or root with sequences/XX")
     p.add_argument("--out", default=None, help="output dir (default: <sequence>/predictions_sal; one sub-folder per sequence when several)")
-    p.add_argument("--limit", type=int, default=None, help="at most this many scans per sequence")
+    p.add_argument("--limit", type=positive_int, default=None, help="at most this many scans per sequence")
     p.add_argument("--obj-threshold", type=float, default=None, help="override the preset's objectness cut")
     p.add_argument("--overlap-threshold", type=float, default=None, help="override the overlap filter (0 = off)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
+
+
+def output_dir(seq_dir: Path, out: str | None, several: bool) -> Path:
+    """Where ``predict`` writes a sequence's files: ``<seq>/predictions_sal`` without
+    ``--out``, else ``--out`` (``--out/<seq name>`` when there are several sequences)."""
+    if not out:
+        return seq_dir / "predictions_sal"
+    return Path(out) / seq_dir.name if several else Path(out)
 
 
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ..data import load_sequence
+    from ..data.checks import check_sequence, load_frame
     from .data import sequence_dirs
     if args.threads:
         torch.set_num_threads(args.threads)
+    seqs = sequence_dirs(args.data)
+    opened = [load_sequence(d) for d in seqs]
+    if not any(len(q) for q in opened):
+        raise FileNotFoundError(f"{args.data}: expected scans velodyne/NNNNNN.bin, got none")
+    for seq_dir, seq in zip(seqs, opened):                        # before any computation
+        ensure_writable_dir(output_dir(seq_dir, args.out, len(seqs) > 1), "--out")
+        check_sequence(seq, cameras=False)
     model, preset = load_model(args.ckpt)
     cfg = InferConfig(preset.infer.obj_threshold if args.obj_threshold is None else args.obj_threshold,
                       preset.infer.overlap_threshold if args.overlap_threshold is None else args.overlap_threshold)
-    seqs = sequence_dirs(args.data)
-    for seq_dir in seqs:
-        seq = load_sequence(seq_dir)
-        out_dir = seq_dir / "predictions_sal" if not args.out else (
-            Path(args.out) / seq_dir.name if len(seqs) > 1 else Path(args.out))
-        for sid in tqdm(seq.scan_ids[:args.limit], desc=f"predict {seq_dir.name}"):
-            inst, tok = predict_points(model, seq.frame(sid, images=False, labels=False).points, cfg)
+    for seq_dir, seq in zip(seqs, opened):
+        out_dir = output_dir(seq_dir, args.out, len(seqs) > 1)
+        scans = seq.scan_ids[:args.limit]
+        for sid in tqdm(scans, desc=f"predict {seq_dir.name}"):
+            inst, tok = predict_points(model, load_frame(seq, sid, images=False, labels=False).points, cfg)
             write_pseudo(out_dir / f"{sid}.npz", inst, tok,
                          {"source": "sal_model", "ckpt": str(args.ckpt), "preset": preset.name,
                           "obj_threshold": cfg.obj_threshold, "overlap_threshold": cfg.overlap_threshold})
-        print(f"wrote {min(len(seq.scan_ids), args.limit or 10**9)} predictions to {out_dir}")
+        print(f"wrote {len(scans)} predictions to {out_dir}")
     return 0

@@ -31,7 +31,7 @@ import torch
 from ..data import frustum_mask, load_sequence
 from ..evaluate import evaluate_class_agnostic
 from ..lidar.pseudo_io import read_pseudo
-from ..utils import atomic_write
+from ..utils import atomic_write, load_checkpoint
 from .infer import load_model, predict_points
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -198,7 +198,7 @@ def ship(out_dir: Path) -> dict:
     with their logs; returns {stem: {"variant", "mb"}}."""
     sizes = {}
     for name, stem in SHIPPED.items():
-        ck = torch.load(out_dir / f"{name}.pt", map_location="cpu", weights_only=False)
+        ck = load_checkpoint(out_dir / f"{name}.pt", "SAL training checkpoint")
         small = {k: ck[k] for k in ("model", "preset", "token_dim", "epoch")}
         atomic_write(ASSETS / f"{stem}.pt", lambda tmp: torch.save(small, tmp))
         shutil.copyfile(out_dir / f"{name}.log.json", ASSETS / f"{stem}.log.json")

@@ -158,7 +158,12 @@ class LiteCLIPEncoder:
         if not path.is_file():
             raise FileNotFoundError(f"LiteCLIP checkpoint {path} not found; train one with "
                                     f"'python -m sal_lite train-clip --out {path}'")
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        from ..utils import load_checkpoint
+        ckpt = load_checkpoint(path, "LiteCLIP checkpoint")
+        missing = [k for k in ("vocab", "config", "state_dict") if k not in ckpt]
+        if missing:
+            raise ValueError(f"{path}: expected a LiteCLIP checkpoint (keys state_dict, vocab, "
+                             f"config), got keys {sorted(ckpt)[:6]}")
         model = LiteCLIP(ckpt["vocab"], LiteCLIPConfig(**ckpt["config"]))
         model.load_state_dict(ckpt["state_dict"])
         return cls(model, ckpt.get("meta", {}), **kw)
