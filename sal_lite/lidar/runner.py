@@ -25,6 +25,7 @@ import argparse
 import hashlib
 import json
 import logging
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict
@@ -34,7 +35,9 @@ from typing import Callable
 
 import numpy as np
 
-from ..utils import atomic_write
+from ..data.checks import check_sequence, load_frame
+from ..errors import UserError
+from ..utils import atomic_write, ensure_writable_dir, positive_int, remove_stale_temps
 from .engine import (STAGE_KEYS, EngineConfig, build_stages, get_config, model_fingerprint,
                      pseudo_label_scan)
 from .pseudo_io import pseudo_path, read_pseudo, write_pseudo
@@ -47,6 +50,8 @@ _WORKER: dict = {}                     # per-process stages and sequence cache
 def find_tasks(data: str | Path) -> list[Task]:
     """All (sequence, folder, scan id) of a dataset folder, sorted."""
     data = Path(data)
+    if data.exists() and not data.is_dir():
+        raise NotADirectoryError(f"--data {data}: expected a dataset folder, got a file")
     if (data / "velodyne").is_dir():
         seqs = [data]
     else:
@@ -54,7 +59,11 @@ def find_tasks(data: str | Path) -> list[Task]:
     if not seqs:
         raise FileNotFoundError(f"{data}: no sequences/XX/velodyne/ folders and no velodyne/ folder; "
                                 f"expected a SemanticKITTI-layout dataset")
-    return [(s.name, str(s), p.stem) for s in seqs for p in sorted((s / "velodyne").glob("*.bin"))]
+    tasks = [(s.name, str(s), p.stem) for s in seqs for p in sorted((s / "velodyne").glob("*.bin"))]
+    if not tasks:
+        raise FileNotFoundError(f"{data}: expected scans velodyne/NNNNNN.bin, got none in "
+                                f"{', '.join(str(s / 'velodyne') for s in seqs[:3])}")
+    return tasks
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -113,11 +122,38 @@ def check_done(path: Path, folder: str | Path, sid: str, config: EngineConfig, o
         return False
     if _same_config(settings, config) or overwrite:
         return not overwrite
-    raise RuntimeError(f"{path} was made with different settings {settings.get('config')}; "
+    raise UserError(f"{path} was made with different settings {settings.get('config')}; "
                        f"use another --out or --overwrite")
 
 
-def _init(factory: Callable, config: EngineConfig, threads: int | None) -> None:
+def die_with_parent(parent_pid: int, poll_s: float = 1.0) -> None:
+    """Make this (worker) process exit when the process ``parent_pid`` dies, even by SIGKILL.
+
+    Linux: ``prctl(PR_SET_PDEATHSIG, SIGKILL)``; everywhere: a daemon thread that polls the
+    parent pid every ``poll_s`` seconds and exits the process once it has changed.
+    """
+    import ctypes
+    import signal
+    import threading
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))   # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):                                     # not Linux
+        pass
+    if os.getppid() != parent_pid:                  # the parent died before prctl took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(poll_s)
+        os._exit(1)
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
+def _init(factory: Callable, config: EngineConfig, threads: int | None,
+          parent_pid: int | None = None) -> None:
+    """Per-process set-up: stages, config, sequence cache (pool workers: die with the parent)."""
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     if threads:
         import torch
         torch.set_num_threads(threads)
@@ -133,12 +169,11 @@ def process_scan(task: Task, out: str) -> dict:
     if folder not in seqs:
         seqs[folder] = load_sequence(folder)
     t0 = time.perf_counter()
-    frame = seqs[folder].frame(sid, images=True, labels=False)
+    frame = load_frame(seqs[folder], sid, images=True, labels=False)
     load_s = time.perf_counter() - t0
     res = pseudo_label_scan(frame, _WORKER["stages"], _WORKER["config"])
     path = pseudo_path(out, name, sid)
-    for stale in path.parent.glob(f".{path.name}.*.tmp*"):   # our own killed attempt
-        stale.unlink(missing_ok=True)
+    remove_stale_temps(path)                      # a killed attempt's; never a live writer's
     settings = res.settings(_WORKER["config"]) | {
         "inputs_sha256": inputs_sha256(folder, sid), "models": _WORKER["models"], "sequence": name}
     write_pseudo(path, res.instance, res.tokens, settings)
@@ -178,7 +213,7 @@ def _results(todo: list[Task], out: str, factory: Callable, config: EngineConfig
                 yield _failed(t, e)
         return
     with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init,
-                             initargs=(factory, config, 1)) as pool:
+                             initargs=(factory, config, 1, os.getpid())) as pool:
         futures = {pool.submit(process_scan, t, out): t for t in todo}
         for f in as_completed(futures):
             try:
@@ -206,6 +241,9 @@ def run_dataset(data: str | Path, out: str | Path, config: EngineConfig | None =
     config = config or get_config("classroom")
     k, n = shard
     tasks = find_tasks(data)[k::n]
+    ensure_writable_dir(out, "--out")                 # before any computation
+    for folder in dict.fromkeys(t[1] for t in tasks):
+        check_sequence(folder)
     todo, done = pending_tasks(tasks, out, config, overwrite)
     log.info("shard %d/%d: %d scans, %d already done, %d to do", k, n, len(tasks), done, len(todo))
     results, failed = [], []
@@ -239,7 +277,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine", default=None, choices=["replace", "filter", "none"],
                    help="DBSCAN refinement (preset: replace)")
     p.add_argument("--erode-px", type=int, default=None, help="image-erosion baseline (0 = off)")
-    p.add_argument("--workers", type=int, default=1, help="processes (one scan each)")
+    p.add_argument("--workers", type=positive_int, default=1, help="processes (one scan each)")
     p.add_argument("--shard", default="0/1", help="K/N: this process does scans K, K+N, ... (K from 0)")
     p.add_argument("--overwrite", action="store_true", help="redo scans that already have a file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

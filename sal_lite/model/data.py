@@ -65,6 +65,8 @@ def gt_instances(labels: np.ndarray, source: str = "labels") -> np.ndarray:
 def sequence_dirs(data: str | Path) -> list[Path]:
     """``data`` is a sequence folder (has velodyne/) or a root with ``sequences/XX``."""
     data = Path(data)
+    if data.exists() and not data.is_dir():
+        raise NotADirectoryError(f"--data {data}: expected a sequence folder or a dataset root, got a file")
     if (data / "velodyne").is_dir():
         return [data]
     seqs = sorted(p for p in (data / "sequences").glob("*") if (p / "velodyne").is_dir())
@@ -85,11 +87,14 @@ def load_samples(data: str | Path, labels: str = "gt", labels_root: str | Path |
         lab_dir = seq_dir / "pseudo" if labels_root is None else Path(labels_root) / "sequences" / seq_dir.name / "pseudo"
         for sid in seq.scan_ids[:limit]:
             out.append(_load_one(seq, sid, labels, lab_dir))
+    if not out:
+        raise FileNotFoundError(f"{data}: expected scans velodyne/NNNNNN.bin, got none")
     return out
 
 
 def _load_one(seq, sid: str, labels: str, lab_dir: Path) -> Sample:
-    fr = seq.frame(sid, images=False, labels=labels != "pseudo")
+    from ..data.checks import load_frame
+    fr = load_frame(seq, sid, images=False, labels=labels != "pseudo")
     if labels != "pseudo":
         if fr.labels is None:
             raise FileNotFoundError(f"{seq.root / 'labels' / (sid + '.label')}: GT labels requested but missing")

@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..utils import atomic_write, seed_everything
+from ..errors import UserError
+from ..utils import atomic_write, ensure_writable_file, positive_int, seed_everything
 from .augment import frankenfrustum, remove_unlabelled, standard_augment
 from .data import LABELS, Sample, load_samples
 from .infer import load_checkpoint
@@ -103,6 +104,49 @@ def _save(out: Path, model, opt, sched, preset: Preset, token_dim: int, epoch: i
     atomic_write(csv_path, _csv)
 
 
+#: hyper-parameters a resumed run may change (continuing for more epochs is what resume is for)
+RESUME_MAY_CHANGE = ("train.epochs",)
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    """Nested dict -> {"a.b": value} with JSON-normalised values (tuples become lists)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out |= _flat(v, f"{prefix}{k}.")
+        else:
+            out[f"{prefix}{k}"] = json.loads(json.dumps(v))
+    return out
+
+
+def resume_differences(saved: dict, preset: Preset) -> list[str]:
+    """``"key: saved -> requested"`` for each hyper-parameter of ``preset`` that differs from
+    the checkpoint's ``saved`` preset dict (except :data:`RESUME_MAY_CHANGE`)."""
+    a, b = _flat(saved), _flat(preset.to_dict())
+    return [f"{k}: {a.get(k)} -> {b.get(k)}" for k in sorted(set(a) | set(b))
+            if a.get(k) != b.get(k) and k not in RESUME_MAY_CHANGE]
+
+
+def check_resume(out: Path, preset: Preset, force: bool = False) -> None:
+    """Raise UserError naming ``out`` and the differing hyper-parameters if the checkpoint
+    at ``out`` was trained with other settings than ``preset`` (``force``: allowed)."""
+    if not out.is_file() or force:
+        return
+    diff = resume_differences(load_checkpoint(out)["preset"], preset)
+    if diff:
+        raise UserError(f"{out}: expected --resume with the checkpoint's hyper-parameters, got "
+                        f"{len(diff)} changed ({'; '.join(diff[:6])}); --force to resume anyway")
+
+
+def check_out(out: Path, resume: bool, overwrite: bool) -> None:
+    """Before training: ``out`` is a writable file path, and an existing checkpoint there is
+    only continued (``resume``) or replaced (``overwrite``) when asked."""
+    ensure_writable_file(out, "--out")
+    if out.exists() and not (resume or overwrite):
+        raise FileExistsError(f"--out {out}: expected a new checkpoint path, got an existing "
+                              f"checkpoint; --resume continues it, --overwrite replaces it")
+
+
 def build(preset: Preset, token_dim: int, device, steps_per_epoch: int):
     """Model, AdamW and the step-wise lr drop (×0.1 at epoch ``lr_drop``)."""
     model = SALModel(preset.model, token_dim).to(device)
@@ -113,8 +157,11 @@ def build(preset: Preset, token_dim: int, device, steps_per_epoch: int):
 
 
 def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool = False,
-          device: str | None = None, progress: bool = True) -> list[dict]:
+          device: str | None = None, progress: bool = True, force: bool = False) -> list[dict]:
     """Train on ``samples`` with ``preset``; checkpoint + logs at ``out`` after each epoch.
+
+    resume: continue from the checkpoint at ``out`` if there is one; its hyper-parameters must
+    equal ``preset``'s except the epochs (:func:`check_resume`; ``force``: any may differ).
 
     Returns the per-step log rows (also in ``<out>.log.json`` / ``.csv``). Deterministic on
     CPU for a fixed ``preset.train.seed`` (augmentations and sampling seeded per epoch).
@@ -132,6 +179,7 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
     model, opt, sched = build(preset, token_dim, device, spe)
     start, rows = 0, []
     if resume and out.is_file():
+        check_resume(out, preset, force)
         ck = load_checkpoint(out, preset.name, token_dim)
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
@@ -170,8 +218,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--labels-root", default=None, help="root holding sequences/XX/pseudo (default: --data)")
     p.add_argument("--out", required=True, help="checkpoint path, e.g. runs/sal.pt (logs beside it)")
     p.add_argument("--resume", action="store_true", help="continue from --out if it exists")
-    p.add_argument("--epochs", type=int, default=None, help="override the preset's epochs")
-    p.add_argument("--limit", type=int, default=None, help="at most this many scans per sequence")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing checkpoint at --out")
+    p.add_argument("--force", action="store_true",
+                   help="with --resume: continue even if hyper-parameters differ from the checkpoint's")
+    p.add_argument("--epochs", type=positive_int, default=None, help="override the preset's epochs")
+    p.add_argument("--limit", type=positive_int, default=None, help="at most this many scans per sequence")
     p.add_argument("--seed", type=int, default=None, help="override the preset's seed")
     p.add_argument("--lr", type=float, default=None, help="override the preset's learning rate")
     p.add_argument("--queries", type=int, default=None, help="override the preset's number of queries Q")
@@ -214,9 +265,13 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     preset = preset_for_args(args)
+    out = Path(args.out)
+    check_out(out, args.resume, args.overwrite)                  # before loading or training
+    if args.resume:
+        check_resume(out, preset, args.force)
     samples = load_samples(args.data, args.labels, args.labels_root, args.limit)
     print(f"{len(samples)} scans, labels={args.labels}, token_dim={token_dim_of(samples)}, preset={preset.name}")
-    rows = train(preset, samples, args.out, args.resume, args.device)
+    rows = train(preset, samples, out, args.resume, args.device, force=args.force)
     if rows:
         print(f"final loss {rows[-1].get('loss', float('nan')):.4f} after {len(rows)} steps; checkpoint {args.out}")
     return 0
