@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run one command; -> exit code (2 for a user error, printed as ``error: ...``)."""
     argv, debug = split_debug(sys.argv[1:] if argv is None else list(argv))
     try:
-        return _run(argv)
+        return run_command(argv)
     except SystemExit as e:                                   # argparse: usage error or --help
         return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     except USER_ERRORS as e:
@@ -62,8 +62,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
-def _run(argv: list[str]) -> int:
-    """Parse ``argv`` (command first) and run the command."""
+def run_command(argv: list[str]) -> int:
+    """Parse ``argv`` (command first) and run the command; errors propagate (for callers
+    such as ``reproduce`` that chain commands; :func:`main` reports them)."""
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
         _parser().parse_args(argv[:1] or ["--help"])
         return 2

@@ -26,6 +26,8 @@ from typing import Callable
 
 import numpy as np
 
+from .utils import ensure_writable_dir
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data_samples" / "kitti" / "sequences" / "00"
 CKPT = Path(__file__).resolve().parent / "assets" / "sal_classroom_pseudo.pt"
@@ -52,6 +54,8 @@ def resolve_scans(seq, text: str | None) -> list[str]:
     if text is None:
         return val
     t = text.strip()
+    if t.isdigit() and int(t) == 0 and t not in seq.scan_ids:
+        raise ValueError(f"--scans {text}: expected N >= 1 or scan ids")
     if t.isdigit() and not t.startswith("0") and t not in seq.scan_ids:    # a count, not an id like 000012
         n = int(text)
         if n < 1:
@@ -155,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     seq = load_sequence(args.data)
     scans = resolve_scans(seq, args.scans)
+    ensure_writable_dir(args.out, "--out")                        # before any computation
     encoder = get_encoder()
     queries = check_queries(args.query or QUERIES, encoder)
     sal, msg = load_checkpoint_source(args.ckpt, encoder)

@@ -33,6 +33,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from .utils import ensure_writable_dir, positive_int
 from .demo import DATA, VAL_SCANS, cached_source
 
 SYNTH_KNOBS = ["--calib-rot-deg", "0.3", "--calib-trans-m", "0.02", "--ego-speed", "10",
@@ -46,9 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="engine + model preset (paper: Table A.1 values; needs a GPU and real SAM/CLIP)")
     p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output folder")
     p.add_argument("--quick", action="store_true", help="shipped samples + LiteCLIP, 4 training epochs")
-    p.add_argument("--epochs", type=int, default=None, help="override the training epochs")
+    p.add_argument("--epochs", type=positive_int, default=None, help="override the training epochs")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 is fastest on a shared 2-core box)")
-    p.add_argument("--jobs", type=int, default=2, help="models trained at once (separate processes, 1 thread each)")
+    p.add_argument("--jobs", type=positive_int, default=2, help="models trained at once (separate processes, 1 thread each)")
 
 
 class Chain:
@@ -68,7 +69,7 @@ class Chain:
 
 def make_data(args, out: Path) -> tuple[Path, Path | None]:
     """(sequence folder, LiteCLIP weights or None = shipped) - regenerated unless --quick."""
-    from .cli import main
+    from .cli import run_command as main
     if args.quick:
         return DATA, None
     main(["synth", "--rig", "kitti", "--scans", "16", "--seed", "0", "--out", str(out / "data"), *SYNTH_KNOBS])
@@ -76,7 +77,7 @@ def make_data(args, out: Path) -> tuple[Path, Path | None]:
 
 
 def make_clip(args, out: Path) -> Path | None:
-    from .cli import main
+    from .cli import run_command as main
     if args.quick:
         return None
     main(["train-clip", "--seed", "0", "--threads", "2", "--out", str(out / "liteclip.pt")])
@@ -131,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
     from .report import flatten_table3, markdown_table, ordering_rows, table3_text
     from .tokens import get_encoder
     torch.set_num_threads(args.threads)
-    out, c = args.out, Chain(args.out)
+    out, c = ensure_writable_dir(args.out, "--out"), Chain(args.out)
     epochs = args.epochs or (4 if args.quick else None)
     seq_dir, _ = c.stage("synth", make_data, args, out)
     clip = c.stage("train-clip", make_clip, args, out)

@@ -101,7 +101,6 @@ def load_checkpoint(path: str | os.PathLike, kind: str, map_location: str = "cpu
     pickle that needs other objects (refused), a corrupt / truncated file, or a non-dict.
     """
     import pickle
-    import zipfile
 
     import torch
     path = Path(path)
@@ -113,17 +112,25 @@ def load_checkpoint(path: str | os.PathLike, kind: str, map_location: str = "cpu
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")                    # pickle-protocol notes
             ck = torch.load(path, map_location=map_location, weights_only=True)
-    except pickle.UnpicklingError as e:
-        raise ValueError(f"{path}: expected a {kind} (tensors and plain values only), got a "
-                         f"pickle that needs other objects ({_unpickle_reason(e)}); refused: "
-                         f"loading it could run code") from None
-    except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, KeyError, TypeError) as e:
-        first = (str(e).strip().splitlines() or [type(e).__name__])[0][:120]
+    except PermissionError:
+        raise
+    except Exception as e:  # noqa: BLE001 - any failure to unpickle the bytes means a bad file
+        if isinstance(e, pickle.UnpicklingError) and "GLOBAL" in str(e):
+            raise ValueError(f"{path}: expected a {kind} (tensors and plain values only), got a "
+                             f"pickle that needs other objects ({_unpickle_reason(e)}); refused: "
+                             f"loading it could run code") from None
+        why = _unpickle_reason(e) if isinstance(e, pickle.UnpicklingError) else _first_sentence(e)
         raise ValueError(f"{path}: expected a {kind} written by torch.save, got an unreadable "
-                         f"file (truncated or corrupt: {first or type(e).__name__})") from None
+                         f"file (truncated or corrupt: {why})") from None
     if not isinstance(ck, dict):
         raise ValueError(f"{path}: expected a {kind} (a dict), got a {type(ck).__name__}")
     return ck
+
+
+def _first_sentence(e: Exception) -> str:
+    """The first sentence of an exception's message (its type name if empty), <= 100 chars."""
+    text = " ".join(str(e).split()).split(". ")[0]
+    return (text or type(e).__name__)[:100]
 
 
 def _unpickle_reason(e: Exception) -> str:
@@ -131,7 +138,8 @@ def _unpickle_reason(e: Exception) -> str:
     lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
     useful = [ln for ln in lines if not ln.startswith(("Weights only load failed", "Please file",
                                                          "Check the documentation"))]
-    return (useful[-1] if useful else "not a torch checkpoint")[:120]
+    reason = useful[-1] if useful else "not a torch checkpoint"
+    return reason.replace("WeightsUnpickler error: ", "").split(" was not an allowed")[0][:100]
 
 
 def ensure_writable_dir(path: str | os.PathLike, what: str = "--out") -> Path:

@@ -26,6 +26,7 @@ from torch import nn
 from .captions import sample_caption, vocabulary_words
 from .dataset import EVAL_SEED0, TRAIN_SEED0, CropSet
 from .liteclip import LiteCLIP, LiteCLIPConfig
+from ..utils import ensure_writable_file
 
 #: training presets (the paper uses a pretrained CLIP and trains none, so no "paper" preset)
 PRESETS: dict[str, dict] = {
@@ -150,6 +151,7 @@ def _report(enc, size: int, eval_scenes: int) -> dict:
 
 def run(args) -> int:
     from .liteclip import ASSET, LiteCLIPEncoder, save
+    ensure_writable_file(args.out or ASSET, "--out")              # before training
     torch.set_num_threads(args.threads)
     pre, cfg = PRESETS[args.preset], LiteCLIPConfig()
     t0, c0 = time.perf_counter(), time.process_time()

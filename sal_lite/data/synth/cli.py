@@ -11,6 +11,7 @@ import time
 
 from .render import PRESETS
 from .rigs import RIGS
+from ...utils import ensure_writable_dir, positive_int
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -19,7 +20,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      "SemanticKITTI layout, with per-pixel 2D ground truth and per-scan metadata. "
                      "Realism knobs default to --preset; any flag given overrides it.")
     p.add_argument("--rig", choices=sorted(RIGS), default="kitti", help="sensor rig")
-    p.add_argument("--scans", type=int, default=4, help="number of scans (consecutive, see --interval)")
+    p.add_argument("--scans", type=positive_int, default=4, help="number of scans (consecutive, see --interval)")
     p.add_argument("--seed", type=int, default=0, help="street / noise seed; same seed -> identical files")
     p.add_argument("--out", required=True, help="output folder (gets sequences/00/)")
     p.add_argument("--preset", choices=sorted(PRESETS), default="samples",
@@ -55,6 +56,7 @@ def knobs_from_args(args: argparse.Namespace) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from .sequence import generate_sequence
+    ensure_writable_dir(args.out, "--out")                       # before rendering
     t0 = time.perf_counter()
     root = generate_sequence(args.out, rig=args.rig, n_scans=args.scans, seed=args.seed, progress=True,
                              **knobs_from_args(args))

@@ -1,0 +1,327 @@
+"""Bad inputs given to ``python -m sal_lite`` and the one-line message each must print.
+
+Used by ``tests/test_bad_inputs.py`` (each case through :func:`sal_lite.cli.main`
+in-process: exit code != 0, one ``error:`` line with the key words, no traceback) and to
+regenerate ``docs/bad_inputs.md`` from what the code prints:
+
+    python tests/bad_inputs.py            # rewrites docs/bad_inputs.md (about 20 s)
+
+Inputs are tiny and made under one temporary folder (:func:`make_env`): two scans of
+``data_samples/kitti/sequences/00`` with their calibration, images and labels, plus broken
+copies. Paths in the table are written relative to that folder as ``$TMP``.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import shutil
+import sys
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "data_samples" / "kitti" / "sequences" / "00"
+ASSETS = ROOT / "sal_lite" / "assets"
+CKPT = ASSETS / "sal_classroom_pseudo.pt"
+DOC = ROOT / "docs" / "bad_inputs.md"
+SCANS = ("000012", "000013")
+
+
+class Payload:
+    """A pickle that creates a marker file when unpickled (a crafted checkpoint)."""
+
+    def __init__(self, marker: Path):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def copy_sequence(dst: Path, scans=SCANS, images: bool = True) -> Path:
+    """A SemanticKITTI sequence folder at ``dst`` with ``scans`` of the shipped sample."""
+    for sub in ("velodyne", "labels", "image_2", "meta"):
+        (dst / sub).mkdir(parents=True, exist_ok=True)
+    shutil.copy(SAMPLE / "calib.txt", dst / "calib.txt")
+    for s in scans:
+        shutil.copy(SAMPLE / "velodyne" / f"{s}.bin", dst / "velodyne")
+        shutil.copy(SAMPLE / "labels" / f"{s}.label", dst / "labels")
+        shutil.copy(SAMPLE / "meta" / f"{s}.json", dst / "meta")
+        if images:
+            shutil.copy(SAMPLE / "image_2" / f"{s}.png", dst / "image_2")
+    return dst
+
+
+def _points(seq: Path, edit) -> Path:
+    """Rewrite the first scan of ``seq`` with ``edit(points)``; -> seq."""
+    f = seq / "velodyne" / f"{SCANS[0]}.bin"
+    pts = np.fromfile(f, np.float32).reshape(-1, 4)
+    edit(pts)
+    pts.tofile(f)
+    return seq
+
+
+def _calib(seq: Path, edit) -> Path:
+    """Rewrite ``Tr`` of ``seq/calib.txt`` with ``edit(T (4, 4)) -> T``; -> seq."""
+    lines = (seq / "calib.txt").read_text().splitlines()
+    for i, line in enumerate(lines):
+        if line.startswith("Tr:"):
+            T = np.eye(4)
+            T[:3] = np.array(line.split()[1:], float).reshape(3, 4)
+            lines[i] = "Tr: " + " ".join(f"{v:.12e}" for v in edit(T)[:3].ravel())
+    (seq / "calib.txt").write_text("\n".join(lines) + "\n")
+    return seq
+
+
+def _half_images(seq: Path) -> Path:
+    """Replace the images of ``seq`` by half-size copies (calibration unchanged); -> seq."""
+    import cv2
+    for f in (seq / "image_2").glob("*.png"):
+        img = cv2.imread(str(f))
+        cv2.imwrite(str(f), cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2)))
+    return seq
+
+
+def make_env(tmp: Path) -> dict[str, Path]:
+    """All inputs of :data:`CASES` under ``tmp``; -> name -> path."""
+    import torch
+    e = {"tmp": tmp, "seq": copy_sequence(tmp / "seq"), "ckpt": CKPT,
+         "liteclip": ASSETS / "liteclip.pt", "marker": tmp / "PWNED"}
+    e["empty"] = tmp / "empty"
+    (e["empty"] / "velodyne").mkdir(parents=True)
+    e["afile"] = tmp / "afile.txt"
+    e["afile"].write_text("not a folder\n")
+    e["trunc_bin"] = _points(copy_sequence(tmp / "trunc_bin", images=False), lambda p: None)
+    f = e["trunc_bin"] / "velodyne" / f"{SCANS[0]}.bin"
+    f.write_bytes(f.read_bytes()[:-6])
+    e["nan"] = _points(copy_sequence(tmp / "nan", images=False), lambda p: p.__setitem__((5, 0), np.nan))
+    e["far"] = _points(copy_sequence(tmp / "far", images=False), lambda p: p.__setitem__((5, 0), 1e30))
+    e["rem255"] = _points(copy_sequence(tmp / "rem255"), lambda p: p.__setitem__((slice(None), 3), p[:, 3] * 255))
+    e["inverted"] = _calib(copy_sequence(tmp / "inverted"), np.linalg.inv)
+    e["half"] = _half_images(copy_sequence(tmp / "half"))
+    e["badlabel"] = copy_sequence(tmp / "badlabel", images=False)
+    lab = e["badlabel"] / "labels" / f"{SCANS[0]}.label"
+    lab.write_bytes(lab.read_bytes()[:-40])
+    e["nopseudo"] = copy_sequence(tmp / "nopseudo", scans=SCANS[:1], images=False)
+    e["corrupt_ckpt"] = tmp / "corrupt.pt"
+    e["corrupt_ckpt"].write_bytes(b"this is not a checkpoint" * 10)
+    e["trunc_ckpt"] = tmp / "truncated.pt"
+    e["trunc_ckpt"].write_bytes(CKPT.read_bytes()[:4000])
+    e["empty_ckpt"] = tmp / "empty.pt"
+    e["empty_ckpt"].write_bytes(b"")
+    e["crafted"] = tmp / "crafted.pt"
+    torch.save({"model": Payload(e["marker"]), "preset": {}, "token_dim": 0}, e["crafted"])
+    e["foreign_npz"] = tmp / f"{SCANS[0]}.npz"
+    np.savez(e["foreign_npz"], points=np.zeros((3, 4), np.float32))
+    e["trunc_npz"] = tmp / "trunc" / f"{SCANS[0]}.npz"
+    e["trunc_npz"].parent.mkdir()
+    with zipfile.ZipFile(e["trunc_npz"], "w") as z:
+        z.writestr("instance.npy", b"\x93NUMPY")
+    e["trunc_npz"].write_bytes(e["trunc_npz"].read_bytes()[:30])
+    e["existing"] = tmp / "existing.pt"              # a checkpoint 'train' would overwrite
+    e["existing"].write_bytes(b"")
+    e["resume"] = tmp / "resume.pt"                  # the classroom preset at lr 3e-3 (epochs 0)
+    ck = torch.load(CKPT, weights_only=True)
+    torch.save(ck, e["resume"])
+    e["outdir"] = tmp / "outdir"
+    return e
+
+
+@dataclass(frozen=True)
+class Case:
+    """One bad input: ``argv`` (with ``{name}`` placeholders for :func:`make_env` paths),
+    the key words the error line must contain, and what is wrong, for the table."""
+
+    name: str
+    what: str
+    argv: tuple[str, ...]
+    words: tuple[str, ...]
+    code: int = 2
+
+    def args(self, env: dict[str, Path]) -> list[str]:
+        """argv with the placeholders filled in."""
+        return [a.format(**{k: str(v) for k, v in env.items()}) for a in self.argv]
+
+
+PL = ("pseudo-label", "--no-progress")
+CASES: tuple[Case, ...] = (
+    Case("missing_data", "--data does not exist", (*PL, "--data", "{tmp}/nope", "--out", "{outdir}"),
+         ("nope", "velodyne")),
+    Case("data_is_file", "--data is a file", (*PL, "--data", "{afile}", "--out", "{outdir}"),
+         ("afile.txt", "got a file")),
+    Case("empty_velodyne", "velodyne/ has no scans", (*PL, "--data", "{empty}", "--out", "{outdir}"),
+         ("empty", "got none")),
+    Case("truncated_bin", "a .bin cut short (not 16 bytes per point)",
+         (*PL, "--data", "{trunc_bin}", "--out", "{outdir}"), ("000012.bin", "multiple of 16")),
+    Case("nan_points", "a NaN coordinate", ("predict", "--ckpt", "{ckpt}", "--data", "{nan}", "--out", "{outdir}"),
+         ("000012.bin", "NaN")),
+    Case("point_1e30_predict", "a point at 1e30 m (predict)",
+         ("predict", "--ckpt", "{ckpt}", "--data", "{far}", "--out", "{outdir}"), ("000012.bin", "1000 m")),
+    Case("point_1e30_pseudo", "a point at 1e30 m (pseudo-label)",
+         (*PL, "--data", "{far}", "--out", "{outdir}"), ("000012.bin", "1000 m")),
+    Case("point_1e30_train", "a point at 1e30 m (train)",
+         ("train", "--data", "{far}", "--labels", "gt", "--out", "{outdir}/t.pt"), ("000012.bin", "1000 m")),
+    Case("label_wrong_length", "a .label with fewer entries than points",
+         ("evaluate", "--data", "{badlabel}"), ("000012.label", "expected")),
+    Case("shard_5_of_4", "--shard 5/4", (*PL, "--data", "{seq}", "--out", "{outdir}", "--shard", "5/4"),
+         ("--shard", "0 <= K < N")),
+    Case("shard_0_of_0", "--shard 0/0", (*PL, "--data", "{seq}", "--out", "{outdir}", "--shard", "0/0"),
+         ("--shard", "N >= 1")),
+    Case("shard_text", "--shard not K/N", (*PL, "--data", "{seq}", "--out", "{outdir}", "--shard", "half"),
+         ("--shard", "K/N")),
+    Case("workers_0", "--workers 0", (*PL, "--data", "{seq}", "--out", "{outdir}", "--workers", "0"),
+         ("--workers", "positive")),
+    Case("workers_neg", "--workers -1", (*PL, "--data", "{seq}", "--out", "{outdir}", "--workers", "-1"),
+         ("--workers", "positive")),
+    Case("limit_neg", "predict --limit -1 (used to skip the last scan)",
+         ("predict", "--ckpt", "{ckpt}", "--data", "{seq}", "--limit", "-1"), ("--limit", "positive")),
+    Case("train_limit_0", "train --limit 0", ("train", "--data", "{seq}", "--out", "{outdir}/t.pt", "--limit", "0"),
+         ("--limit", "positive")),
+    Case("synth_scans_0", "synth --scans 0", ("synth", "--scans", "0", "--out", "{outdir}"), ("--scans", "positive")),
+    Case("demo_scans_0", "demo --scans 0", ("demo", "--data", "{seq}", "--scans", "0", "--out", "{outdir}"),
+         ("--scans", "N >= 1")),
+    Case("demo_scans_missing", "demo --scans with an id not in the data",
+         ("demo", "--data", "{seq}", "--scans", "000099", "--out", "{outdir}"), ("--scans", "000099")),
+    Case("out_is_file_pseudo", "pseudo-label --out is a file", (*PL, "--data", "{seq}", "--out", "{afile}"),
+         ("--out", "afile.txt", "is a file")),
+    Case("out_under_file_predict", "predict --out under a file (not creatable)",
+         ("predict", "--ckpt", "{ckpt}", "--data", "{seq}", "--out", "{afile}/pred"), ("--out", "afile.txt")),
+    Case("out_under_file_train", "train --out under a file",
+         ("train", "--data", "{seq}", "--labels", "gt", "--out", "{afile}/m.pt"), ("--out", "afile.txt")),
+    Case("out_is_dir_train", "train --out is a folder", ("train", "--data", "{seq}", "--labels", "gt", "--out", "{tmp}"),
+         ("--out", "folder")),
+    Case("out_under_file_synth", "synth --out under a file", ("synth", "--out", "{afile}/s"), ("--out", "afile.txt")),
+    Case("out_under_file_demo", "demo --out under a file", ("demo", "--data", "{seq}", "--out", "{afile}/d"),
+         ("--out", "afile.txt")),
+    Case("out_under_file_clip", "train-clip --out under a file", ("train-clip", "--out", "{afile}/c.pt"),
+         ("--out", "afile.txt")),
+    Case("out_under_file_prompt", "prompt --out (figure) under a file",
+         ("prompt", "--ckpt", "{ckpt}", "--data", "{seq}", "--scan", "000012", "car", "--out", "{afile}/q.png"),
+         ("--out", "afile.txt")),
+    Case("train_existing", "train onto an existing checkpoint (no --resume / --overwrite)",
+         ("train", "--data", "{seq}", "--labels", "gt", "--out", "{existing}"), ("existing.pt", "--overwrite")),
+    Case("resume_changed_lr", "train --resume with a changed --lr",
+         ("train", "--data", "{seq}", "--labels", "gt", "--out", "{resume}", "--resume", "--lr", "0.5"),
+         ("resume.pt", "train.lr", "0.5", "--force")),
+    Case("corrupt_ckpt", "a checkpoint that is random bytes",
+         ("predict", "--ckpt", "{corrupt_ckpt}", "--data", "{seq}", "--out", "{outdir}"), ("corrupt.pt", "expected")),
+    Case("truncated_ckpt", "a checkpoint cut short",
+         ("predict", "--ckpt", "{trunc_ckpt}", "--data", "{seq}", "--out", "{outdir}"), ("truncated.pt", "truncated")),
+    Case("empty_ckpt", "an empty checkpoint file",
+         ("predict", "--ckpt", "{empty_ckpt}", "--data", "{seq}", "--out", "{outdir}"), ("empty.pt", "expected")),
+    Case("missing_ckpt", "predict --ckpt does not exist",
+         ("predict", "--ckpt", "{tmp}/none.pt", "--data", "{seq}", "--out", "{outdir}"), ("none.pt", "not found")),
+    Case("ckpt_is_dir", "predict --ckpt is a folder",
+         ("predict", "--ckpt", "{tmp}", "--data", "{seq}", "--out", "{outdir}"), ("directory",)),
+    Case("foreign_ckpt", "a checkpoint of another kind (liteclip.pt given to predict)",
+         ("predict", "--ckpt", "{liteclip}", "--data", "{seq}", "--out", "{outdir}"), ("liteclip.pt", "SAL model")),
+    Case("crafted_predict", "a crafted pickle (would create a file) to predict",
+         ("predict", "--ckpt", "{crafted}", "--data", "{seq}", "--out", "{outdir}"), ("crafted.pt", "refused")),
+    Case("crafted_prompt", "a crafted pickle to prompt --ckpt",
+         ("prompt", "--ckpt", "{crafted}", "--data", "{seq}", "--scan", "000012", "car"), ("crafted.pt", "refused")),
+    Case("crafted_resume", "a crafted pickle to train --resume",
+         ("train", "--data", "{seq}", "--labels", "gt", "--out", "{crafted}", "--resume"), ("crafted.pt", "refused")),
+    Case("crafted_clip", "a crafted pickle as the LiteCLIP checkpoint",
+         ("prompt", "--ckpt", "{ckpt}", "--data", "{seq}", "--scan", "000012", "car", "--clip-checkpoint", "{crafted}"),
+         ("crafted.pt", "refused")),
+    Case("foreign_npz", "an .npz that is not a pseudo-label file (prompt --labels)",
+         ("prompt", "--labels", "{foreign_npz}", "--data", "{seq}", "car"), ("000012.npz", "missing keys")),
+    Case("truncated_npz", "a truncated pseudo-label .npz",
+         ("prompt", "--labels", "{trunc_npz}", "--data", "{seq}", "car"), ("000012.npz", "corrupt")),
+    Case("no_pseudo_labels", "train --labels pseudo without pseudo-label files",
+         ("train", "--data", "{nopseudo}", "--labels", "pseudo", "--out", "{outdir}/t.pt"), ("000012.npz", "missing")),
+    Case("evaluate_no_predictions", "evaluate without prediction files", ("evaluate", "--data", "{seq}"),
+         ("000012.label", "predictions")),
+    Case("evaluate_missing_data", "evaluate --data does not exist", ("evaluate", "--data", "{tmp}/nope"),
+         ("nope", "velodyne")),
+    Case("tour_scan_missing", "tour --scan 000099 (not in the data)",
+         ("tour", "--data", "{seq}", "--scan", "000099", "--out", "{outdir}"), ("000099",)),
+    Case("prompt_scan_missing", "prompt --scan not in the data",
+         ("prompt", "--ckpt", "{ckpt}", "--data", "{seq}", "--scan", "000099", "car"), ("--scan", "000099")),
+    Case("prompt_no_scan", "prompt --ckpt without --scan", ("prompt", "--ckpt", "{ckpt}", "--data", "{seq}", "car"),
+         ("--scan",)),
+    Case("prompt_camera", "prompt --camera not in the rig",
+         ("prompt", "--ckpt", "{ckpt}", "--data", "{seq}", "--scan", "000012", "car", "--camera", "CAM_X"),
+         ("--camera", "CAM_X")),
+    Case("prompt_empty_text", "prompt with an empty text",
+         ("prompt", "--ckpt", "{ckpt}", "--data", "{seq}", "--scan", "000012", ""), ("empty prompt",)),
+    Case("unknown_backend", "pseudo-label --backend unknown",
+         (*PL, "--data", "{seq}", "--out", "{outdir}", "--backend", "magic"), ("--backend", "magic")),
+    Case("unknown_preset", "train --preset unknown",
+         ("train", "--data", "{seq}", "--labels", "gt", "--preset", "huge", "--out", "{outdir}/t.pt"),
+         ("preset", "huge")),
+    Case("unknown_command", "an unknown command", ("segment",), ("segment",)),
+    Case("remission_255", "remission 0-255 instead of 0-1", (*PL, "--data", "{rem255}", "--out", "{outdir}"),
+         ("000012.bin", "remission", "255")),
+    Case("inverted_transform", "calib.txt Tr given camera->lidar (inverted)",
+         (*PL, "--data", "{inverted}", "--out", "{outdir}"), ("calib.txt", "inverse")),
+    Case("half_size_images", "images at half the size P2 was made for",
+         (*PL, "--data", "{half}", "--out", "{outdir}"), ("image_2", "621x187")),
+)
+
+
+def run_case(case: Case, env: dict[str, Path]) -> tuple[int, str]:
+    """Run ``case`` through :func:`sal_lite.cli.main` in-process -> (exit code, stderr)."""
+    from sal_lite.cli import main
+    err, out = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        code = main(case.args(env))
+    return code, err.getvalue()
+
+
+def error_lines(stderr: str) -> list[str]:
+    """The lines of ``stderr`` that carry an ``error:`` (argparse's or ours)."""
+    return [ln for ln in stderr.splitlines() if "error:" in ln]
+
+
+def table(env: dict[str, Path]) -> str:
+    """The markdown table of every case: what, command, exit code, message (paths as $TMP)."""
+    tmp = str(env["tmp"])
+    rows = ["| # | bad input | command | exit | message |", "|---|---|---|---|---|"]
+    for i, c in enumerate(CASES, 1):
+        code, err = run_case(c, env)
+        msg = (error_lines(err) or ["(no error line)"])[0]
+        cmd = "python -m sal_lite " + " ".join(a if a and " " not in a else repr(a) for a in c.args(env))
+        rows.append(f"| {i} | {c.what} | `{_cell(cmd, tmp)}` | {code} | {_cell(msg, tmp)} |")
+    return "\n".join(rows)
+
+
+def _cell(text: str, tmp: str) -> str:
+    """``text`` for a table cell: temp folder as $TMP, repository paths relative, pipes escaped."""
+    return text.replace(tmp, "$TMP").replace(str(ROOT) + "/", "").replace("|", "\\|")
+
+
+HEADER = """# Bad inputs and what the tool says
+
+Each row is one bad input given to `python -m sal_lite`; the message is the one line the
+tool prints to stderr (exit code 2, no traceback; `--debug` or `SAL_DEBUG=1` shows it).
+Generated by `python tests/bad_inputs.py` from the cases in `tests/bad_inputs.py`;
+`tests/test_bad_inputs.py` runs the same cases and checks that this file is current.
+`$TMP` is the temporary folder of tiny inputs (copies of two sample scans, broken on purpose).
+Data-format cases (point-file column count, JPEG images, `convert ...`) are added separately.
+
+"""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Regenerate :data:`DOC` (``--print``: to stdout instead)."""
+    import tempfile
+    argv = sys.argv[1:] if argv is None else argv
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    with tempfile.TemporaryDirectory() as tmp:
+        text = HEADER + table(make_env(Path(tmp))) + "\n"
+    if "--print" in argv:
+        print(text)
+    else:
+        DOC.parent.mkdir(exist_ok=True)
+        DOC.write_text(text)
+        print(f"wrote {DOC} ({len(CASES)} cases)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    raise SystemExit(main())
