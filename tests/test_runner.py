@@ -1,6 +1,7 @@
 """Pseudo-label file format and the dataset runner: resume, shards, kill-and-resume."""
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -219,3 +220,83 @@ def test_new_model_weights_are_noticed(tmp_path):
     settings = read_pseudo(pseudo_path(out, "00", "000000"))[2]
     import hashlib
     assert settings["models"]["clip_weights"] == hashlib.sha256(b"weights v2").hexdigest()
+
+
+def test_temp_files_of_live_writers_are_kept(tmp_path):
+    """Temp names carry host and pid: a writer never deletes another live writer's file."""
+    import socket
+
+    from sal_lite.utils import remove_stale_temps, temp_prefix
+    target = tmp_path / "000001.npz"
+    assert str(os.getpid()) in temp_prefix(target)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    host = socket.gethostname()
+    live = tmp_path / f".000001.npz.{host}.{os.getpid()}.ab12cd34.tmp.npz"
+    gone = tmp_path / f".000001.npz.{host}.{dead.pid}.ef56gh78.tmp.npz"
+    old = tmp_path / ".000001.npz.abc123.tmp.npz"              # naming before host/pid
+    other = tmp_path / ".000001.npz.otherhost.1.ij90kl12.tmp.npz"
+    for f in (live, gone, old, other):
+        f.write_bytes(b"PK half")
+    assert sorted(remove_stale_temps(target)) == sorted([gone, old])
+    assert live.exists() and other.exists()
+
+
+def _descendants(pid: int) -> list[int]:
+    """Pids of all descendants of ``pid`` (from /proc/<pid>/task/*/children)."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        for f in Path(f"/proc/{p}/task").glob("*/children"):
+            try:
+                kids = [int(k) for k in f.read_text().split()]
+            except OSError:
+                continue
+            out += kids
+            todo += kids
+    return out
+
+
+def _alive(pid: int) -> bool:
+    """True if ``pid`` exists and is not a zombie."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
+def test_workers_die_when_the_parent_is_killed(tmp_path, samples_dir):
+    """``pseudo-label --workers 2`` killed with SIGKILL (parent only): no worker outlives it
+    by more than 5 s (PR_SET_PDEATHSIG, parent-pid watch)."""
+    import shutil
+    src = samples_dir / "kitti" / "sequences" / "00"
+    if not (src / "velodyne").is_dir():
+        pytest.skip(f"sample sequence not found at {src}")
+    seq = tmp_path / "data" / "sequences" / "00"
+    for sub in ("velodyne", "image_2"):
+        (seq / sub).mkdir(parents=True)
+        for p in sorted((src / sub).iterdir())[:8]:
+            shutil.copy(p, seq / sub / p.name)
+    shutil.copy(src / "calib.txt", seq / "calib.txt")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "sal_lite", "pseudo-label", "--data", str(tmp_path / "data"),
+                             "--out", str(out), "--workers", "2", "--no-progress"],
+                            cwd=Path(__file__).resolve().parents[1], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env=os.environ | {"OMP_NUM_THREADS": "1"})
+    try:
+        deadline = time.time() + 240                      # both workers set up and working
+        while len(list(out.rglob("0*.npz"))) < 2 and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.1)
+        kids = _descendants(proc.pid)
+        assert proc.poll() is None and len(kids) >= 2, "the run ended before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        t0 = time.time()
+        while any(map(_alive, kids)) and time.time() - t0 < 5:
+            time.sleep(0.05)
+        assert not [k for k in kids if _alive(k)], "workers outlived their killed parent"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)       # the group started above, if anything is left

@@ -27,7 +27,7 @@ from .frame import Camera, Frame, project_points
 
 MAX_RANGE_M = 1000.0       # metres; no automotive lidar measures beyond ~300 m
 REMISSION_RANGE = (0.0, 1.0)  # KITTI / SemanticKITTI remission convention
-PRINCIPAL_TOL = 0.25       # |cx / W - 0.5| and |cy / H - 0.5| allowed (KITTI P2: 0.01, 0.04)
+PRINCIPAL_TOL = 0.2        # |cx / W - 0.5| and |cy / H - 0.5| allowed (KITTI P2: 0.01, 0.04; nuScenes <= 0.06)
 NEAR_M = 80.0              # points nearer than this decide the transform check
 MIN_POINTS = 100           # fewer points: the transform check is skipped
 

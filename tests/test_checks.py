@@ -1,0 +1,72 @@
+"""Plausibility checks of input data (``sal_lite.data.checks``): the shipped samples pass
+silently; each silent-wrong-result case of issue 14 is caught with a message naming the file."""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from sal_lite.data import Camera, load_sequence
+from sal_lite.data.checks import (check_camera_geometry, check_points, check_sequence,
+                                  check_transform, projected_fraction)
+
+
+@pytest.fixture(params=["kitti", "nuscenes"])
+def seq(request, samples_dir):
+    root = samples_dir / request.param / "sequences" / "00"
+    if not (root / "velodyne").is_dir():
+        pytest.skip(f"sample not found at {root}")
+    return load_sequence(root)
+
+
+def test_shipped_samples_pass_silently(seq):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_sequence(seq)
+        for sid in seq.scan_ids:
+            check_points(seq.frame(sid, images=False, labels=False).points, sid)
+
+
+def test_raw_intensities_and_far_points_are_refused(seq):
+    pts = seq.frame(0, images=False, labels=False).points.copy()
+    raw = pts.copy()
+    raw[:, 3] *= 255
+    with pytest.raises(ValueError, match=r"x\.bin: expected remission .* in \[0, 1\].*divide column 4 by 255"):
+        check_points(raw, "x.bin")
+    raw[:, 3] = -pts[:, 3] - 0.1
+    with pytest.raises(ValueError, match="remission"):
+        check_points(raw, "x.bin")
+    far = pts.copy()
+    far[7, 1] = 1e30
+    with pytest.raises(ValueError, match=r"x\.bin: expected points within 1000 m.*got 1 of"):
+        check_points(far, "x.bin")
+    far[7, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        check_points(far, "x.bin")
+
+
+@pytest.mark.parametrize("scale", [0.5, 2.0])
+def test_images_of_another_size_than_the_calibration_are_refused(seq, scale):
+    cam = seq.cameras[0]
+    w, h = round(cam.width * scale), round(cam.height * scale)
+    bad = Camera(cam.name, cam.P, cam.T_cam_lidar, (w, h))
+    with pytest.raises(ValueError, match=rf"image_dir: expected images of about .* got {w}x{h}"):
+        check_camera_geometry(bad, "image_dir")
+
+
+def test_inverted_transform_is_refused_and_the_true_one_projects_more(seq):
+    pts = seq.frame(0, images=False, labels=False).points
+    inv = [Camera(c.name, c.P, np.linalg.inv(c.T_cam_lidar), c.size) for c in seq.cameras]
+    near = pts[np.linalg.norm(pts[:, :3], axis=1) < 80, :3]
+    assert projected_fraction(near, seq.cameras) > 1.5 * projected_fraction(near, inv)
+    with pytest.raises(ValueError, match=r"calib: expected lidar->camera transforms.*give the inverse"):
+        check_transform(pts, inv, "calib")
+    check_transform(pts, seq.cameras, "calib")
+
+
+def test_no_point_in_view_warns(seq):
+    up = np.zeros((200, 4), np.float32)
+    up[:, 2] = np.linspace(1.0, 79.0, 200)            # straight above the rig: in no camera
+    with pytest.warns(UserWarning, match="none of 200 points .* projects into any camera"):
+        check_transform(up, seq.cameras, "calib")
