@@ -150,3 +150,31 @@ def test_pseudo_label_training_with_frankenfrustum_predicts_unit_tokens(tmp_path
     model, _ = load_model(tmp_path / "ck.pt", token_dim=8)
     inst, tok = predict_points(model, samples[0].points, InferConfig(0.0, 0.0))
     assert int(inst.max()) > 0 and tok.shape == (int(inst.max()), 8) and np.allclose(np.linalg.norm(tok, axis=1), 1, atol=1e-5)
+
+
+def test_resume_refuses_changed_hyper_parameters_unless_forced(tmp_path):
+    """--resume continues only the run it was given (more epochs are fine); a changed lr is
+    named in the refusal, and --force accepts it."""
+    from sal_lite.errors import UserError
+    ck = tmp_path / "r.pt"
+    one = replace(TINY, train=replace(TINY.train, epochs=1))
+    train.train(one, [_sample(3)], ck, progress=False)
+    train.check_resume(ck, replace(one, train=replace(one.train, epochs=5)))       # more epochs: ok
+    fast = replace(one, train=replace(one.train, lr=0.5, epochs=2))
+    assert train.resume_differences(load_checkpoint(ck)["preset"], fast) == ["train.lr: 0.001 -> 0.5"]
+    with pytest.raises(UserError, match=r"r\.pt: .*train\.lr: 0\.001 -> 0\.5.*--force"):
+        train.train(fast, [_sample(3)], ck, resume=True, progress=False)
+    rows = train.train(fast, [_sample(3)], ck, resume=True, progress=False, force=True)
+    assert len(rows) == 2 and rows[-1]["lr"] == 0.5 and load_checkpoint(ck)["preset"]["train"]["lr"] == 0.5
+
+
+def test_train_cli_guards_an_existing_checkpoint(tmp_path):
+    ck = tmp_path / "c.pt"
+    train.check_out(ck, resume=False, overwrite=False)                  # new path: fine
+    ck.write_bytes(b"x")
+    with pytest.raises(FileExistsError, match=r"c\.pt: expected a new checkpoint path.*--overwrite"):
+        train.check_out(ck, resume=False, overwrite=False)
+    train.check_out(ck, resume=True, overwrite=False)
+    train.check_out(ck, resume=False, overwrite=True)
+    with pytest.raises(IsADirectoryError, match="expected a file path"):
+        train.check_out(tmp_path, resume=False, overwrite=True)

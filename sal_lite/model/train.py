@@ -147,6 +147,23 @@ def check_out(out: Path, resume: bool, overwrite: bool) -> None:
                               f"checkpoint; --resume continues it, --overwrite replaces it")
 
 
+def apply_train_config(opt, sched, t: TrainConfig, saved: dict, steps_per_epoch: int) -> None:
+    """After loading a checkpoint's optimiser / scheduler state (which carries the *saved*
+    lr, weight decay and lr-drop step), put the requested ``t`` values in force (``--resume
+    --force``): the lr keeps the decay applied so far, scaled to ``t.lr``. Nothing changes
+    when the three values equal the saved ones (a plain resume is bit-identical)."""
+    from collections import Counter
+    if all(saved.get(k) == getattr(t, k) for k in ("lr", "weight_decay", "lr_drop")):
+        return
+    saved_lr = float(saved.get("lr", t.lr)) or t.lr
+    for g in opt.param_groups:
+        g["lr"] = g["lr"] / saved_lr * t.lr
+        g["initial_lr"], g["weight_decay"] = t.lr, t.weight_decay
+    sched.base_lrs = [t.lr] * len(opt.param_groups)
+    sched.milestones = Counter([t.lr_drop * steps_per_epoch])
+    sched._last_lr = [g["lr"] for g in opt.param_groups]
+
+
 def build(preset: Preset, token_dim: int, device, steps_per_epoch: int):
     """Model, AdamW and the step-wise lr drop (×0.1 at epoch ``lr_drop``)."""
     model = SALModel(preset.model, token_dim).to(device)
@@ -184,6 +201,7 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])
+        apply_train_config(opt, sched, t, ck["preset"]["train"], spe)
         start = int(ck["epoch"])
         rows = json.loads(log_paths(out)[1].read_text()) if log_paths(out)[1].is_file() else []
     if world > 1:
