@@ -18,7 +18,7 @@ import os
 import shutil
 import sys
 import zipfile
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -85,9 +85,25 @@ def _half_images(seq: Path) -> Path:
     return seq
 
 
+def _other_settings(seq: Path, out: Path) -> Path:
+    """A finished pseudo-label file of ``seq``'s first scan in ``out`` made with ``--refine
+    filter`` (same inputs and weights); -> out."""
+    from sal_lite.lidar.engine import get_config, model_fingerprint
+    from sal_lite.lidar.pseudo_io import pseudo_path, write_pseudo
+    from sal_lite.lidar.runner import inputs_sha256
+    cfg = get_config("classroom", refine="filter")
+    n = (seq / "velodyne" / f"{SCANS[0]}.bin").stat().st_size // 16
+    write_pseudo(pseudo_path(out, seq.name, SCANS[0]), np.zeros(n, np.int32), np.zeros((0, 128), np.float32),
+                 {"config": asdict(cfg), "inputs_sha256": inputs_sha256(seq, SCANS[0]),
+                  "models": model_fingerprint(cfg)})
+    return out
+
+
 def make_env(tmp: Path) -> dict[str, Path]:
     """All inputs of :data:`CASES` under ``tmp``; -> name -> path."""
     import torch
+
+    from sal_lite.lidar.pseudo_io import write_pseudo
     e = {"tmp": tmp, "seq": copy_sequence(tmp / "seq"), "ckpt": CKPT,
          "liteclip": ASSETS / "liteclip.pt", "marker": tmp / "PWNED"}
     e["empty"] = tmp / "empty"
@@ -121,6 +137,13 @@ def make_env(tmp: Path) -> dict[str, Path]:
     with zipfile.ZipFile(e["trunc_npz"], "w") as z:
         z.writestr("instance.npy", b"\x93NUMPY")
     e["trunc_npz"].write_bytes(e["trunc_npz"].read_bytes()[:30])
+    e["object_npz"] = tmp / "obj" / f"{SCANS[0]}.npz"
+    e["object_npz"].parent.mkdir()
+    np.savez(e["object_npz"], instance=np.array([{"a": 1}], dtype=object), tokens=np.zeros((0, 2), np.float32),
+             version=np.int64(1), settings=np.array("{}"))
+    e["short_npz"] = tmp / "short" / f"{SCANS[0]}.npz"
+    write_pseudo(e["short_npz"], np.ones(10, np.int32), np.ones((1, 128), np.float32), {})
+    e["other_settings"] = _other_settings(copy_sequence(tmp / "other_settings", scans=SCANS[:1]), tmp / "os_out")
     e["existing"] = tmp / "existing.pt"              # a checkpoint 'train' would overwrite
     e["existing"].write_bytes(b"")
     e["resume"] = tmp / "resume.pt"                  # the classroom preset at lr 3e-3 (epochs 0)
@@ -231,6 +254,16 @@ CASES: tuple[Case, ...] = (
          ("prompt", "--labels", "{foreign_npz}", "--data", "{seq}", "car"), ("000012.npz", "missing keys")),
     Case("truncated_npz", "a truncated pseudo-label .npz",
          ("prompt", "--labels", "{trunc_npz}", "--data", "{seq}", "car"), ("000012.npz", "corrupt")),
+    Case("object_npz", "an .npz with pickled (object) arrays",
+         ("prompt", "--labels", "{object_npz}", "--data", "{seq}", "car"), ("000012.npz", "pickled")),
+    Case("npz_wrong_length", "a pseudo-label file with fewer entries than the scan has points",
+         ("prompt", "--labels", "{short_npz}", "--data", "{seq}", "car"), ("000012.npz", "10 entries")),
+    Case("out_other_settings", "pseudo-label into an --out made with other settings",
+         (*PL, "--data", "{tmp}/other_settings", "--out", "{other_settings}"), ("000012.npz", "--overwrite")),
+    Case("predict_empty", "predict on a velodyne/ with no scans",
+         ("predict", "--ckpt", "{ckpt}", "--data", "{empty}", "--out", "{outdir}"), ("empty", "got none")),
+    Case("train_empty", "train on a velodyne/ with no scans",
+         ("train", "--data", "{empty}", "--labels", "gt", "--out", "{outdir}/t.pt"), ("empty", "got none")),
     Case("no_pseudo_labels", "train --labels pseudo without pseudo-label files",
          ("train", "--data", "{nopseudo}", "--labels", "pseudo", "--out", "{outdir}/t.pt"), ("000012.npz", "missing")),
     Case("evaluate_no_predictions", "evaluate without prediction files", ("evaluate", "--data", "{seq}"),

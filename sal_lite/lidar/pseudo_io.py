@@ -93,15 +93,7 @@ def read_pseudo(path: str | Path, n_points: int | None = None
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: pseudo-label file not found")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in KEYS if k not in z.files]
-            if missing:
-                raise ValueError(f"{path}: missing keys {missing} (has {sorted(z.files)})")
-            instance, tokens = z["instance"], z["tokens"]
-            version, text = int(z["version"]), str(z["settings"])
-    except (zipfile.BadZipFile, OSError, EOFError) as e:
-        raise ValueError(f"{path}: not a readable .npz (truncated or corrupt): {e}") from e
+    instance, tokens, version, text = _read_arrays(path)
     if version != FORMAT_VERSION:
         raise ValueError(f"{path}: format version {version}, this reader understands {FORMAT_VERSION}")
     if instance.dtype != np.int32 or tokens.dtype != np.float32:
@@ -113,6 +105,34 @@ def read_pseudo(path: str | Path, n_points: int | None = None
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: settings is not valid JSON: {e}") from e
     return instance, tokens, settings
+
+
+def _read_arrays(path: Path) -> tuple[np.ndarray, np.ndarray, int, str]:
+    """(instance, tokens, version, settings text) of a pseudo-label file; ValueError naming
+    the file for a missing key, a truncated / non-zip file, object (pickled) arrays, or a
+    ``version`` / ``settings`` that is not a single value."""
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as e:
+        raise ValueError(f"{path}: not a readable .npz (truncated or corrupt): {_short(e)}") from None
+    with z:
+        missing = [k for k in KEYS if k not in z.files]
+        if missing:
+            raise ValueError(f"{path}: missing keys {missing} (has {sorted(z.files)})")
+        try:
+            instance, tokens, version, settings = (z[k] for k in KEYS)
+        except (zipfile.BadZipFile, OSError, EOFError, ValueError) as e:
+            raise ValueError(f"{path}: not a readable .npz (truncated, corrupt or pickled "
+                             f"arrays): {_short(e)}") from None
+    if version.shape != () or settings.shape != () or not np.issubdtype(version.dtype, np.integer):
+        raise ValueError(f"{path}: expected a scalar integer 'version' and a scalar 'settings' string, "
+                         f"got shapes {version.shape} / {settings.shape}")
+    return instance, tokens, int(version), str(settings)
+
+
+def _short(e: Exception) -> str:
+    """An exception's message up to its first full stop (the numpy / zipfile reason)."""
+    return " ".join(str(e).split()).split(". ")[0] or type(e).__name__
 
 
 def _json_default(o: Any) -> Any:

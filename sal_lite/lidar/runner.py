@@ -122,8 +122,10 @@ def check_done(path: Path, folder: str | Path, sid: str, config: EngineConfig, o
         return False
     if _same_config(settings, config) or overwrite:
         return not overwrite
-    raise UserError(f"{path} was made with different settings {settings.get('config')}; "
-                       f"use another --out or --overwrite")
+    have, want = settings.get("config") or {}, json.loads(json.dumps(asdict(config)))
+    diff = [f"{k}: {have.get(k)} -> {want.get(k)}" for k in sorted(set(have) | set(want)) if have.get(k) != want.get(k)]
+    raise UserError(f"{path} was made with different settings ({'; '.join(diff[:6])}); "
+                    f"use another --out or --overwrite")
 
 
 def die_with_parent(parent_pid: int, poll_s: float = 1.0) -> None:
