@@ -3,6 +3,7 @@ silently; each silent-wrong-result case of issue 14 is caught with a message nam
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -70,3 +71,33 @@ def test_no_point_in_view_warns(seq):
     up[:, 2] = np.linspace(1.0, 79.0, 200)            # straight above the rig: in no camera
     with pytest.warns(UserWarning, match="none of 200 points .* projects into any camera"):
         check_transform(up, seq.cameras, "calib")
+
+
+def test_real_sensors_pass_and_their_inverse_is_caught(real_dir):
+    """KITTI object frame 000008 and two raw KITTI scans pass; its inverted Tr is refused;
+    raw nuScenes intensities (0-255) are refused, divided by 255 they pass."""
+    import glob
+    import pickle
+
+    from sal_lite.data import load_kitti_object_frame
+    frame, _ = load_kitti_object_frame(real_dir / "kitti_000008")
+    check_points(frame.points, "kitti_000008")
+    for cam in frame.cameras:
+        check_camera_geometry(cam, "kitti_000008")
+    check_transform(frame.points, frame.cameras, "kitti_000008")
+    inv = [Camera(c.name, c.P, np.linalg.inv(c.T_cam_lidar), c.size) for c in frame.cameras]
+    with pytest.raises(ValueError, match="give the inverse"):
+        check_transform(frame.points, inv, "kitti_000008")
+    for f in sorted((real_dir / "kitti_raw_scans").glob("*.bin")):
+        check_points(np.fromfile(f, np.float32).reshape(-1, 4), str(f))
+    nus = real_dir / "nuscenes_mini_sample"
+    pts = np.fromfile(glob.glob(str(nus / "*LIDAR_TOP*.pcd.bin"))[0], np.float32).reshape(-1, 5)[:, :4]
+    with pytest.raises(ValueError, match=r"got 0 \.\. 255; raw 0-255 intensities"):
+        check_points(pts, "nuscenes")
+    pts[:, 3] /= 255
+    check_points(pts, "nuscenes")
+    info = pickle.loads(Path(glob.glob(str(nus / "*.pkl"))[0]).read_bytes())["data_list"][0]
+    cams = [Camera(n, np.c_[np.array(c["cam2img"])[:3, :3], np.zeros(3)], np.array(c["lidar2cam"]), (1600, 900))
+            for n, c in info["images"].items()]
+    check_transform(pts, cams, "nuscenes")
+    assert projected_fraction(pts[:, :3], cams) == pytest.approx(20206 / 34688, abs=0.01)   # README fact
