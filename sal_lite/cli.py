@@ -53,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return run_command(argv)
     except SystemExit as e:                                   # argparse: usage error or --help
+        if isinstance(e.code, str):                           # a SystemExit("message")
+            print(f"error: {e.code}", file=sys.stderr)
         return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
     except USER_ERRORS as e:
         if debug:

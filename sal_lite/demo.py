@@ -58,8 +58,6 @@ def resolve_scans(seq, text: str | None) -> list[str]:
         raise ValueError(f"--scans {text}: expected N >= 1 or scan ids")
     if t.isdigit() and not t.startswith("0") and t not in seq.scan_ids:    # a count, not an id like 000012
         n = int(text)
-        if n < 1:
-            raise ValueError(f"--scans {text}: expected N >= 1 or scan ids")
         return val[:n] if n <= len(val) else list(seq.scan_ids[-n:])
     ids = [s.strip() for s in text.split(",") if s.strip()]
     bad = [s for s in ids if s not in seq.scan_ids]
@@ -88,6 +86,8 @@ def model_source(ckpt: str | Path, encoder) -> Callable:
     try:
         model, _ = load_model(ckpt, token_dim=encoder.dim)
     except ValueError as e:
+        if "token_dim" not in str(e):                  # not a token-size mismatch
+            raise
         raise ValueError(f"{e}; the text encoder {encoder.name!r} embeds D = {encoder.dim} "
                          f"(use the CLIP backend the model was trained with)") from e
     return cached_source(lambda frame: predict_points(model, frame.points))

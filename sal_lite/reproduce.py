@@ -33,8 +33,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from .utils import ensure_writable_dir, positive_int
 from .demo import DATA, VAL_SCANS, cached_source
+from .utils import ensure_writable_dir, positive_int
 
 SYNTH_KNOBS = ["--calib-rot-deg", "0.3", "--calib-trans-m", "0.02", "--ego-speed", "10",
                "--range-noise", "0.02", "--dropout", "0.05"]          # data_samples/kitti/README.md

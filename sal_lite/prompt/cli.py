@@ -57,6 +57,8 @@ def predict_frame(ckpt: Path, frame, encoder) -> tuple[np.ndarray, np.ndarray]:
     try:
         model, _ = load_model(ckpt, token_dim=encoder.dim)
     except ValueError as e:
+        if "token_dim" not in str(e):                  # not a token-size mismatch
+            raise
         raise ValueError(f"{e} (the text encoder {encoder.name!r} embeds D = {encoder.dim}; "
                          f"choose the CLIP backend the model was trained with: --clip)") from e
     return predict_points(model, frame.points)
