@@ -152,12 +152,14 @@ def run(args: argparse.Namespace) -> int:
     from tqdm.auto import tqdm
 
     from .data import load_sequence
+    from .data.checks import check_sequence
     from .tokens import get_encoder
     t0 = time.perf_counter()
     if args.threads:
         import torch
         torch.set_num_threads(args.threads)
     seq = load_sequence(args.data)
+    check_sequence(seq)
     scans = resolve_scans(seq, args.scans)
     ensure_writable_dir(args.out, "--out")                        # before any computation
     encoder = get_encoder()

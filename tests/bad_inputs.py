@@ -76,6 +76,22 @@ def _calib(seq: Path, edit) -> Path:
     return seq
 
 
+def _inverted_rig(dst: Path) -> Path:
+    """The first scan of ``data_samples/nuscenes`` with every ``T_cam_lidar`` of its
+    cameras.json inverted (camera->lidar given); -> the sequence folder."""
+    import json
+    src = ROOT / "data_samples" / "nuscenes" / "sequences" / "00"
+    spec = json.loads((src / "cameras.json").read_text())
+    (dst / "velodyne").mkdir(parents=True)
+    shutil.copy(src / "velodyne" / "000000.bin", dst / "velodyne")
+    for cam in spec["cameras"]:
+        cam["T_cam_lidar"] = np.linalg.inv(np.array(cam["T_cam_lidar"])).tolist()
+        (dst / cam["image_dir"]).mkdir()
+        shutil.copy(src / cam["image_dir"] / "000000.png", dst / cam["image_dir"])
+    (dst / "cameras.json").write_text(json.dumps(spec))
+    return dst
+
+
 def _half_images(seq: Path) -> Path:
     """Replace the images of ``seq`` by half-size copies (calibration unchanged); -> seq."""
     import cv2
@@ -117,6 +133,7 @@ def make_env(tmp: Path) -> dict[str, Path]:
     e["far"] = _points(copy_sequence(tmp / "far", images=False), lambda p: p.__setitem__((5, 0), 1e30))
     e["rem255"] = _points(copy_sequence(tmp / "rem255"), lambda p: p.__setitem__((slice(None), 3), p[:, 3] * 255))
     e["inverted"] = _calib(copy_sequence(tmp / "inverted"), np.linalg.inv)
+    e["inverted_rig"] = _inverted_rig(tmp / "inverted_rig")
     e["half"] = _half_images(copy_sequence(tmp / "half"))
     e["badlabel"] = copy_sequence(tmp / "badlabel", images=False)
     lab = e["badlabel"] / "labels" / f"{SCANS[0]}.label"
@@ -291,6 +308,10 @@ CASES: tuple[Case, ...] = (
          ("000012.bin", "remission", "255")),
     Case("inverted_transform", "calib.txt Tr given camera->lidar (inverted)",
          (*PL, "--data", "{inverted}", "--out", "{outdir}"), ("calib.txt", "inverse")),
+    Case("inverted_rig", "a six-camera cameras.json with every T_cam_lidar inverted",
+         (*PL, "--data", "{inverted_rig}", "--out", "{outdir}"), ("cameras.json", "inverse")),
+    Case("remission_255_predict", "remission 0-255 given to predict",
+         ("predict", "--ckpt", "{ckpt}", "--data", "{rem255}", "--out", "{outdir}"), ("000012.bin", "remission")),
     Case("half_size_images", "images at half the size P2 was made for",
          (*PL, "--data", "{half}", "--out", "{outdir}"), ("image_2", "621x187")),
 )
