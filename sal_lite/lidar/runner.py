@@ -151,6 +151,18 @@ def die_with_parent(parent_pid: int, poll_s: float = 1.0) -> None:
     threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
+def check_weights(config: EngineConfig) -> None:
+    """Before any scan, in the parent process (a worker's failure would only read "process
+    pool broken"): the LiteCLIP weights load, and a SAM weights file named in ``config``
+    exists. Raises naming the file."""
+    if config.token_backend == "liteclip":
+        from ..tokens.liteclip import LiteCLIPEncoder
+        LiteCLIPEncoder.load(config.clip_checkpoint)
+    sam = config.sam_checkpoint if config.mask_backend == "sam" else None
+    if sam and not Path(sam).is_file():
+        raise FileNotFoundError(f"--sam-checkpoint {sam}: SAM weights file not found")
+
+
 def _init(factory: Callable, config: EngineConfig, threads: int | None,
           parent_pid: int | None = None) -> None:
     """Per-process set-up: stages, config, sequence cache (pool workers: die with the parent)."""
@@ -247,6 +259,8 @@ def run_dataset(data: str | Path, out: str | Path, config: EngineConfig | None =
     for folder in dict.fromkeys(t[1] for t in tasks):
         check_sequence(folder)
     todo, done = pending_tasks(tasks, out, config, overwrite)
+    if todo and stages_factory is build_stages:
+        check_weights(config)
     log.info("shard %d/%d: %d scans, %d already done, %d to do", k, n, len(tasks), done, len(todo))
     results, failed = [], []
     with logging_redirect_tqdm(), tqdm(total=len(todo), disable=not progress, unit="scan") as bar:
