@@ -31,7 +31,7 @@ import torch
 from ..data import frustum_mask, load_sequence
 from ..evaluate import evaluate_class_agnostic
 from ..lidar.pseudo_io import read_pseudo
-from ..utils import atomic_write, load_checkpoint
+from ..utils import atomic_write, load_checkpoint, positive_int
 from .infer import load_model, predict_points
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -209,7 +209,7 @@ def ship(out_dir: Path) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out-dir", default="runs/table1")
-    p.add_argument("--jobs", type=int, default=2, help="variants trained at once (2 cores: 2)")
+    p.add_argument("--jobs", type=positive_int, default=2, help="variants trained at once (2 cores: 2)")
     p.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS))
     p.add_argument("--evaluate-only", action="store_true", help="re-evaluate out-dir/*.pt, no training")
     args = p.parse_args(argv)
