@@ -53,7 +53,7 @@ def test_docs_table_is_what_the_code_prints(env, one_torch_thread):
     """docs/bad_inputs.md (regenerate: python tests/bad_inputs.py) lists every case with the
     message printed now."""
     assert B.DOC.is_file(), "run: python tests/bad_inputs.py"
-    assert B.table(env) in B.DOC.read_text()
+    assert B.table(env) in B.DOC.read_text(), "docs/bad_inputs.md is stale: run python tests/bad_inputs.py"
     assert len(B.CASES) >= 40
 
 
