@@ -26,6 +26,8 @@ from typing import Callable
 
 import numpy as np
 
+from .utils import ensure_writable_dir
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data_samples" / "kitti" / "sequences" / "00"
 CKPT = Path(__file__).resolve().parent / "assets" / "sal_classroom_pseudo.pt"
@@ -52,15 +54,15 @@ def resolve_scans(seq, text: str | None) -> list[str]:
     if text is None:
         return val
     t = text.strip()
+    if t.isdigit() and int(t) == 0 and t not in seq.scan_ids:
+        raise ValueError(f"--scans {text}: expected N >= 1 or scan ids")
     if t.isdigit() and not t.startswith("0") and t not in seq.scan_ids:    # a count, not an id like 000012
         n = int(text)
-        if n < 1:
-            raise SystemExit(f"--scans {text}: expected N >= 1 or scan ids")
         return val[:n] if n <= len(val) else list(seq.scan_ids[-n:])
     ids = [s.strip() for s in text.split(",") if s.strip()]
     bad = [s for s in ids if s not in seq.scan_ids]
     if bad or not ids:
-        raise SystemExit(f"--scans {text}: ids {bad or ids} not in {seq.root / 'velodyne'} "
+        raise ValueError(f"--scans {text}: ids {bad or ids} not in {seq.root / 'velodyne'} "
                          f"(has {seq.scan_ids[0]} .. {seq.scan_ids[-1]})")
     return ids
 
@@ -84,6 +86,8 @@ def model_source(ckpt: str | Path, encoder) -> Callable:
     try:
         model, _ = load_model(ckpt, token_dim=encoder.dim)
     except ValueError as e:
+        if "token_dim" not in str(e):                  # not a token-size mismatch
+            raise
         raise ValueError(f"{e}; the text encoder {encoder.name!r} embeds D = {encoder.dim} "
                          f"(use the CLIP backend the model was trained with)") from e
     return cached_source(lambda frame: predict_points(model, frame.points))
@@ -108,13 +112,10 @@ def load_checkpoint_source(arg: Path | None, encoder) -> tuple[Callable | None, 
     path = arg or CKPT
     if not path.is_file():
         if arg is not None:
-            raise SystemExit(f"--ckpt {arg}: checkpoint not found")
+            raise FileNotFoundError(f"--ckpt {arg}: checkpoint not found")
         return None, (f"NOTE: the shipped SAL checkpoint {path} is absent: the SAL model rows are "
                       f"skipped, the lifted baseline is still reported. Build it with:\n  {train_command()}")
-    try:
-        return model_source(path, encoder), f"SAL checkpoint: {path}"
-    except ValueError as e:
-        raise SystemExit(f"--ckpt {path}: {e}") from e
+    return model_source(path, encoder), f"SAL checkpoint: {path}"
 
 
 def pseudo_label(frames: list, out: Path, bar) -> Callable:
@@ -144,23 +145,23 @@ def remove_stale(out: Path, scans: list[str]) -> None:
 
 def check_queries(texts, encoder) -> list[str]:
     from .prompt.query import check_texts
-    try:
-        return check_texts(list(texts), encoder, "--query")
-    except ValueError as e:
-        raise SystemExit(str(e)) from e
+    return check_texts(list(texts), encoder, "--query")
 
 
 def run(args: argparse.Namespace) -> int:
     from tqdm.auto import tqdm
 
     from .data import load_sequence
+    from .data.checks import check_sequence
     from .tokens import get_encoder
     t0 = time.perf_counter()
     if args.threads:
         import torch
         torch.set_num_threads(args.threads)
     seq = load_sequence(args.data)
+    check_sequence(seq)
     scans = resolve_scans(seq, args.scans)
+    ensure_writable_dir(args.out, "--out")                        # before any computation
     encoder = get_encoder()
     queries = check_queries(args.query or QUERIES, encoder)
     sal, msg = load_checkpoint_source(args.ckpt, encoder)

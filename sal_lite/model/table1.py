@@ -31,7 +31,7 @@ import torch
 from ..data import frustum_mask, load_sequence
 from ..evaluate import evaluate_class_agnostic
 from ..lidar.pseudo_io import read_pseudo
-from ..utils import atomic_write
+from ..utils import atomic_write, load_checkpoint, positive_int
 from .infer import load_model, predict_points
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -198,7 +198,7 @@ def ship(out_dir: Path) -> dict:
     with their logs; returns {stem: {"variant", "mb"}}."""
     sizes = {}
     for name, stem in SHIPPED.items():
-        ck = torch.load(out_dir / f"{name}.pt", map_location="cpu", weights_only=False)
+        ck = load_checkpoint(out_dir / f"{name}.pt", "SAL training checkpoint")
         small = {k: ck[k] for k in ("model", "preset", "token_dim", "epoch")}
         atomic_write(ASSETS / f"{stem}.pt", lambda tmp: torch.save(small, tmp))
         shutil.copyfile(out_dir / f"{name}.log.json", ASSETS / f"{stem}.log.json")
@@ -209,7 +209,7 @@ def ship(out_dir: Path) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out-dir", default="runs/table1")
-    p.add_argument("--jobs", type=int, default=2, help="variants trained at once (2 cores: 2)")
+    p.add_argument("--jobs", type=positive_int, default=2, help="variants trained at once (2 cores: 2)")
     p.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS))
     p.add_argument("--evaluate-only", action="store_true", help="re-evaluate out-dir/*.pt, no training")
     args = p.parse_args(argv)
