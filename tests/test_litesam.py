@@ -167,13 +167,13 @@ def test_checkpoint_round_trip_and_bad_files(tmp_path):
         assert torch.equal(m(x, pts, (64, 128))[0], m2(x, pts, (64, 128))[0])
     bad = tmp_path / "corrupt.pt"
     bad.write_bytes(b"not a torch file")
-    with pytest.raises(ValueError, match=r"corrupt\.pt: not a readable weights-only torch file"):
+    with pytest.raises(ValueError, match=r"corrupt\.pt: expected a LiteSAM checkpoint written by torch.save"):
         load_litesam(bad)
     other = tmp_path / "other.pt"
     torch.save({"arch": "liteclip", "state_dict": {}}, other)
-    with pytest.raises(ValueError, match=rf"other\.pt: expected a dict with arch '{ARCH}', got 'liteclip'"):
+    with pytest.raises(ValueError, match=rf"other\.pt: expected a LiteSAM checkpoint \(arch '{ARCH}'\), got arch 'liteclip'"):
         load_litesam(other)
-    with pytest.raises(FileNotFoundError, match="missing.pt: no such file"):
+    with pytest.raises(FileNotFoundError, match="missing.pt: LiteSAM checkpoint not found"):
         load_litesam(tmp_path / "missing.pt")
 
 
@@ -185,7 +185,7 @@ def test_crafted_pickle_is_refused(tmp_path):
             return (open, (str(marker), "w"))
     p = tmp_path / "evil.pt"
     torch.save({"arch": ARCH, "x": Payload()}, p)
-    with pytest.raises(ValueError, match="evil.pt"):
+    with pytest.raises(ValueError, match="evil.pt: expected a LiteSAM checkpoint .*refused"):
         load_litesam(p)
     assert not marker.exists()
 

@@ -213,10 +213,14 @@ def test_offline_on_real_kitti_image(real_dir):
 # ---- factory ---------------------------------------------------------------------------------
 
 def test_backend_from_environment(monkeypatch):
-    monkeypatch.setenv(ENV_BACKEND, "offline")
+    monkeypatch.setenv(ENV_BACKEND, "classical")
     assert type(get_mask_generator()).__name__ == "OfflineMaskGenerator"
+    monkeypatch.setenv(ENV_BACKEND, "offline")                  # the deprecated alias
+    assert type(get_mask_generator()).__name__ == "OfflineMaskGenerator"
+    monkeypatch.delenv(ENV_BACKEND)
+    assert type(get_mask_generator()).__name__ == "LiteSamMaskGenerator"   # the default
     monkeypatch.setenv(ENV_BACKEND, "mobile")
-    with pytest.raises(ValueError, match=r"\$SAL_MASK_BACKEND: expected one of \('offline', 'sam'\)"):
+    with pytest.raises(ValueError, match=r"\$SAL_MASK_BACKEND: expected one of \('litesam', 'classical', 'sam'\)"):
         get_mask_generator()
 
 

@@ -99,6 +99,39 @@ def _summary(per: list[dict]) -> dict:
     return out
 
 
+def click_iou(model, images, min_px: int = 2000) -> dict:
+    """Single-click quality: one click per GT thing of >= ``min_px`` px, at its most interior
+    pixel (largest distance to the boundary); IoU of LiteSAM's *whole* output and of the best
+    of its three outputs with the object (DESIGN.md §7 reports the same for a probe model)."""
+    import cv2
+    import torch
+
+    from ..masks.litesam import prepare_image, upsample_logits
+    whole, best = [], []
+    with torch.no_grad():
+        for _, img, sem, inst in images:
+            gts = [g for g in gt_thing_masks(sem, inst) if g.sum() >= min_px]
+            if not gts:
+                continue
+            x, _ = prepare_image(img, model.cfg.input_scale)
+            state = model.encode(x)
+            pts = []
+            for g in gts:
+                d = cv2.distanceTransform(g.astype(np.uint8), cv2.DIST_L2, 3)
+                y, xx = np.unravel_index(int(np.argmax(d)), d.shape)
+                pts.append([xx + 0.5, y + 0.5])
+            z, _ = model.decode(state, torch.tensor([pts], dtype=torch.float32), img.shape[:2])
+            m = (upsample_logits(z[0], state["stride"], img.shape[:2]) > 0).numpy()     # (G, 3, H, W)
+            for g, mk in zip(gts, m):
+                ious = [(mk[l] & g).sum() / max((mk[l] | g).sum(), 1) for l in range(3)]
+                whole.append(ious[2])
+                best.append(max(ious))
+    w, b = np.array(whole), np.array(best)
+    return {"objects": int(w.size), "whole_iou_gt_0.5": float((w > 0.5).mean()) if w.size else float("nan"),
+            "best_of_3_iou_gt_0.5": float((b > 0.5).mean()) if b.size else float("nan"),
+            "mean_whole_iou": float(w.mean()) if w.size else float("nan")}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backends", nargs="+", default=["litesam", "classical"],
                         help="mask backends; the last one is the baseline of the time ratio")
@@ -119,6 +152,8 @@ def run(args: argparse.Namespace) -> int:
     for b in args.backends:
         gen = get_mask_generator(b, preset=args.preset)
         res["results"][b] = {name: score_backend(gen, imgs) for name, imgs in sets.items() if imgs}
+        if hasattr(gen, "model"):
+            res.setdefault("single_click", {})[b] = {n: click_iou(gen.model, imgs) for n, imgs in sets.items() if imgs}
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     base = res["results"][args.backends[-1]]
     res["time_ratio_vs_baseline"] = {b: {n: r[n]["seconds_per_image"] / base[n]["seconds_per_image"] for n in r}
@@ -143,5 +178,9 @@ def format_results(res: dict) -> str:
             oov = np.nanmean([o[k] for k in o if k.startswith("recall50")]) if o["objects"] else float("nan")
             lines.append(f"{name:8s} {b:10s} {r['seconds_per_image']:6.2f} {r['masks_raw']:4.0f}->{r['masks_flat']:<4.0f} "
                          + " ".join(f"{t[c]:18.2f}" for c in cols) + f" {oov:12.2f}")
+    for b, sets in res.get("single_click", {}).items():
+        for name, r in sets.items():
+            lines.append(f"{name:8s} {b:10s} single click on {r['objects']} objects >= 2000 px: IoU > 0.5 for "
+                         f"{r['whole_iou_gt_0.5']:.2f} (whole mask), {r['best_of_3_iou_gt_0.5']:.2f} (best of 3)")
     lines.append(f"peak RSS {res['peak_rss_mb']:.0f} MB; torch threads {res['torch_threads']}")
     return "\n".join(lines)

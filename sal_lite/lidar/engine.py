@@ -96,9 +96,14 @@ PAPER_TABLE3 = {  # name: (PQ, PQ-things, PQ-stuff, SQ)
 
 
 def get_config(preset: str = "classroom", **overrides: Any) -> EngineConfig:
-    """A named preset with keyword overrides (``None`` values are ignored)."""
+    """A named preset with keyword overrides (``None`` values are ignored); without a
+    ``mask_backend`` override, ``$SAL_MASK_BACKEND`` picks the mask backend when set."""
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
+    import os
+    from ..masks import ENV_BACKEND
+    if overrides.get("mask_backend") is None and os.environ.get(ENV_BACKEND):
+        overrides["mask_backend"] = os.environ[ENV_BACKEND]     # $SAL_MASK_BACKEND, as the notebooks say
     return dc_replace(PRESETS[preset], **{k: v for k, v in overrides.items() if v is not None})
 
 

@@ -54,6 +54,7 @@ PRESETS: dict[str, dict] = {
         box_nms_thresh=0.7,            # SAM's default
         mask_threshold=0.0,            # SAM's default (logit 0 = probability 0.5)
         points_per_batch=128,          # SAM: 64; a CPU runs larger batches faster
+        decoder="click",               # "click": LiteSAM's mask decoder; "components": its affinity decoder
     ),
 }
 PRESETS["classroom"] = dict(PRESETS["paper"])
@@ -203,11 +204,17 @@ class LiteSamMaskGenerator:
         state = self.model.encode(x)
         t.append(time.perf_counter())
         pts = torch.from_numpy(build_point_grid(p["points_per_side"]) * np.array([W, H])).float()
-        cand = self._candidates(state, pts, (H, W))
+        if p["decoder"] == "components":
+            cand = self._candidates_components(state, pts, (H, W))
+        elif p["decoder"] == "click":
+            cand = self._candidates(state, pts, (H, W))
+        else:
+            raise ValueError(f"decoder: expected 'click' or 'components', got {p['decoder']!r}")
         t.append(time.perf_counter())
         keep = box_nms(cand["box"], cand["iou"], p["box_nms_thresh"])
         cand = {k: v[keep] for k, v in cand.items()}
-        cand["logits"] = self._decode_again(state, cand, (H, W)) if len(keep) else torch.zeros(0)
+        if "logits" not in cand:
+            cand["logits"] = self._decode_again(state, cand, (H, W)) if len(keep) else torch.zeros(0)
         records = self._full_resolution(cand, state["stride"], (H, W))
         t.append(time.perf_counter())
         self.last_timing = dict(zip(("encode", "decode+filter", "nms+upsample+small"), np.diff(t)))
@@ -240,6 +247,51 @@ class LiteSamMaskGenerator:
             out["point"].append(q[idx // 3])
             out["level"].append(idx % 3)
         return {k: torch.cat(v) if v else torch.zeros(0) for k, v in out.items()}
+
+    def _candidates_components(self, state: dict, pts: torch.Tensor, size: tuple[int, int]) -> dict:
+        """Steps 2-5 with the affinity decoder: a click's mask at granularity l is the connected
+        component under it of the links with affinity logit > ``mask_threshold``; stability =
+        |component at threshold + offset| / |component at threshold − offset| (nested, as SAM's);
+        predicted IoU = mean confidence 1 − σ(a) of the links on the component's boundary
+        (a heuristic score: this decoder has no IoU head)."""
+        p = self.params
+        H, W = size
+        stride = state["stride"]
+        h, w = int(np.ceil(H / stride)), int(np.ceil(W / stride))
+        t, o = p["mask_threshold"], p["stability_score_offset"]
+        comp = self.model.components(state, t)[:, :h, :w]
+        lo = self.model.components(state, t - o)[:, :h, :w]
+        hi = self.model.components(state, t + o)[:, :h, :w]
+        conf = torch.sigmoid(-state["aff"][0, :, :, :h, :w]).numpy()                   # (3, 2, h, w)
+        r = np.clip((pts[:, 1].numpy() / stride).astype(int), 0, h - 1)
+        c = np.clip((pts[:, 0].numpy() / stride).astype(int), 0, w - 1)
+        out = {k: [] for k in ("iou", "stab", "box", "point", "level", "logits")}
+        for l in range(3):
+            ids = comp[l][r, c]
+            _, first = np.unique(ids, return_index=True)
+            for k in np.sort(first):                                                   # first click per component
+                m = comp[l] == ids[k]
+                stab = float((hi[l] == hi[l][r[k], c[k]]).sum() / (lo[l] == lo[l][r[k], c[k]]).sum())
+                edge_r, edge_d = m[:, :-1] != m[:, 1:], m[:-1, :] != m[1:, :]
+                vals = np.r_[conf[l, 0, :, :-1][edge_r], conf[l, 1, :-1, :][edge_d]]
+                score = float(vals.mean()) if vals.size else 1.0
+                if score <= p["pred_iou_thresh"] or stab <= p["stability_score_thresh"]:
+                    continue
+                mt = torch.from_numpy(m)
+                out["iou"].append(score)
+                out["stab"].append(stab)
+                out["box"].append(mask_to_box(mt).float())
+                out["point"].append(pts[k])
+                out["level"].append(l)
+                out["logits"].append(mt.float() * 8 - 4)                               # indicator as logits
+        if not out["iou"]:
+            return {k: torch.zeros(0) for k in out}
+        res = {"iou": torch.tensor(out["iou"]), "stab": torch.tensor(out["stab"]), "level": torch.tensor(out["level"]),
+               "point": torch.stack(out["point"]), "logits": torch.stack(out["logits"])}
+        box = torch.stack(out["box"])
+        res["box"] = torch.stack([box[:, 0] * stride, box[:, 1] * stride, (box[:, 2] + 1) * stride - 1,
+                                  (box[:, 3] + 1) * stride - 1], -1)
+        return res
 
     def _decode_again(self, state: dict, cand: dict, size: tuple[int, int]) -> torch.Tensor:
         """(K, h, w) low-res logits of the kept candidates (their click, their level)."""

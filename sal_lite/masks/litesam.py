@@ -50,7 +50,7 @@ from torch import nn
 
 from .records import check_image
 
-ARCH = "litesam-v1"
+ARCH = "litesam-v2"
 
 
 @dataclass(frozen=True)
@@ -126,6 +126,7 @@ class LiteSAM(nn.Module):
         self.rel = nn.Linear(cfg.token, 3 * 5)                                   # w_l (4) and b_l per level
         self.iou = nn.Sequential(nn.Linear(cfg.token, cfg.token), nn.ReLU(), nn.Linear(cfg.token, 3))
         self.logit_scale = nn.Parameter(torch.full((3,), 10.0))                  # τ_l: similarity -> logit
+        self.affinity = nn.Sequential(_cbr(cfg.feat, cfg.feat), nn.Conv2d(cfg.feat, 6, 3, 1, 1))  # A_l right/down
         nn.init.zeros_(self.kernel.weight)
         nn.init.zeros_(self.kernel.bias)
 
@@ -136,7 +137,9 @@ class LiteSAM(nn.Module):
         feat = self.encoder(x)
         B, _, h, w = feat.shape
         emb = F.normalize(self.embed(feat).view(B, 3, self.cfg.embed, h, w), dim=2)
-        return {"feat": feat, "emb": emb, "stride": 1.0 / (self.cfg.input_scale * 0.5)}
+        aff = self.affinity(feat).view(B, 3, 2, h, w)                             # logits: same region as the
+        return {"feat": feat, "emb": emb, "aff": aff,                              # right / lower neighbour
+                "stride": 1.0 / (self.cfg.input_scale * 0.5)}
 
     # --- prompt side ------------------------------------------------------------------------
     def _sample(self, t: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
@@ -181,6 +184,25 @@ class LiteSAM(nn.Module):
         M = torch.cat([emb.flatten(3), basis[None, None].expand(B, 3, 5, h * w)], 2)        # (B, 3, D+5, h*w)
         z = torch.einsum("bplk,blkn->bpln", K, M).view(B, P, 3, h, w)
         return z, torch.sigmoid(self.iou(tok))
+
+    def components(self, state: dict, threshold: float = 0.0) -> np.ndarray:
+        """(3, h, w) int region ids of the first image: per granularity, the connected
+        components of the stride-4 grid whose neighbour links have affinity logit > ``threshold``
+        (the *affinity decoder*: a click's mask is the component under it)."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        aff = state["aff"][0].numpy()                                              # (3, 2, h, w)
+        h, w = aff.shape[-2:]
+        idx = np.arange(h * w).reshape(h, w)
+        out = np.zeros((3, h, w), np.int64)
+        for l in range(3):
+            r = aff[l, 0, :, :-1] > threshold
+            d = aff[l, 1, :-1, :] > threshold
+            rows = np.r_[idx[:, :-1][r], idx[:-1, :][d]]
+            cols = np.r_[idx[:, 1:][r], idx[1:, :][d]]
+            g = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(h * w, h * w))
+            out[l] = connected_components(g, directed=False)[1].reshape(h, w)
+        return out
 
     def forward(self, x, points, image_size):
         return self.decode(self.encode(x), points, image_size)
@@ -245,24 +267,20 @@ def load_litesam(path: str | Path | None = None) -> tuple[LiteSAM, dict]:
     plain containers is refused. A missing file, a corrupt file or a checkpoint of another
     model raises ``FileNotFoundError`` / ``ValueError`` naming the file and what was expected.
     """
+    from ..utils import load_checkpoint
     path = Path(path) if path is not None else default_checkpoint()
-    if not path.is_file():
-        raise FileNotFoundError(f"LiteSAM checkpoint {path}: no such file (rebuild it with "
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: LiteSAM checkpoint not found (rebuild it with "
                                 f"`python -m sal_lite train-sam --seed 0`)")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # corrupt zip, unpickling refused, ...
-        raise ValueError(f"LiteSAM checkpoint {path}: not a readable weights-only torch file "
-                         f"({type(e).__name__}: {str(e).splitlines()[0][:200]})") from None
-    if not isinstance(ck, dict) or ck.get("arch") != ARCH:
-        got = ck.get("arch") if isinstance(ck, dict) else type(ck).__name__
-        raise ValueError(f"LiteSAM checkpoint {path}: expected a dict with arch {ARCH!r}, got {got!r} "
-                         f"(is this another model's checkpoint?)")
+    ck = load_checkpoint(path, "LiteSAM checkpoint")
+    if ck.get("arch") != ARCH:
+        raise ValueError(f"{path}: expected a LiteSAM checkpoint (arch {ARCH!r}), got arch "
+                         f"{ck.get('arch')!r} (is this another model's checkpoint?)")
     cfg = LiteSAMConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in ck["config"].items()})
     model = LiteSAM(cfg)
     try:
         model.load_state_dict(ck["state_dict"])
     except RuntimeError as e:
-        raise ValueError(f"LiteSAM checkpoint {path}: weights do not fit {ARCH} "
+        raise ValueError(f"{path}: LiteSAM weights do not fit {ARCH} "
                          f"({str(e).splitlines()[0][:200]})") from None
     return model.eval(), dict(ck.get("meta", {}))

@@ -41,27 +41,30 @@ PRESETS: dict[str, dict] = {
     "classroom": dict(
         streets=48,          # training streets (seeds TRAIN_SEED0 + i): 2 of 3 KITTI-like, 1 of 3 six-camera
         scans=3,             # scans per street, 40 m apart (96 KITTI-like + 288 six-camera images)
-        steps=1600,          # optimiser steps (≈ 0.8 s each on 2 cores)
+        steps=1800,          # optimiser steps (≈ 0.7 s each on 2 idle cores)
         batch=8,             # crops per step
         crop=(128, 256),     # crop size (h, w) at working size (half resolution)
         prompts=32,          # clicks per crop
         lr=2e-3,             # AdamW peak learning rate (cosine decay after 100 warm-up steps)
         weight_decay=1e-4,
         loss="levels",       # "levels" (each output its own granularity) or "best" (SAM's best-of-three)
+        aff_weight=4.0,      # weight of the neighbour-affinity loss (the affinity decoder's only signal)
     ),
     "smoke": dict(streets=2, scans=1, steps=30, batch=2, crop=(64, 128), prompts=8, lr=2e-3,
-                  weight_decay=1e-4, loss="levels"),   # tests: seconds
+                  weight_decay=1e-4, loss="levels", aff_weight=4.0),   # tests: seconds
 }
 
 
 RIGS = ("kitti", "kitti", "nuscenes")   # rig of street i: RIGS[i % 3]
 
 
-def sample_batch(data: MaskSet, rng: np.random.Generator, batch: int, crop: tuple[int, int], prompts: int):
+def sample_batch(data: MaskSet, rng: np.random.Generator, batch: int, crop: tuple[int, int], prompts: int,
+                 with_ids: bool = False):
     """One training batch: x (B, 4, h, w), points (B, P, 2) full-res pixel coordinates of the
-    crop, targets (B, P, 3, h/2, w/2) bool (sub-part, part, whole at the model's stride 4)."""
+    crop, targets (B, P, 3, h/2, w/2) bool (sub-part, part, whole at the model's stride 4);
+    with ``with_ids`` also the region ids (B, 3, h/2, w/2) int64 at that stride."""
     ch, cw = crop
-    xs, pts, tgs = [], [], []
+    xs, pts, tgs, lows = [], [], [], []
     for _ in range(batch):
         i = int(rng.integers(len(data)))
         img, ids = data.images[i], data.targets[i]
@@ -83,8 +86,10 @@ def sample_batch(data: MaskSet, rng: np.random.Generator, batch: int, crop: tupl
         pts.append(np.stack([(u + 0.5) / WORK_SCALE, (v + 0.5) / WORK_SCALE], -1))
         low = ids[:, 1::2, 1::2]                                                    # (3, h/2, w/2)
         tgs.append(low[None] == ids[:, v, u].T[:, :, None, None])                   # (P, 3, h/2, w/2)
-    return (torch.stack(xs), torch.from_numpy(np.stack(pts)).float(),
-            torch.from_numpy(np.ascontiguousarray(np.stack(tgs))))
+        lows.append(np.ascontiguousarray(low))
+    out = (torch.stack(xs), torch.from_numpy(np.stack(pts)).float(),
+           torch.from_numpy(np.ascontiguousarray(np.stack(tgs))))
+    return out + (torch.from_numpy(np.stack(lows)).long(),) if with_ids else out
 
 
 def _clicks(whole: np.ndarray, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -143,6 +148,54 @@ def litesam_loss(z: torch.Tensor, iou_pred: torch.Tensor, target: torch.Tensor, 
             "iou_mse": F.mse_loss(iou_pred, iou), "iou": iou.mean()}
 
 
+def affinity_loss(aff: torch.Tensor, ids: torch.Tensor, max_weight: float = 10.0) -> torch.Tensor:
+    """Class-balanced BCE on the neighbour affinities: ``aff`` (B, 3, 2, h, w) logits (right,
+    down), ``ids`` (B, 3, h, w); target 1 where the neighbour lies in the same region of that
+    granularity. Boundary links (target 0) are rare: they are weighted up to balance the two
+    classes per granularity, at most ``max_weight``."""
+    right = (ids[..., :, 1:] == ids[..., :, :-1]).float()                           # (B, 3, h, w-1)
+    down = (ids[..., 1:, :] == ids[..., :-1, :]).float()                            # (B, 3, h-1, w)
+    terms = []
+    for t, z in ((right, aff[:, :, 0, :, :-1]), (down, aff[:, :, 1, :-1, :])):
+        pos = t.mean((0, 2, 3), keepdim=True)
+        wneg = (pos / (1 - pos).clamp(min=1e-3)).clamp(1.0, max_weight)
+        wt = torch.where(t > 0, torch.ones_like(t), wneg.expand_as(t))
+        terms.append(F.binary_cross_entropy_with_logits(z, t, weight=wt))
+    return sum(terms) / 2
+
+
+def embedding_loss(emb: torch.Tensor, ids: torch.Tensor, pull_margin: float = 0.1,
+                   push_margin: float = 0.5) -> torch.Tensor:
+    """Discriminative loss on the unit pixel embeddings (De Brabandere et al., 2017, in cosine form).
+
+    ``emb`` (B, 3, D, h, w), ``ids`` (B, 3, h, w): per crop and granularity, each region's pixels
+    are pulled to within ``1 - cos <= pull_margin`` of the region's mean direction, and the mean
+    directions of different regions pushed below ``cos <= push_margin``; region-balanced means.
+    This supervises every pixel of every crop at once, where the click loss sees P masks.
+    """
+    total, n = emb.new_zeros(()), 0
+    B, L, D = emb.shape[:3]
+    for b in range(B):
+        for l in range(L):
+            e = emb[b, l].flatten(1).T                                                 # (n, D)
+            _, inv = torch.unique(ids[b, l].flatten(), return_inverse=True)
+            K = int(inv.max()) + 1
+            mu = torch.zeros(K, D, dtype=e.dtype).index_add_(0, inv, e)
+            mu = torch.nn.functional.normalize(mu, dim=1)
+            pull = torch.relu(1 - (e * mu[inv]).sum(1) - pull_margin) ** 2                 # (n,)
+            cnt = torch.bincount(inv, minlength=K).clamp(min=1).to(e.dtype)
+            pull = (torch.zeros(K, dtype=e.dtype).index_add_(0, inv, pull) / cnt).mean()
+            if K > 1:
+                cos = mu @ mu.T
+                off = ~torch.eye(K, dtype=torch.bool)
+                push = (torch.relu(cos[off] - push_margin) ** 2).mean()
+            else:
+                push = e.new_zeros(())
+            total = total + pull + push
+            n += 1
+    return total / max(n, 1)
+
+
 def _lr_at(step: int, total: int, warm: int, peak: float) -> float:
     if step < warm:
         return peak * (step + 1) / warm
@@ -151,7 +204,8 @@ def _lr_at(step: int, total: int, warm: int, peak: float) -> float:
 
 def train_litesam(data: MaskSet, steps: int, batch: int, crop, prompts: int, lr: float, weight_decay: float,
                   loss: str = "levels", seed: int = 0, cfg: LiteSAMConfig | None = None,
-                  progress: bool = False, log_every: int = 50) -> tuple[LiteSAM, list[dict]]:
+                  progress: bool = False, log_every: int = 50, embed_weight: float = 0.0,
+                  aff_weight: float = 1.0) -> tuple[LiteSAM, list[dict]]:
     """Train a LiteSAM on ``data``; returns (model in eval mode, log rows every ``log_every`` steps)."""
     if len(data) == 0:
         raise ValueError("train_litesam: the training set is empty")
@@ -169,10 +223,13 @@ def train_litesam(data: MaskSet, steps: int, batch: int, crop, prompts: int, lr:
     for step in it:
         for g in opt.param_groups:
             g["lr"] = _lr_at(step, steps, min(100, steps // 10 + 1), lr)
-        x, pts, tg = sample_batch(data, rng, batch, crop, prompts)
-        z, iou = model(x, pts, (x.shape[-2] / WORK_SCALE, x.shape[-1] / WORK_SCALE))
+        x, pts, tg, ids = sample_batch(data, rng, batch, crop, prompts, with_ids=True)
+        state = model.encode(x)
+        z, iou = model.decode(state, pts, (x.shape[-2] / WORK_SCALE, x.shape[-1] / WORK_SCALE))
         terms = litesam_loss(z, iou, tg, loss, rng)
-        total = terms["mask"] + terms["iou_mse"]
+        terms["embed"] = embedding_loss(state["emb"], ids) if embed_weight > 0 else z.new_zeros(())
+        terms["affinity"] = affinity_loss(state["aff"], ids)
+        total = terms["mask"] + terms["iou_mse"] + embed_weight * terms["embed"] + aff_weight * terms["affinity"]
         opt.zero_grad()
         total.backward()
         opt.step()
@@ -215,12 +272,12 @@ def run(args) -> int:
     print(f"[train-sam] {len(data)} images from {P['streets']} streets (seeds {TRAIN_SEED0}.."
           f"{TRAIN_SEED0 + P['streets'] - 1}) in {t1 - t0:.0f} s; fingerprint {data.fingerprint()}")
     model, log = train_litesam(data, P["steps"], P["batch"], P["crop"], P["prompts"], P["lr"],
-                               P["weight_decay"], P["loss"], args.seed, progress=True)
+                               P["weight_decay"], P["loss"], args.seed, progress=True, aff_weight=P["aff_weight"])
     t2 = time.perf_counter()
     meta = {"preset": args.preset, "params": {k: list(v) if isinstance(v, tuple) else v for k, v in P.items()},
             "seed": args.seed, "threads": args.threads, "train_seeds": [TRAIN_SEED0, TRAIN_SEED0 + P["streets"] - 1],
             "images": len(data), "data_fingerprint": data.fingerprint(), "data_seconds": round(t1 - t0, 1),
-            "train_seconds": round(t2 - t1, 1), "log": log, "torch": torch.__version__,
+            "train_seconds": round(t2 - t1, 1), "log": log, "torch": str(torch.__version__),
             "n_parameters": sum(p.numel() for p in model.parameters())}
     save_litesam(model, args.out, meta)
     print(f"[train-sam] {P['steps']} steps in {t2 - t1:.0f} s; final mask loss {log[-1]['mask']:.4f}, "

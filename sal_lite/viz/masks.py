@@ -48,13 +48,17 @@ def show_masks(image: np.ndarray, masks: Sequence[dict], ax=None, title: str | N
     return ax
 
 
-def show_hierarchy(image: np.ndarray, masks: Sequence[dict], key: str = "level", dpi: int = 60):
-    """One panel per value of ``masks[i][key]`` (e.g. the offline ``level``): the nested cuts."""
+def show_hierarchy(image: np.ndarray, masks: Sequence[dict], key: str = "level", dpi: int = 60,
+                   names: dict | None = None, label: str = ""):
+    """One panel per value of ``masks[i][key]``: the classical hierarchy's cuts (``level`` 0 =
+    finest) or LiteSAM's three outputs (pass ``names={0: "sub-part", 1: "part", 2: "whole"}``).
+    ``label`` (e.g. the backend) starts every panel title."""
     values = sorted({m[key] for m in masks})
     fig, axes = plt.subplots(len(values), 1, figsize=(12, 3.2 * len(values)), dpi=dpi, squeeze=False)
     for ax, v in zip(axes[:, 0], values):
         sel = [m for m in masks if m[key] == v]
-        show_masks(image, sel, ax=ax, title=f"{key} {v}: {len(sel)} masks "
+        what = names.get(v, f"{key} {v}") if names else f"{key} {v}"
+        show_masks(image, sel, ax=ax, title=f"{label + ': ' if label else ''}{what}: {len(sel)} masks "
                    f"(median area {int(np.median([m['area'] for m in sel]))} px)")
     fig.tight_layout()
     return fig
