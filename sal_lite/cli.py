@@ -23,6 +23,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("sal_lite.model.train", "train the SAL zero-shot model on pseudo or GT labels"),
     "predict": ("sal_lite.model.infer", "run a trained SAL model; writes instance ids + tokens (pseudo-label format)"),
     "prompt": ("sal_lite.prompt.cli", "any-text query of a scan's instances (bird's-eye view + camera figure), background prompt 'other'"),
+    "table1": ("sal_lite.commands.table1", "paper Table 1 (partial labels, FrankenFrustum) + the Table 3 probe on the sample"),
+    "probe": ("sal_lite.commands.probe", "linear probe of SAL checkpoints (paper Table 3)"),
     "bench": ("sal_lite.bench", "benchmarks (ratios against a baseline in the same process)"),
 }
 

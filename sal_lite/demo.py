@@ -26,18 +26,20 @@ from typing import Callable
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT / "data_samples" / "kitti" / "sequences" / "00"
-CKPT = Path(__file__).resolve().parent / "assets" / "sal_classroom_pseudo.pt"
-VAL_SCANS = ("000012", "000013", "000014", "000015")   # the sample's val split (data_samples README)
+from .data import samples
+
+VAL_SCANS = samples.VAL_SCANS
+CKPT: Path | None = None                                 # None = the shipped checkpoint (samples.checkpoint())
 QUERIES = ("trash bin", "fire hydrant", "tram")          # outside SemanticKITTI's vocabulary
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", type=Path, default=DATA, help="sequence folder (SemanticKITTI layout, with GT)")
+    p.add_argument("--data", type=Path, default=None,
+                   help="sequence folder (SemanticKITTI layout, with GT; default: data_samples/kitti/sequences/00, "
+                        f"found as sal_lite.data.samples says, or ${samples.ENV})")
     p.add_argument("--scans", default=None, help="N (the first N val scans; N > 4: the last N scans) or comma-separated scan ids "
                                                  f"(default: {','.join(VAL_SCANS)})")
-    p.add_argument("--ckpt", type=Path, default=None, help=f"SAL checkpoint (default: the shipped {CKPT.name})")
+    p.add_argument("--ckpt", type=Path, default=None, help="SAL checkpoint (default: the shipped sal_classroom_pseudo.pt)")
     p.add_argument("--query", action="append", default=None, metavar="TEXT",
                    help=f"any-text query, repeatable (default: {', '.join(QUERIES)})")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (report.md, PNGs)")
@@ -55,66 +57,35 @@ def resolve_scans(seq, text: str | None) -> list[str]:
     if t.isdigit() and not t.startswith("0") and t not in seq.scan_ids:    # a count, not an id like 000012
         n = int(text)
         if n < 1:
-            raise SystemExit(f"--scans {text}: expected N >= 1 or scan ids")
+            raise ValueError(f"--scans {text}: expected N >= 1 or scan ids")
         return val[:n] if n <= len(val) else list(seq.scan_ids[-n:])
     ids = [s.strip() for s in text.split(",") if s.strip()]
     bad = [s for s in ids if s not in seq.scan_ids]
     if bad or not ids:
-        raise SystemExit(f"--scans {text}: ids {bad or ids} not in {seq.root / 'velodyne'} "
+        raise ValueError(f"--scans {text}: ids {bad or ids} not in {seq.root / 'velodyne'} "
                          f"(has {seq.scan_ids[0]} .. {seq.scan_ids[-1]})")
     return ids
 
 
-def cached_source(fn: Callable) -> Callable:
-    """Memoise a label source ``frame -> (instance, tokens)`` by scan id (one prediction per scan
-    serves the four evaluations of the zero-shot table)."""
-    store: dict[str, tuple] = {}
-
-    def source(frame):
-        if frame.scan_id not in store:
-            store[frame.scan_id] = fn(frame)
-        return store[frame.scan_id]
-    source.store = store
-    return source
-
-
-def model_source(ckpt: str | Path, encoder) -> Callable:
-    """Cached label source of a SAL checkpoint; ValueError if its token size is not the encoder's."""
-    from .model.infer import load_model, predict_points
-    try:
-        model, _ = load_model(ckpt, token_dim=encoder.dim)
-    except ValueError as e:
-        raise ValueError(f"{e}; the text encoder {encoder.name!r} embeds D = {encoder.dim} "
-                         f"(use the CLIP backend the model was trained with)") from e
-    return cached_source(lambda frame: predict_points(model, frame.points))
-
-
-def instance_source(ckpt: str | Path) -> Callable:
-    """Cached label source of any SAL checkpoint, tokens unchecked (a GT-trained model has
-    token size 0): for class-agnostic evaluation only."""
-    from .model.infer import load_model, predict_points
-    model, _ = load_model(ckpt)
-    return cached_source(lambda frame: predict_points(model, frame.points))
-
-
 def train_command() -> str:
     """The command that trains the shipped checkpoint (Table 1's ``mix`` variant)."""
-    from .model.table1 import cli_command
+    from .experiments.partial_labels import cli_command
     return "python -m sal_lite " + " ".join(cli_command("mix", "sal_lite/assets/sal_classroom_pseudo.pt"))
 
 
 def load_checkpoint_source(arg: Path | None, encoder) -> tuple[Callable | None, str]:
     """(label source or None, message). A missing *shipped* checkpoint is not an error."""
-    path = arg or CKPT
+    from .model.sources import checkpoint_source
+    path = arg or CKPT or samples.checkpoint("pseudo")
     if not path.is_file():
         if arg is not None:
-            raise SystemExit(f"--ckpt {arg}: checkpoint not found")
+            raise FileNotFoundError(f"--ckpt {arg}: checkpoint not found")
         return None, (f"NOTE: the shipped SAL checkpoint {path} is absent: the SAL model rows are "
                       f"skipped, the lifted baseline is still reported. Build it with:\n  {train_command()}")
     try:
-        return model_source(path, encoder), f"SAL checkpoint: {path}"
+        return checkpoint_source(path, encoder), f"SAL checkpoint: {path}"
     except ValueError as e:
-        raise SystemExit(f"--ckpt {path}: {e}") from e
+        raise ValueError(f"--ckpt {path}: {e}") from e
 
 
 def pseudo_label(frames: list, out: Path, bar) -> Callable:
@@ -144,10 +115,7 @@ def remove_stale(out: Path, scans: list[str]) -> None:
 
 def check_queries(texts, encoder) -> list[str]:
     from .prompt.query import check_texts
-    try:
-        return check_texts(list(texts), encoder, "--query")
-    except ValueError as e:
-        raise SystemExit(str(e)) from e
+    return check_texts(list(texts), encoder, "--query")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -159,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         import torch
         torch.set_num_threads(args.threads)
-    seq = load_sequence(args.data)
+    data = args.data or samples.kitti_sequence()
+    seq = load_sequence(data)
     scans = resolve_scans(seq, args.scans)
     encoder = get_encoder()
     queries = check_queries(args.query or QUERIES, encoder)
@@ -173,8 +142,9 @@ def run(args: argparse.Namespace) -> int:
         sources = {k: v for k, v in (("SAL", sal), ("lifted", lifted)) if v is not None}
         results = evaluate_all(seq, scans, frames, sources, encoder, queries, bar)
         results["sources"] = sources
-        results["meta"] = {"scans": scans, "data": str(args.data), "encoder": encoder.name,
-                           "checkpoint": str(args.ckpt or CKPT) if sal else None, "queries": queries}
+        results["meta"] = {"scans": scans, "data": str(data), "encoder": encoder.name,
+                           "checkpoint": str(args.ckpt or CKPT or samples.checkpoint("pseudo")) if sal else None,
+                           "queries": queries}
         bar.set_description("figures + report")
         figures = write_figures(frames[0], results, args.out, encoder, queries)
         results["meta"]["seconds"] = round(time.perf_counter() - t0, 1)
@@ -196,22 +166,25 @@ def predict_all(frames: list, sal: Callable, out: Path, bar) -> None:
 
 
 def evaluate_all(seq, scans, frames, sources: dict, encoder, queries, bar) -> dict:
-    """Zero-shot table (+ without prompt engineering), class-agnostic PQ and query P/R per source."""
-    from .prompt.lps import evaluate_queries, zero_shot_table
-    from .report import flatten_zero_shot, model_scores
+    """Zero-shot table (+ without prompt engineering), class-agnostic PQ and query P/R per source;
+    ``tables``: a :class:`~sal_lite.experiments.results.Results` (zero_shot, zero_shot_noeng,
+    class_agnostic; percent)."""
+    from .experiments import prompt_engineering, zero_shot
+    from .experiments.results import Row, Table, percent, results
+    from .prompt.lps import evaluate_queries
     bar.set_description("zero-shot LPS")
-    rows, text = zero_shot_table(seq, sources, encoder, scans)
-    rows_ne, _ = zero_shot_table(seq, sources, encoder, scans, prompt_engineering=False)
+    zs, text = zero_shot.zero_shot(seq, sources, encoder, scans)
+    zs_ne, _ = prompt_engineering.without_prompt_engineering(seq, sources, encoder, scans)
     bar.update(1)
     bar.set_description("queries + class-agnostic PQ")
-    ours = flatten_zero_shot(rows) | flatten_zero_shot(rows_ne, "zs_noeng")
-    agn = {name: model_scores(frames, src) for name, src in sources.items()}
-    ours |= {f"agnostic/{n}/{m}": 100 * getattr(r, m) for n, r in agn.items() for m in ("pq", "pq_things", "pq_stuff")}
+    agn = Table("class_agnostic", "Table 4", "class-agnostic PQ %, semantic oracle, frustum points, 19-class means",
+                tuple(Row(n, percent(zero_shot.model_scores(frames, src), ("pq", "pq_things", "pq_stuff")))
+                      for n, src in sources.items()))
     q = {name: {t: vars(r) | {"precision": _num(r.precision), "recall": _num(r.recall)}
                 for t, r in evaluate_queries(seq, src, queries, encoder, scans=scans).items()}
          for name, src in sources.items()}
     bar.update(1)
-    return {"numbers": ours, "zero_shot_text": text, "queries": q}
+    return {"tables": results(zs, zs_ne, agn), "zero_shot_text": text, "queries": q}
 
 
 def write_figures(frame, results: dict, out: Path, encoder, queries) -> list[str]:
@@ -223,7 +196,7 @@ def write_figures(frame, results: dict, out: Path, encoder, queries) -> list[str
     from .utils import atomic_write
     from .viz import report as vr
     names = []
-    for name, fig in (("zero_shot_bars.png", vr.zero_shot_bars(results["numbers"])),
+    for name, fig in (("zero_shot_bars.png", vr.zero_shot_bars(results["tables"]["zero_shot"])),
                       ("zero_shot_classes.png", vr.class_maps(frame, results["sources"], encoder))):
         atomic_write(out / name, lambda tmp: fig.savefig(tmp, dpi=80, bbox_inches="tight", format="png"))
         plt.close(fig)
@@ -263,36 +236,40 @@ def query_lines(q: dict) -> list[str]:
 
 def headline(results: dict) -> str:
     """The numbers the demo prints: zero-shot PQ (present classes) per source, full cloud and frustum."""
-    n = results["numbers"]
-    parts = []
+    zs, parts = results["tables"]["zero_shot"], []
     for src in ("SAL", "lifted"):
-        if f"zs/{src}/full/semantic_kitti/pq" in n:
-            parts.append(f"{src}: zero-shot PQ full cloud {n[f'zs/{src}/full/semantic_kitti/pq']:.1f} "
-                         f"(super-classes {n[f'zs/{src}/full/super/pq']:.1f}), frustum "
-                         f"{n[f'zs/{src}/frustum/semantic_kitti/pq']:.1f}")
+        if f"{src}/full" in zs:
+            parts.append(f"{src}: zero-shot PQ full cloud {zs.value(f'{src}/full', 'semantic_kitti/pq'):.1f} "
+                         f"(super-classes {zs.value(f'{src}/full', 'super/pq'):.1f}), frustum "
+                         f"{zs.value(f'{src}/frustum', 'semantic_kitti/pq'):.1f}")
     return "\n".join(parts)
 
 
 def write_report(results: dict, figures: list[str], out: Path, msg: str) -> Path:
-    """``out/report.md`` and ``out/results.json``, atomically."""
-    from .report import ORDERINGS, PAPER_TABLE4, markdown_table, ordering_rows
+    """``out/report.md`` and ``out/results.json`` (:mod:`sal_lite.experiments.results` layout;
+    the queries and run facts in its ``meta``), atomically."""
+    from .experiments.paper import ORDERINGS, TABLE4_ZERO_SHOT
+    from .experiments.report import markdown_table, ordering_rows
+    from .experiments.results import Results, write_results
     from .utils import atomic_write
-    meta, n = results["meta"], results["numbers"]
+    meta, tables = results["meta"], results["tables"]
     zs = [o for o in ORDERINGS if o.group.startswith("zero-shot")]
+    agn = tables["class_agnostic"]
+    not_run = () if "SAL" in agn else ("SAL/frustum", "SAL/full")     # no SAL checkpoint: its rows "not measured"
     md = [f"# sal_lite demo report", "",
           f"Scans {', '.join(meta['scans'])} of `{meta['data']}`; text encoder {meta['encoder']}; "
           f"{meta['seconds']:.0f} s.", "", msg, "",
           "## Zero-shot lidar panoptic segmentation (paper Table 4)", "",
           "Means over the classes present in the GT, percent.", "", "```", results["zero_shot_text"], "```", "",
-          "Paper Table 4 (PQ, SemanticKITTI val): " + ", ".join(f"{k} {v}" for k, v in PAPER_TABLE4.items()), "",
+          "Paper Table 4 (PQ, SemanticKITTI val): " + ", ".join(f"{k} {v}" for k, v in TABLE4_ZERO_SHOT.items()), "",
           "## Class-agnostic PQ (semantic oracle, frustum, all 19 classes)", ""]
-    md += [f"- {k.split('/')[1]}: PQ {v:.1f}" for k, v in n.items() if k.startswith("agnostic/") and k.endswith("/pq")]
+    md += [f"- {r.variant}: PQ {r['pq']:.1f}" for r in agn.rows]
     md += ["", "## Any-text queries (against 'other'; instance P/R vs synthetic names)", ""] + query_lines(results["queries"])
-    md += ["", "## The paper's zero-shot orderings", "", markdown_table(ordering_rows(n, zs)), "", "## Figures", ""]
+    md += ["", "## The paper's zero-shot orderings", "", markdown_table(ordering_rows(tables, zs, not_run=not_run)), "", "## Figures", ""]
     md += [f"![{f}]({f})" for f in figures]
     atomic_write(out / "report.md", ("\n".join(md) + "\n").encode())
-    clean = {k: v for k, v in results.items() if k != "sources"}
-    atomic_write(out / "results.json", json.dumps(clean, indent=1, default=_json).encode())
+    extra = {"zero_shot_text": results["zero_shot_text"], "queries": results["queries"], **meta}
+    write_results(out / "results.json", Results(tables.tables, json.loads(json.dumps(extra, default=_json))))
     return out / "report.md"
 
 

@@ -3,13 +3,13 @@ bad input (empty / unknown-word query, mismatched checkpoint) gives a clear mess
 from __future__ import annotations
 
 import argparse
-import json
 
 import pytest
 import torch
 
 from sal_lite import demo
 from sal_lite.data import load_sequence
+from sal_lite.experiments.results import read_results
 from sal_lite.lidar.engine import build_stages, get_config, pseudo_label_scan
 from sal_lite.prompt.lps import evaluate_queries, evaluate_zero_shot
 
@@ -42,12 +42,12 @@ def test_report_numbers_match_direct_computation(demo_run, samples_dir):
     r = pseudo_label_scan(frame, build_stages(config), config)
     src = lambda f: (r.instance, r.tokens)  # noqa: E731
     report = (demo_run / "report.md").read_text()
-    numbers = json.loads((demo_run / "results.json").read_text())["numbers"]
+    zs = read_results(demo_run / "results.json")["zero_shot"]
     for vocab in ("semantic_kitti", "super"):
         for frustum in (True, False):
             ref = 100 * evaluate_zero_shot(seq, src, vocab, frustum, scans=[SCAN]).pq_present
-            key = f"zs/lifted/{'frustum' if frustum else 'full'}/{vocab}/pq"
-            assert numbers[key] == pytest.approx(ref, abs=1e-9)
+            row = f"lifted/{'frustum' if frustum else 'full'}"
+            assert zs.value(row, f"{vocab}/pq") == pytest.approx(ref, abs=1e-9)
             assert f"{ref:4.1f}" in report
     q = evaluate_queries(seq, src, list(demo.QUERIES), scans=[SCAN])
     for name, pr in q.items():
@@ -63,7 +63,7 @@ def test_missing_checkpoint_is_reported_and_rest_runs(demo_run):
 
 @pytest.mark.parametrize("text, msg", [("", "empty prompt"), ("qwxzy blorf", "only words unknown")])
 def test_bad_query_message(tmp_path, text, msg):
-    with pytest.raises(SystemExit, match=msg):
+    with pytest.raises(ValueError, match=msg):
         demo.run(_args(tmp_path, "--query", text))
     assert not (tmp_path / "report.md").exists()
 
@@ -74,28 +74,29 @@ def test_checkpoint_token_size_mismatch_message(tmp_path):
     p = get_preset("classroom")
     ck = tmp_path / "d64.pt"
     torch.save({"model": SALModel(p.model, 64).state_dict(), "preset": p.to_dict(), "token_dim": 64}, ck)
-    with pytest.raises(SystemExit, match=r"token_dim 64.*D = 128"):
+    with pytest.raises(ValueError, match=r"token_dim 64.*D = 128"):
         demo.run(_args(tmp_path, "--ckpt", str(ck)))
 
 
 def test_sal_rows_match_direct_computation(tmp_path, samples_dir):
     """With a checkpoint given explicitly (the shipped pseudo-trained one, D = 128), the SAL rows
     of the report equal evaluate_zero_shot on the same checkpoint."""
-    from sal_lite.model import table1
+    from sal_lite.data import samples
+    from sal_lite.model.sources import checkpoint_source
     from sal_lite.tokens import get_encoder
-    ck = table1.ASSETS / "sal_classroom_pseudo.pt"
+    ck = samples.checkpoint("pseudo")
     assert demo.run(_args(tmp_path / "out", "--ckpt", str(ck))) == 0
-    numbers = json.loads((tmp_path / "out" / "results.json").read_text())["numbers"]
+    res = read_results(tmp_path / "out" / "results.json")
     seq = load_sequence(samples_dir / "kitti/sequences/00")
-    src = demo.model_source(ck, get_encoder())
+    src = checkpoint_source(ck, get_encoder())
     for vocab, frustum in (("semantic_kitti", False), ("super", True)):
         ref = evaluate_zero_shot(seq, src, vocab, frustum, scans=[SCAN])
-        key = f"zs/SAL/{'frustum' if frustum else 'full'}/{vocab}"
-        assert numbers[f"{key}/pq"] == pytest.approx(100 * ref.pq_present, abs=1e-9)
-        assert numbers[f"{key}/miou"] == pytest.approx(100 * ref.miou_present, abs=1e-9)
+        row = f"SAL/{'frustum' if frustum else 'full'}"
+        assert res["zero_shot"].value(row, f"{vocab}/pq") == pytest.approx(100 * ref.pq_present, abs=1e-9)
+        assert res["zero_shot"].value(row, f"{vocab}/miou") == pytest.approx(100 * ref.miou_present, abs=1e-9)
     ne = evaluate_zero_shot(seq, src, "super", False, prompt_engineering=False, scans=[SCAN])
     assert ne.pq_present > 0                                      # a non-trivial number is compared
-    assert numbers["zs_noeng/SAL/full/super/pq"] == pytest.approx(100 * ne.pq_present, abs=1e-9)
+    assert res["zero_shot_noeng"].value("SAL/full", "super/pq") == pytest.approx(100 * ne.pq_present, abs=1e-9)
     assert (tmp_path / "out" / "predictions" / f"{SCAN}.npz").is_file()
 
 
@@ -104,5 +105,5 @@ def test_scans_argument(samples_dir):
     assert demo.resolve_scans(seq, None) == list(demo.VAL_SCANS)
     assert demo.resolve_scans(seq, "2") == ["000012", "000013"]                  # a count: the first val scans
     assert demo.resolve_scans(seq, "000003,000015") == ["000003", "000015"]
-    with pytest.raises(SystemExit, match="000099"):
+    with pytest.raises(ValueError, match="000099"):
         demo.resolve_scans(seq, "000099")                                        # an id, not a count of 99

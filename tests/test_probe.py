@@ -1,10 +1,12 @@
-"""Linear probe (paper Table 2): segment labels, panoptic conversion, and a probe that must fit."""
+"""Linear probe (paper Table 3): segment labels, panoptic conversion, and a probe that must fit."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sal_lite.model import probe, table1
+from sal_lite.data import samples
+from sal_lite.experiments import partial_labels
+from sal_lite.model import probe
 from sal_lite.model.infer import load_model
 from sal_lite.prompt.zeroshot import label_space, panoptic_from_classes
 
@@ -35,8 +37,8 @@ def test_fit_probe_refuses_a_single_class():
 def test_probe_on_shipped_model_beats_majority_on_its_training_segments():
     """The probe reads real features: on the segments it was fitted on it must beat always
     answering the most frequent class (it could be wrong: e.g. all-constant features)."""
-    model, _ = load_model(table1.ASSETS / "sal_classroom_gt.pt")
-    X, y = probe.probe_examples(model, table1.train_frames()[:4])
+    model, _ = load_model(samples.checkpoint("gt"))
+    X, y = probe.probe_examples(model, partial_labels.train_frames()[:4])
     assert X.shape == (len(y), model.cfg.d_model) and len(y) >= 40
     acc = (probe.fit_probe(X, y).predict(X) == y).mean()
     majority = np.bincount(y).max() / len(y)

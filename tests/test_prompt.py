@@ -263,17 +263,17 @@ def test_cli_labels_query_prints_matches_and_writes_figure(scene, tmp_path, caps
 
 def test_cli_bad_input_messages(scene, tmp_path, enc):
     base = ["--labels", str(scene / "sal" / "000000.npz"), "--data", str(scene)]
-    with pytest.raises(SystemExit, match="empty prompt"):
+    with pytest.raises(ValueError, match="empty prompt"):
         _cli(base + [""])
-    with pytest.raises(SystemExit, match="only words unknown"):
+    with pytest.raises(ValueError, match="only words unknown"):
         _cli(base + ["xyzzy"])
     bad = tmp_path / "000000.npz"
     write_pseudo(bad, np.ones(300, np.int32), np.ones((1, 768), np.float32), {})
-    with pytest.raises(SystemExit, match=r"D = 768 but the text encoder 'liteclip' embeds D = 128"):
+    with pytest.raises(ValueError, match=r"D = 768 but the text encoder 'liteclip' embeds D = 128"):
         _cli(["--labels", str(bad), "--data", str(scene), "car"])
-    with pytest.raises(SystemExit, match="not in"):
+    with pytest.raises(ValueError, match="not in"):
         _cli(base[:2] + ["--data", str(scene), "--scan", "000009", "car"])
-    with pytest.raises(SystemExit, match=r"--camera CAM_X: .* has cameras \['image_2'\]"):
+    with pytest.raises(ValueError, match=r"--camera CAM_X: .* has cameras \['image_2'\]"):
         _cli(base + ["--camera", "CAM_X", "car"])
 
 
@@ -293,7 +293,7 @@ def _checkpoint(path, token_dim):
 
 def test_cli_checkpoint_with_wrong_token_size(scene, tmp_path):
     ck = _checkpoint(tmp_path / "m.pt", 768)
-    with pytest.raises(SystemExit, match=r"token_dim 768.*embeds D = 128"):
+    with pytest.raises(ValueError, match=r"token_dim 768.*embeds D = 128"):
         _cli(["--ckpt", str(ck), "--data", str(scene), "--scan", "000000", "car"])
 
 

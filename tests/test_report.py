@@ -1,50 +1,93 @@
-"""The ordering logic of the reproduction report (sal_lite.report) on hand-made inputs."""
+"""The ordering logic of the reproduction report (sal_lite.experiments.report) and the typed
+results it reads (sal_lite.experiments.results), on hand-made inputs."""
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
 
-from sal_lite.report import (ORDERINGS, Ordering, flatten_table1, flatten_zero_shot, markdown_table,
-                             ordering_rows, value, verdict)
+from sal_lite.experiments import paper
+from sal_lite.experiments.paper import ORDERINGS, Ordering, Ref
+from sal_lite.experiments.report import markdown_table, ordering_rows, value, verdict
+from sal_lite.experiments.results import (ResultError, Results, Row, Table, read_results, results,
+                                          write_results)
 
-GT = Ordering("a beats b", "g", "x/a", "x/b", 50.0, 20.0)
-LESS = Ordering("stuff down", "g", "x/a", "x/b", 10.0, 40.0, "<")
-GAP = Ordering("gap grows", "g", "x/a - x/b", "x/c - x/d", 16.6, 5.6, positive=True)
+A, B, C, D = (Ref("x", v, "pq") for v in "abcd")
+GT = Ordering("a beats b", "g", A, B, 50.0, 20.0)
+LESS = Ordering("stuff down", "g", A, B, 10.0, 40.0, "<")
+GAP = Ordering("gap grows", "g", Ref("x", "a", "pq", minus=B), Ref("x", "c", "pq", minus=D), 16.6, 5.6,
+               positive=True)
 
 
-def test_verdict_yes_no_and_missing():
-    assert verdict(GT, {"x/a": 3.0, "x/b": 2.9}) == "yes"
-    assert verdict(GT, {"x/a": 2.9, "x/b": 3.0}) == "no"
-    assert verdict(GT, {"x/a": 3.0, "x/b": 3.0}) == "no"          # a tie does not reproduce ">"
-    assert verdict(GT, {"x/a": 3.0}) == "not measured"
-    assert verdict(GT, {"x/a": 3.0, "x/b": math.nan}) == "not measured"
+def ours(**pq: float) -> Results:
+    return results(Table("x", "Table X", "PQ %", tuple(Row(k, {"pq": v}) for k, v in pq.items())))
+
+
+def test_verdict_yes_no_and_not_measured():
+    assert verdict(GT, ours(a=3.0, b=2.9)) == "yes"
+    assert verdict(GT, ours(a=2.9, b=3.0)) == "no"
+    assert verdict(GT, ours(a=3.0, b=3.0)) == "no"              # a tie does not reproduce ">"
+    assert verdict(GT, ours(a=3.0, b=math.nan)) == "not measured"   # run, nothing to measure
+    assert verdict(GT, results()) == "not measured"              # the table was not computed
+
+
+def test_a_missing_row_is_an_error_not_nan():
+    with pytest.raises(ResultError, match=r"table 'x'.*no row 'b' \(rows: a\)"):
+        verdict(GT, ours(a=3.0))
+    t1 = results(Table("partial_labels", "Table 1", "PQ %",
+                       tuple(Row(k, {"full/pq_all": 10.0}) for k in ("naive", "filter", "franken", "mix"))))
+    with pytest.raises(ResultError, match="no row 'gt'"):               # Table 1 without its GT row
+        ordering_rows(t1, [o for o in ORDERINGS if o.group.startswith("partial")])
+    with pytest.raises(ResultError, match="no metric 'full/pq_all'"):
+        value(results(Table("partial_labels", "Table 1", "PQ %", (Row("gt", {"full/pq": 1.0}),))),
+              Ref("partial_labels", "gt", "full/pq_all"))
+
+
+def test_fractions_and_unknown_layouts_are_refused(tmp_path):
+    with pytest.raises(ResultError, match="percent only"):
+        Table("partial_labels", "Table 1", "PQ", (Row("naive", {"full/pq_all": 0.4}),), unit="fraction")
+    old = {"naive": 0.4, "frustum": 0.9, "GT": 1.0}                     # the layout once read as 40 / 90 / 100
+    (tmp_path / "t.json").write_text(json.dumps(old))
+    with pytest.raises(ResultError, match="expected a 'sal_lite.table/1' result layout"):
+        read_results(tmp_path / "t.json")
+    with pytest.raises(TypeError, match="Results"):
+        value(old, Ref("partial_labels", "naive", "full/pq_all"))
+    with pytest.raises(FileNotFoundError, match="absent.json"):
+        read_results(tmp_path / "absent.json")
+
+
+def test_results_round_trip_keeps_values_and_nan(tmp_path):
+    res = results(Table("x", "Table X", "PQ %", (Row("a", {"pq": 12.5, "sq": math.nan}, {"cmd": "c"}),)),
+                  meta={"seed": 0})
+    back = read_results(write_results(tmp_path / "r.json", res))
+    assert back["x"].value("a", "pq") == 12.5 and math.isnan(back["x"].value("a", "sq"))
+    assert back["x"].row("a").info == {"cmd": "c"} and back.meta == {"seed": 0}
 
 
 def test_verdict_less_than():
-    assert verdict(LESS, {"x/a": 1.0, "x/b": 2.0}) == "yes"
-    assert verdict(LESS, {"x/a": 2.0, "x/b": 1.0}) == "no"
+    assert verdict(LESS, ours(a=1.0, b=2.0)) == "yes"
+    assert verdict(LESS, ours(a=2.0, b=1.0)) == "no"
 
 
 def test_gap_ordering_uses_differences_and_needs_a_positive_gap():
-    ours = {"x/a": 30.0, "x/b": 10.0, "x/c": 25.0, "x/d": 20.0}     # gaps 20 > 5
-    assert value(ours, GAP.a) == pytest.approx(20.0)
-    assert verdict(GAP, ours) == "yes"
-    neg = {"x/a": 0.0, "x/b": 0.8, "x/c": 0.0, "x/d": 2.2}          # gaps -0.8 > -2.2, but SAL loses
-    assert verdict(GAP, neg) == "no"
+    o = ours(a=30.0, b=10.0, c=25.0, d=20.0)                       # gaps 20 > 5
+    assert value(o, GAP.a) == pytest.approx(20.0)
+    assert verdict(GAP, o) == "yes"
+    assert verdict(GAP, ours(a=0.0, b=0.8, c=0.0, d=2.2)) == "no"  # gaps -0.8 > -2.2, but SAL loses
 
 
 def test_paper_values_must_satisfy_their_own_ordering():
-    bad = Ordering("wrong", "g", "x/a", "x/b", 10.0, 20.0)
+    bad = Ordering("wrong", "g", A, B, 10.0, 20.0)
     with pytest.raises(ValueError, match="paper's own values"):
-        verdict(bad, {"x/a": 1.0, "x/b": 0.0})
+        verdict(bad, ours(a=1.0, b=0.0))
     for o in ORDERINGS:                                              # every shipped ordering is consistent
-        assert verdict(o, {}) == "not measured"
+        assert verdict(o, results()) == "not measured"
 
 
 def test_rows_and_markdown_carry_the_numbers():
     notes = {"a beats b": "why", "stuff down": "because"}
-    rows = ordering_rows({"x/a": 12.34, "x/b": 5.0}, [GT, LESS], notes)
+    rows = ordering_rows(ours(a=12.34, b=5.0), [GT, LESS], notes)
     assert [r["reproduced"] for r in rows] == ["yes", "no"]
     assert [r["note"] for r in rows] == ["", "because"]         # the "why not" only where not reproduced
     md = markdown_table(rows)
@@ -52,41 +95,22 @@ def test_rows_and_markdown_carry_the_numbers():
     assert "| g | stuff down | 10.0 < 40.0 | 12.3 vs 5.0 | no | because |" in md
 
 
-def test_flatten_table1_aliases_and_fraction_scaling():
-    t = {"rows": [{"name": "naive", "pq": 0.1}, {"name": "frustum filter", "pq": 0.3},
-                  {"name": "+FrankenFrustum", "pq": 0.35}, {"name": "GT", "pq": 0.5}]}
-    out = flatten_table1(t)
-    assert out == pytest.approx({"t1/naive": 10.0, "t1/frustum": 30.0, "t1/+FF": 35.0, "t1/GT": 50.0})
-    assert flatten_table1({"naive": 22.2, "+mix": {"PQ": 62.8}}) == pytest.approx({"t1/naive": 22.2, "t1/+mix": 62.8})
-
-
-def test_flatten_zero_shot_keys():
-    rows = [{"method": "SAL", "frustum": False, "super/pq": 0.485, "semantic_kitti/pq": 0.248}]
-    out = flatten_zero_shot(rows)
-    assert out == pytest.approx({"zs/SAL/full/super/pq": 48.5, "zs/SAL/full/semantic_kitti/pq": 24.8})
+def test_zero_shot_rows_become_a_percent_table():
+    from sal_lite.experiments.zero_shot import ZS_METRICS, zero_shot_result
+    r = {"method": "SAL", "frustum": False} | {f"{v}/{m}": 0.1 for v in ("semantic_kitti", "super") for m in ZS_METRICS}
+    r |= {"super/pq": 0.485, "semantic_kitti/pq": 0.248}
+    t = zero_shot_result([r])
+    assert t.value("SAL/full", "super/pq") == pytest.approx(48.5)
     o = next(o for o in ORDERINGS if o.name == "super-classes > default")
-    assert verdict(o, out) == "yes"
+    assert verdict(o, results(t)) == "yes"
 
 
-def test_flatten_table1_reads_the_model_table1_format():
-    t = {"preset": "classroom", "paper_table1_pq": {"naive": 22.2}, "pseudo_labels": {"frustum": {"pq_all": 9.0}},
-         "naive": {"full": {"pq_all": 5.0, "pq_present": 9.0}}, "filter": {"full": {"pq_all": 20.0}},
-         "franken": {"full": {"pq_all": 21.0}}, "mix": {"full": {"pq_all": 19.0}}, "gt": {"full": {"pq_all": 30.0}}}
-    out = flatten_table1(t)
-    assert out == pytest.approx({"t1/naive": 5.0, "t1/frustum": 20.0, "t1/+FF": 21.0, "t1/+mix": 19.0, "t1/GT": 30.0})
-    small = {k: {"full": {"pq_all": 0.5}} for k in ("naive", "filter", "gt")}   # already percent: never x100
-    assert flatten_table1(small)["t1/GT"] == pytest.approx(0.5)
-    mix = next(o for o in ORDERINGS if o.name == "+mix > +FrankenFrustum")
-    assert verdict(mix, out) == "no"
-
-
-def test_reproduce_trains_table1s_variants_under_the_paper_names():
-    """reproduce trains with sal_lite.model.table1's own variants (one training call; their
-    equality with the train CLI is tests/test_train_variants.py) and reports them under the
-    names of the paper's Table 1."""
-    from sal_lite.model import table1
-    from sal_lite.report import PAPER_TABLE1
-    from sal_lite.reproduce import TABLE1_NAMES
-    assert set(TABLE1_NAMES) == set(table1.PAPER) and set(TABLE1_NAMES) <= set(table1.VARIANTS)
-    assert set(TABLE1_NAMES.values()) == set(PAPER_TABLE1)
-    assert all(table1.PAPER[k] == PAPER_TABLE1[v] for k, v in TABLE1_NAMES.items())
+def test_shipped_table1_file_reads_and_orders():
+    from sal_lite.experiments.partial_labels import TABLE1_ROWS, load_result
+    res = load_result()
+    assert res["partial_labels"].variants[1:] == [*TABLE1_ROWS, "mix_notoken"]
+    assert res["partial_labels"].value("mix", "full/pq_all") == pytest.approx(13.22)   # the shipped pseudo-trained model
+    rows = ordering_rows(res, [o for o in ORDERINGS if o.group.startswith(("partial", "linear probe (Tab. 3)"))
+                               and "zero-shot" not in o.name])
+    assert [r["reproduced"] for r in rows] != [] and "not measured" not in [r["reproduced"] for r in rows]
+    assert set(paper.TABLE1_PQ) == set(TABLE1_ROWS)

@@ -1,19 +1,17 @@
 """The shipped SAL checkpoints (sal_lite/assets, paper §3.4) are the artefacts the Table-1 JSON describes."""
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
 
 from sal_lite.lidar.pseudo_io import read_pseudo, write_pseudo
-from sal_lite.model import table1
+from sal_lite.data import samples
+from sal_lite.experiments import partial_labels as table1
 from sal_lite.model.infer import load_model, predict_points
 
-ASSETS = Path(table1.ASSETS)
-RESULT = json.loads((ASSETS / "table1_classroom.json").read_text())
+ASSETS = samples.assets_dir()
+RESULT = table1.load_result()
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -38,10 +36,10 @@ def test_pseudo_checkpoint_predicts_in_pseudo_label_format(val_frame, tmp_path):
 @pytest.mark.parametrize("stem", sorted(table1.SHIPPED.values()))
 def test_shipped_pq_matches_recorded_json(val_frame, stem):
     """PQ on one val scan, recomputed from the shipped file, equals the JSON's (full cloud)."""
-    variant = RESULT["shipped"][stem]["variant"]
+    variant = table1.shipped_variants(RESULT)[stem]
     pred = table1.predict_frames(ASSETS / f"{stem}.pt", [val_frame])
     got = table1.pq_dict(pred, [val_frame])
-    want = RESULT[variant]["per_scan_full"][val_frame.scan_id]
+    want = RESULT["partial_labels"].row(variant).nested(f"per_scan_full/{val_frame.scan_id}")
     assert got == pytest.approx(want, abs=0.011)
     assert got["pq_all"] > 0.0                                            # a trained model, not an empty prediction
 

@@ -50,7 +50,7 @@ def test_naive_prepare_keeps_unlabelled_points_filter_removes_them():
 
 def test_table1_variants_equal_their_cli_commands():
     """table1 / reproduce train in-process; the command line they record must train the same preset."""
-    from sal_lite.model import table1
+    from sal_lite.experiments import partial_labels as table1
     for name in table1.VARIANTS:
         cmd = table1.cli_command(name, "x.pt")
         p = argparse.ArgumentParser()

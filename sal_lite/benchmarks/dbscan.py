@@ -18,11 +18,11 @@ from ..data.kitti import read_bin
 from ..lidar.dbscan import PAPER_RADII, cluster_pool, dbscan_ensemble, same_partition
 from ..lidar.ground import PRESETS as GROUND_PRESETS, remove_ground
 
-DEFAULT_SCAN = Path(__file__).resolve().parents[2].parent / "shared/real/kitti_raw_scans/000000.bin"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scan", type=Path, default=DEFAULT_SCAN, help="(N, 4) float32 .bin scan")
+    parser.add_argument("--scan", type=Path, default=None,
+                        help="(N, 4) float32 .bin scan (default: ../shared/real/kitti_raw_scans/000000.bin)")
     parser.add_argument("--ground", choices=["patchworkpp", "plane", "none"], default="patchworkpp",
                         help="ground removal before clustering (paper preset parameters)")
     parser.add_argument("--radii", type=float, nargs="+", default=list(PAPER_RADII), help="metres")
@@ -80,6 +80,8 @@ def measure(xyz: np.ndarray, radii, min_samples: int, repeats: int) -> dict:
 def run(args: argparse.Namespace) -> int:
     if args.repeats < 1:
         raise ValueError(f"--repeats: expected >= 1, got {args.repeats}")
+    from ..data.samples import real_kitti_scan
+    args.scan = args.scan or real_kitti_scan()
     points = read_bin(args.scan)
     ground, g_stats = _ground(points, args.ground)
     xyz = points[~ground, :3]

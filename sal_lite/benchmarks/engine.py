@@ -20,11 +20,10 @@ import numpy as np
 # App. A.6 table: Scan, SAM, CLIP, Unprojection, DBSCAN (seconds per scan, A100)
 PAPER_A6 = {"SemanticKITTI (1 cam)": (31.9, 6.7, 1.8, 0.9, 22.2),
             "Panoptic nuScenes (6 cams)": (129.2, 56.4, 14.8, 14.34, 41.1)}
-DEFAULT_DATA = Path(__file__).resolve().parents[2] / "data_samples" / "kitti" / "sequences" / "00"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", default=str(DEFAULT_DATA), help="a sequence folder")
+    p.add_argument("--data", default=None, help="a sequence folder (default: data_samples/kitti/sequences/00)")
     p.add_argument("--scan", type=int, default=0, help="scan index in the sequence")
     p.add_argument("--preset", default="classroom", choices=["classroom", "paper"])
     p.add_argument("--repeat", type=int, default=1, help="runs (median reported)")
@@ -70,7 +69,9 @@ def run(args: argparse.Namespace) -> int:
     from ..data.kitti import load_sequence
     from ..lidar.engine import build_pool, build_stages, camera_masks, get_config, pseudo_label_scan
     from ..lidar.refine import best_match, unique_clusters
+    from ..data.samples import kitti_sequence
     config = get_config(args.preset)
+    args.data = args.data or str(kitti_sequence())
     frame = load_sequence(args.data).frame(args.scan, labels=False)
     stages = build_stages(config)
     print(f"scan {args.data} #{args.scan}: {len(frame.points)} points, {len(frame.cameras)} camera(s); "

@@ -17,11 +17,11 @@ import numpy as np
 from ..data.kitti import read_bin, read_label
 from ..data.labels import decode_labels, to_learning
 from ..lidar.ground import PRESETS, ground_precision_recall, remove_ground
-from .dbscan import DEFAULT_SCAN
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scan", type=Path, default=DEFAULT_SCAN, help="(N, 4) float32 .bin scan")
+    parser.add_argument("--scan", type=Path, default=None,
+                        help="(N, 4) float32 .bin scan (default: ../shared/real/kitti_raw_scans/000000.bin)")
     parser.add_argument("--label", type=Path, default=None, help="its .label file (optional)")
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats (median reported)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -48,6 +48,8 @@ def _method_stats(points: np.ndarray, preset: str, repeats: int, sem) -> tuple[n
 def run(args: argparse.Namespace) -> int:
     if args.repeats < 1:
         raise ValueError(f"--repeats: expected >= 1, got {args.repeats}")
+    from ..data.samples import real_kitti_scan
+    args.scan = args.scan or real_kitti_scan()
     points = read_bin(args.scan)
     sem = None
     if args.label is not None:

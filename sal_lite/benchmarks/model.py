@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 
 from ..data import read_bin
+from ..data.samples import kitti_sequence, real_kitti_scan
 from ..model.augment import standard_augment
 from ..model.data import load_samples
 from ..model.infer import predict_points
@@ -27,9 +28,6 @@ from ..model.network import SALModel, count_parameters
 from ..model.presets import get_preset
 from ..model.sparse import OFFSETS_3, SparseTensor, SubMConv3d, voxelize
 
-ROOT = Path(__file__).resolve().parents[2]
-SAMPLE_SEQ = ROOT / "data_samples" / "kitti" / "sequences" / "00"
-REAL_SCAN = ROOT.parent / "shared" / "real" / "kitti_raw_scans" / "000000.bin"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -70,7 +68,7 @@ def conv_baseline(xyz: np.ndarray, voxel: float, repeats: int) -> tuple[float, f
 
 def train_speed(preset, token_dim: int, steps: int) -> float:
     """Training steps per second (batch = preset batch size) on the sample scans' GT."""
-    samples = load_samples(SAMPLE_SEQ, "gt", limit=4)
+    samples = load_samples(kitti_sequence(), "gt", limit=4)
     rng = np.random.default_rng(0)
     tok = [torch.nn.functional.normalize(torch.randn(int(s.instance.max()), token_dim), dim=1) for s in samples]
     model = SALModel(preset.model, token_dim).train()
@@ -94,8 +92,9 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     preset = get_preset(args.preset)
-    scans = [Path(s) for s in args.scan] if args.scan else [SAMPLE_SEQ / "velodyne" / "000000.bin"] + (
-        [REAL_SCAN] if REAL_SCAN.is_file() else [])
+    real = real_kitti_scan()
+    scans = [Path(s) for s in args.scan] if args.scan else [kitti_sequence() / "velodyne" / "000000.bin"] + (
+        [real] if real.is_file() else [])
     model = SALModel(preset.model, args.token_dim).eval()
     print(f"preset {preset.name}: {count_parameters(model) / 1e6:.2f} M parameters "
           f"(token_dim {args.token_dim}); paper preset: "

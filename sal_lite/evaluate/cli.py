@@ -83,9 +83,3 @@ def run(args: argparse.Namespace) -> int:
                             args.frustum, args.min_points)
     print(json.dumps(res.to_dict(), indent=1) if args.json else res.to_table())
     return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_arguments(p)
-    raise SystemExit(run(p.parse_args()))

@@ -27,12 +27,12 @@ import numpy as np
 
 from ..data.frame import Frame, project_points
 from ..utils import seed_everything, timer
+from .dbscan import PAPER_RADII
 from .fusion import FusedMasks, insert_or_merge
 from .refine import MODES, refine
 from .unproject import ids_to_masks, label_point_cloud, to_instance
 
 log = logging.getLogger(__name__)
-PAPER_RADII = (1.2488, 0.8136, 0.6952, 0.594, 0.4353, 0.3221)   # Table A.1, metres
 STAGE_KEYS = ("masks", "tokens", "unprojection", "ground", "dbscan", "refine", "fusion")
 
 
@@ -75,23 +75,6 @@ PRESETS: dict[str, EngineConfig] = {
     # RANSAC-plane ground (no C++ extension needed); all six radii (the shared-tree DBSCAN
     # ensemble costs little more than one radius).
     "classroom": EngineConfig(mask_preset="classroom", ground="plane"),
-}
-
-
-#: pseudo-label variants of paper Table 3 / App. Table "Segmentation pseudo-labels analysis"
-#: (name -> EngineConfig overrides). The paper erodes "slightly" without a size: 5 px is ours.
-TABLE3_VARIANTS: dict[str, dict[str, Any]] = {
-    "NMS area": dict(refine="none"),
-    "NMS score": dict(refine="none", flatten_sort="score"),
-    "+erosion": dict(refine="none", erode_px=5),
-    "+DBS filter": dict(refine="filter"),
-    "+DBS replace": dict(refine="replace"),
-}
-#: the paper's numbers for those variants (SemanticKITTI val, frustum, semantic oracle, %)
-PAPER_TABLE3 = {  # name: (PQ, PQ-things, PQ-stuff, SQ)
-    "NMS area": (46.0, 49.7, 43.4, 72.1), "NMS score": (28.5, 19.4, 35.0, 71.9),
-    "+erosion": (42.2, 45.6, 39.6, 69.4), "+DBS filter": (46.7, 76.8, 24.8, 70.3),
-    "+DBS replace": (48.7, 53.1, 45.4, 73.7),
 }
 
 

@@ -46,17 +46,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def predict_frame(ckpt: Path, frame, encoder) -> tuple[np.ndarray, np.ndarray]:
     """(instance (N,), tokens (K, D)) of one frame from a model checkpoint whose token size
     must equal the text encoder's."""
+    from ..model.sources import checkpoint_source
     try:
-        from ..model.infer import load_model, predict_points
-    except ImportError as e:
-        raise SystemExit(f"--ckpt {ckpt}: needs the model module sal_lite.model.infer, which "
-                         f"failed to import ({e}); use --labels PSEUDO.npz instead") from e
-    try:
-        model, _ = load_model(ckpt, token_dim=encoder.dim)
+        source = checkpoint_source(ckpt, encoder)
     except ValueError as e:
-        raise ValueError(f"{e} (the text encoder {encoder.name!r} embeds D = {encoder.dim}; "
-                         f"choose the CLIP backend the model was trained with: --clip)") from e
-    return predict_points(model, frame.points)
+        raise ValueError(f"--ckpt {ckpt}: {e}; choose it with --clip") from e
+    return source(frame)
 
 
 def load_instances(args, frame, encoder) -> tuple[np.ndarray, np.ndarray, str]:
@@ -96,14 +91,14 @@ def _sequence_and_scan(args):
     from ..data import load_sequence
     scan = args.scan or (args.labels.stem if args.labels is not None else None)
     if scan is None:
-        raise SystemExit("--scan is required with --ckpt (e.g. --scan 000012)")
+        raise ValueError("--scan is required with --ckpt (e.g. --scan 000012)")
     seq = load_sequence(args.data)
     if scan not in seq.scan_ids:
-        raise SystemExit(f"--scan {scan}: not in {seq.root / 'velodyne'} "
+        raise ValueError(f"--scan {scan}: not in {seq.root / 'velodyne'} "
                          f"(has {seq.scan_ids[:5]}{' ...' if len(seq) > 5 else ''})")
     names = [c.name for c in seq.cameras]
     if args.camera is not None and args.camera not in names:
-        raise SystemExit(f"--camera {args.camera}: {seq.root} has cameras {names}")
+        raise ValueError(f"--camera {args.camera}: {seq.root} has cameras {names}")
     return seq, scan
 
 
@@ -113,14 +108,11 @@ def run(args: argparse.Namespace) -> int:
     encoder = get_encoder(args.clip, args.clip_checkpoint)
     templates = () if args.no_templates else TEMPLATES
     background = () if args.no_background else tuple(args.background or (BACKGROUND_PROMPT,))
-    try:
-        texts = check_texts(args.texts, encoder)
-        frame = seq.frame(scan, images=args.out is not None, labels=True)
-        instance, tokens, source = load_instances(args, frame, encoder)
-        check_token_dim(tokens, encoder, source)
-        match = query(tokens, texts, encoder, background, templates)
-    except (ValueError, FileNotFoundError) as e:
-        raise SystemExit(str(e)) from e
+    texts = check_texts(args.texts, encoder)
+    frame = seq.frame(scan, images=args.out is not None, labels=True)
+    instance, tokens, source = load_instances(args, frame, encoder)
+    check_token_dim(tokens, encoder, source)
+    match = query(tokens, texts, encoder, background, templates)
     print(f"scan {scan}: {len(tokens)} instances from {source}; encoder {encoder.name}; "
           f"background {list(background)}")
     print("\n".join(describe(frame, instance, match, texts)))
@@ -133,9 +125,3 @@ def run(args: argparse.Namespace) -> int:
         fig.savefig(args.out, dpi=80, bbox_inches="tight")
         print(f"wrote {args.out}")
     return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_arguments(p)
-    raise SystemExit(run(p.parse_args()))

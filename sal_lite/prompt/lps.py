@@ -30,42 +30,10 @@ from ..data import frustum_mask, load_sequence
 from ..data.kitti import Sequence as KittiSequence
 from ..evaluate import PanopticResult, write_predictions
 from ..evaluate.oracle import gt_learning
+from ..model.sources import LabelFn, label_source
 from .query import QueryPR, check_texts, instance_pr, named_instances, query
 from .vocab import BACKGROUND_PROMPT, OOV_NAMES, TEMPLATES
 from .zeroshot import Vocab, check_token_dim, label_space, zero_shot_segment
-
-LabelFn = Callable[[object], tuple[np.ndarray, np.ndarray]]
-
-
-def _npz_source(folder: Path) -> LabelFn:
-    from ..lidar.pseudo_io import read_pseudo
-    if not folder.is_dir():
-        raise FileNotFoundError(f"label source {folder}: not a folder of NNNNNN.npz files")
-
-    def load(frame):
-        return read_pseudo(folder / f"{frame.scan_id}.npz", len(frame.points))[:2]
-    return load
-
-
-def _checkpoint_source(path: Path) -> LabelFn:
-    try:
-        from ..model.infer import load_model, predict_points
-    except ImportError as e:
-        raise ImportError(f"label source {path}: a checkpoint needs sal_lite.model.infer "
-                          f"(load_model, predict_points), which failed to import: {e}") from e
-    model, _ = load_model(path)
-    return lambda frame: predict_points(model, frame.points)
-
-
-def label_source(source: str | Path | LabelFn) -> LabelFn:
-    """A function ``frame -> (instance (N,) int, tokens (K, D) float32)`` from a folder of
-    ``.npz`` files, a ``.pt`` checkpoint or a callable (returned as is)."""
-    if callable(source):
-        return source
-    path = Path(source)
-    if path.suffix == ".pt":
-        return _checkpoint_source(path)
-    return _npz_source(path)
 
 
 def _frames(seq: str | Path | KittiSequence, scans: Sequence[str] | None):

@@ -23,7 +23,6 @@ from .crops import CROP_MODES
 from .dataset import CropSet, image_cropset, scene_images
 from .zeroshot import classify, top1_accuracy
 
-SAMPLE_SEQ = Path(__file__).resolve().parents[2] / "data_samples" / "kitti" / "sequences" / "00"
 
 #: prompt settings of the ablation: name -> (use Table A.3 prompts, use templates)
 SETTINGS: dict[str, tuple[bool, bool]] = {
@@ -34,11 +33,13 @@ SETTINGS: dict[str, tuple[bool, bool]] = {
 }
 
 
-def sample_images(seq: str | Path = SAMPLE_SEQ, camera: str = "image_2", min_area: int = 150
+def sample_images(seq: str | Path | None = None, camera: str = "image_2", min_area: int = 150
                   ) -> list[tuple[np.ndarray, list]]:
-    """[(image (H, W, 3) uint8 RGB, GT regions)] of every scan of a synthetic sequence."""
+    """[(image (H, W, 3) uint8 RGB, GT regions)] of every scan of a synthetic sequence
+    (default: the shipped KITTI-like sample)."""
+    from ..data import samples
     from ..data.synth import load_gt2d
-    seq = Path(seq)
+    seq = Path(seq) if seq is not None else samples.kitti_sequence()
     if not (seq / camera).is_dir():
         raise FileNotFoundError(f"{seq / camera}: no images (expected a sal_lite synth sequence)")
     out = []

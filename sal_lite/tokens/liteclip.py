@@ -26,9 +26,10 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..data import samples
 from .base import check_crops
 
-ASSET = Path(__file__).resolve().parents[1] / "assets" / "liteclip.pt"
+ASSET = samples.asset("liteclip.pt", must_exist=False)   # the shipped weights
 PAD, UNK = "<pad>", "<unk>"
 
 

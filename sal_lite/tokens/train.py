@@ -18,6 +18,7 @@ import math
 import sys
 import time
 from dataclasses import asdict
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -148,27 +149,35 @@ def _report(enc, size: int, eval_scenes: int) -> dict:
     return out
 
 
-def run(args) -> int:
+def train_and_save(preset: str = "classroom", seed: int = 0, threads: int = 2, source: str = "synth",
+                   out: str | Path | None = None, eval_scenes: int = 4, command: str = "") -> Path:
+    """Train LiteCLIP (preset of :data:`PRESETS`) and save it with its meta to ``out``
+    (default: the shipped asset); returns the path written."""
     from .liteclip import ASSET, LiteCLIPEncoder, save
-    torch.set_num_threads(args.threads)
-    pre, cfg = PRESETS[args.preset], LiteCLIPConfig()
+    torch.set_num_threads(threads)
+    pre, cfg = PRESETS[preset], LiteCLIPConfig()
     t0, c0 = time.perf_counter(), time.process_time()
-    data = _build(args.source, pre["scenes"], TRAIN_SEED0, pre["views"], cfg.image_size)
+    data = _build(source, pre["scenes"], TRAIN_SEED0, pre["views"], cfg.image_size)
     t_data = time.perf_counter() - t0
     print(f"{len(data)} training crops from {pre['scenes']} scenes in {t_data:.1f} s", flush=True)
-    model, hist = train_liteclip(data, seed=args.seed, cfg=cfg, log=lambda m: print(m, flush=True),
-                                 threads=args.threads, **pre)
+    model, hist = train_liteclip(data, seed=seed, cfg=cfg, log=lambda m: print(m, flush=True),
+                                 threads=threads, **pre)
     t_train, cpu = time.perf_counter() - t0 - t_data, time.process_time() - c0
-    acc = _report(LiteCLIPEncoder(model), cfg.image_size, args.eval_scenes) if args.source == "synth" else {}
-    cmd = "python -m sal_lite train-clip " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["train-clip"] else [])
+    acc = _report(LiteCLIPEncoder(model), cfg.image_size, eval_scenes) if source == "synth" else {}
     from ..data.synth.render import GENERATOR_VERSION
-    meta = dict(command=cmd.strip(), seed=args.seed, preset=args.preset, preset_values=pre,
-                threads=args.threads, source=args.source, n_train_crops=len(data),
+    meta = dict(command=command.strip(), seed=seed, preset=preset, preset_values=pre,
+                threads=threads, source=source, n_train_crops=len(data),
                 world=GENERATOR_VERSION, train_crops_sha256=hashlib.sha256(data.crops.tobytes()).hexdigest(),
                 train_seeds=[TRAIN_SEED0, TRAIN_SEED0 + pre["scenes"] - 1], data_s=round(t_data, 1),
                 train_s=round(t_train, 1), cpu_s=round(cpu, 1), history=hist, heldout_top1=acc,
                 torch=str(torch.__version__), config=asdict(cfg))
-    path = save(model, args.out or ASSET, meta)
+    path = save(model, out or ASSET, meta)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB); data {t_data:.0f} s + training "
-          f"{t_train:.0f} s wall ({cpu:.0f} s CPU) on {args.threads} threads, seed {args.seed}")
+          f"{t_train:.0f} s wall ({cpu:.0f} s CPU) on {threads} threads, seed {seed}")
+    return path
+
+
+def run(args) -> int:
+    cmd = "python -m sal_lite train-clip " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["train-clip"] else [])
+    train_and_save(args.preset, args.seed, args.threads, args.source, args.out, args.eval_scenes, cmd)
     return 0

@@ -82,24 +82,23 @@ def samples_bev(points_list: list, instance_list: list, titles: list, extent: fl
     return fig
 
 
-TABLE1_ORDER = ("naive", "filter", "franken", "mix", "gt")
-TABLE1_NAMES = {"naive": "naive", "filter": "frustum filter", "franken": "+FrankenFrustum",
-                "mix": "+mix", "gt": "GT-trained", "pseudo_labels": "pseudo-labels (frustum)"}
-
-
-def table1_bars(res: dict, ax=None, dpi: int = 80):
+def table1_bars(res, ax=None, dpi: int = 80):
     """Paper Table 1 (PQ) beside ours (full-cloud class-agnostic PQ, all-class and present-class
-    means) from ``sal_lite/assets/table1_classroom.json``."""
+    means) from the ``partial_labels`` table of a :class:`~sal_lite.experiments.results.Results`
+    (e.g. ``sal_lite/assets/table1_classroom.json``)."""
+    from ..experiments.paper import TABLE1_LABELS, TABLE1_PQ
+    from ..experiments.partial_labels import TABLE1_ROWS
     if ax is None:
         _, ax = plt.subplots(figsize=(8, 3.5), dpi=dpi)
-    x = np.arange(len(TABLE1_ORDER))
-    paper = [res["paper_table1_pq"][k] for k in TABLE1_ORDER]
-    ours = [res[k]["full"]["pq_all"] for k in TABLE1_ORDER]
-    present = [res[k]["full"]["pq_present"] for k in TABLE1_ORDER]
+    t = res["partial_labels"]
+    x = np.arange(len(TABLE1_ROWS))
+    paper = [TABLE1_PQ[k] for k in TABLE1_ROWS]
+    ours = [t.value(k, "full/pq_all") for k in TABLE1_ROWS]
+    present = [t.value(k, "full/pq_present") for k in TABLE1_ROWS]
     ax.bar(x - 0.27, paper, 0.27, label="paper (real KITTI, 300 queries)", color="0.6")
     ax.bar(x, ours, 0.27, label="ours, mean over 19 classes", color="tab:blue")
     ax.bar(x + 0.27, present, 0.27, label="ours, mean over present classes", color="tab:orange")
-    ax.set_xticks(x, [TABLE1_NAMES[k] for k in TABLE1_ORDER])
+    ax.set_xticks(x, [TABLE1_LABELS[k] for k in TABLE1_ROWS])
     ax.set_ylabel("class-agnostic PQ (%)")
     ax.set_title("Table 1: training with partial labels (val, full cloud)")
     ax.legend(fontsize=8)

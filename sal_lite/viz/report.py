@@ -18,20 +18,20 @@ from ..data.labels import CLASS_COLORS_RGB, CLASS_NAMES, to_learning
 SETTINGS = (("frustum", "semantic_kitti"), ("full", "semantic_kitti"), ("frustum", "super"), ("full", "super"))
 
 
-def zero_shot_bars(numbers: Mapping[str, float], paper: Mapping[str, float] | None = None, ax=None,
-                   metric: str = "pq"):
-    """Grouped bars of ``zs/<source>/<frustum|full>/<vocab>/<metric>`` (percent) per setting;
-    paper values (keys ``<source>/<where>/<vocab>``, default Table 4) as black ticks."""
-    from ..report import PAPER_TABLE4
-    paper = PAPER_TABLE4 if paper is None else paper
-    sources = sorted({k.split("/")[1] for k in numbers if k.startswith("zs/")}, key=lambda s: (s != "SAL", s))
+def zero_shot_bars(table, paper: Mapping[str, float] | None = None, ax=None, metric: str = "pq"):
+    """Grouped bars of a ``zero_shot`` table (:mod:`sal_lite.experiments.zero_shot`; rows
+    ``<source>/<frustum|full>``, metrics ``<vocab>/<metric>``, percent) per setting; paper values
+    (keys ``<source>/<where>/<vocab>``, default Table 4) as black ticks."""
+    from ..experiments.paper import TABLE4_ZERO_SHOT
+    paper = TABLE4_ZERO_SHOT if paper is None else paper
+    sources = sorted({v.split("/")[0] for v in table.variants}, key=lambda s: (s != "SAL", s))
     fig = None
     if ax is None:
         fig, ax = plt.subplots(figsize=(7, 3.5), dpi=80)
     w = 0.8 / max(len(sources), 1)
     for i, src in enumerate(sources):
         x = np.arange(len(SETTINGS)) + (i - (len(sources) - 1) / 2) * w
-        ys = [numbers.get(f"zs/{src}/{wh}/{v}/{metric}", np.nan) for wh, v in SETTINGS]
+        ys = [table.value(f"{src}/{wh}", f"{v}/{metric}") for wh, v in SETTINGS]
         ax.bar(x, ys, w, label=f"{src} (ours)")
         pys = [paper.get(f"{src}/{wh}/{v}", np.nan) for wh, v in SETTINGS]
         ax.scatter(x, pys, marker="_", s=300, c="k", label="paper" if i == 0 else None, zorder=3)

@@ -1,0 +1,24 @@
+"""``python -m sal_lite table1``: paper Table 1 (and the Table 3 probe) on the shipped sample.
+
+Wraps :func:`sal_lite.experiments.partial_labels.run_table1`.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from ..experiments.partial_labels import VARIANTS
+    p.add_argument("--out-dir", type=Path, default=Path("runs/table1"), help="checkpoints and table1.json")
+    p.add_argument("--jobs", type=int, default=2, help="variants trained at once (2 cores: 2)")
+    p.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--evaluate-only", action="store_true", help="re-evaluate out-dir/*.pt, no training")
+    p.add_argument("--ship", action="store_true",
+                   help="also copy mix / gt (weights only) and table1.json into sal_lite/assets")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..experiments.partial_labels import run_table1
+    run_table1(args.out_dir, args.variants, args.jobs, args.evaluate_only, args.ship)
+    return 0

@@ -1,0 +1,285 @@
+"""Paper Table 1 on the classroom preset: training with partial (frustum) pseudo-labels.
+
+Variants (paper §3.4, App. A.2.1, Table 1 ``tab:ablation_franken_frustum``), all trained by
+:func:`train_variant` (the library call behind the ``train`` command; :func:`cli_command`
+gives the equivalent command line) with the same preset, steps and seed: ``naive``
+(unlabelled points kept as background), ``filter`` (frustum filter), ``franken``
+(+ FrankenFrustum, same-scan copies), ``mix`` (+ copies from other scans; the shipped
+``sal_classroom_pseudo.pt``) and ``gt`` (GT labels, full cloud; the shipped
+``sal_classroom_gt.pt``). Each is evaluated with class-agnostic PQ (semantic oracle, stuff
+merged, segments ≥ 50 points) on the validation scans, full cloud, beside the pseudo-labels
+themselves (frustum only). ``mix_notoken`` (``mix`` without L_token / L_token_aux) and ``mix``
+are then linearly probed with GT labels (paper Table 3, :mod:`sal_lite.experiments.linear_probe`).
+``sal_lite reproduce`` trains the same variants with the same function on its own data.
+
+    python -m sal_lite table1 --jobs 2 --out-dir runs/table1          # trains (2 at a time), evaluates, probes
+    python -m sal_lite table1 --evaluate-only --out-dir runs/table1   # re-evaluates runs/table1/*.pt
+    python -m sal_lite table1 --evaluate-only --ship                   # ... and ships into sal_lite/assets
+
+Writes ``<out-dir>/table1.json`` (:mod:`sal_lite.experiments.results` layout, tables
+``partial_labels`` and ``linear_probe``); ``--ship`` also copies it and the two shipped
+checkpoints (optimizer state stripped) with their loss logs to ``sal_lite/assets``.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..data import frustum_mask, samples
+from ..data.samples import train_frames, val_frames
+from ..evaluate import evaluate_class_agnostic
+from ..lidar.pseudo_io import read_pseudo
+from ..model.infer import load_model, predict_points
+from ..utils import atomic_write
+from .results import Results, Row, Table, read_results, results, write_results
+
+TRAIN_IDS = len(samples.TRAIN_SCANS)                # the first 12 scans of a sequence train
+SEED = 0
+NO_TOKEN = (2.0, 5.0, 5.0, 0.0, 0.0)                # loss weights without L_token, L_token_aux (Table 3)
+FF_TARGETS = 100                                    # paper Table 1, FrankenFrustum rows: "300 / 100" queries / instances
+#: variant -> (training labels, TrainConfig overrides of the preset); the one definition used by
+#: this module, ``sal_lite reproduce`` and :func:`cli_command` (the equivalent ``train`` call)
+VARIANTS = {
+    "naive": ("pseudo", dict(frustum_filter=False, franken_p=0.0)),    # unlabelled points kept as background
+    "filter": ("pseudo", dict(franken_p=0.0)),                          # frustum filter (paper §3.4)
+    "franken": ("pseudo", dict(franken_p=0.5, franken_mix_p=0.0, max_targets=FF_TARGETS)),  # + FrankenFrustum, same scan
+    "mix": ("pseudo", dict(franken_p=0.5, franken_mix_p=0.5, max_targets=FF_TARGETS)),      # + copies from other scans
+    "gt": ("gt", dict(franken_p=0.0)),                                  # GT labels, full cloud
+    "mix_notoken": ("pseudo", dict(franken_p=0.5, franken_mix_p=0.5, max_targets=FF_TARGETS,
+                                   loss_weights=NO_TOKEN)),             # Table 3 baseline
+}
+TABLE1_ROWS = ("naive", "filter", "franken", "mix", "gt")          # the variants of paper Table 1
+SHIPPED = {"mix": "sal_classroom_pseudo", "gt": "sal_classroom_gt"}   # variant -> shipped file stem
+METRIC = ("class-agnostic PQ x100, semantic oracle, stuff merged, min 50 points; "
+          "pq_all = mean over 19 classes, pq_present = mean over classes present in GT")
+_EVAL_KEYS = ("full", "frustum", "per_scan_full")
+
+
+def variant_preset(name: str, preset: str = "classroom", epochs: int | None = None, seed: int = SEED):
+    """The preset a Table-1 variant trains with (``epochs`` also moves the lr drop to 3/4)."""
+    from dataclasses import replace
+
+    from ..model.presets import get_preset
+    _, over = VARIANTS[name]
+    p = get_preset(preset)
+    over = dict(over, seed=seed, **({"epochs": epochs, "lr_drop": max(1, 3 * epochs // 4)} if epochs else {}))
+    return replace(p, train=replace(p.train, **over))
+
+
+def cli_command(name: str, out: str | Path, data: str | Path = "data_samples/kitti/sequences/00",
+                labels_root: str | Path = "data_samples/pseudo/kitti", preset: str = "classroom") -> list[str]:
+    """The ``python -m sal_lite train`` arguments that train variant ``name`` (same preset)."""
+    labels, over = VARIANTS[name]
+    cmd = ["train", "--preset", preset, "--data", str(data), "--limit", str(TRAIN_IDS), "--seed", str(SEED),
+           "--threads", "1", "--labels", labels]
+    cmd += ["--labels-root", str(labels_root)] if labels == "pseudo" else []
+    cmd += ["--no-frustum-filter"] if over.get("frustum_filter") is False else []
+    franken = "off" if over.get("franken_p", 0.5) == 0 else ("same" if over.get("franken_mix_p") == 0 else "mix")
+    cmd += ["--franken", franken]
+    cmd += ["--loss-weights", *map(str, over["loss_weights"])] if "loss_weights" in over else []
+    cmd += ["--max-targets", str(over["max_targets"])] if "max_targets" in over else []
+    return cmd + ["--out", str(out)]
+
+
+def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None, out: str | Path,
+                  preset: str = "classroom", epochs: int | None = None, progress: bool = False) -> dict:
+    """Train one variant on the first 12 scans of ``seq_dir`` (in this process; the one code
+    path of this module and ``reproduce``); returns wall seconds, steps and final loss."""
+    from ..model.data import load_samples
+    from ..model.train import train
+    labels, _ = VARIANTS[name]
+    data = load_samples(seq_dir, labels, pseudo_root if labels == "pseudo" else None, limit=TRAIN_IDS)
+    t0 = time.perf_counter()
+    rows = train(variant_preset(name, preset, epochs), data, out, progress=progress)
+    return {"wall_s": round(time.perf_counter() - t0, 1), "steps": len(rows), "final_loss": rows[-1].get("loss")}
+
+
+def _worker(job: tuple) -> tuple[str, dict]:
+    torch.set_num_threads(1)
+    name, *rest = job
+    r = train_variant(name, *rest)
+    print(f"trained {name}: {r['steps']} steps in {r['wall_s']:.0f} s", flush=True)
+    return name, r
+
+
+def train_variants(names, seq_dir, pseudo_root, out_dir: Path, preset: str = "classroom",
+                   epochs: int | None = None, jobs: int = 2) -> dict[str, dict]:
+    """Train several variants, ``jobs`` at a time (separate processes, one torch thread each);
+    checkpoints ``out_dir/<name>.pt``. Returns {name: train_variant result}."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    todo = [(n, str(seq_dir), str(pseudo_root) if pseudo_root else None, str(Path(out_dir) / f"{n}.pt"),
+             preset, epochs) for n in names]
+    if jobs <= 1:
+        return dict(map(_worker, todo))
+    with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as ex:
+        return dict(ex.map(_worker, todo))
+
+
+def load_result(path: str | Path | None = None) -> Results:
+    """The shipped (or a given) Table 1 result file."""
+    return read_results(path or samples.asset(samples.TABLE1_FILE))
+
+
+def shipped_variants(res: Results) -> dict[str, str]:
+    """{shipped file stem: Table 1 variant} of a result file."""
+    return {stem: v["variant"] for stem, v in res.meta.get("shipped", {}).items()}
+
+
+def car_coverage(val: list | None = None, train: list | None = None) -> dict[str, dict]:
+    """How whole the cars are (:mod:`sal_lite.evaluate.fragments`, camera frustum): the shipped
+    pseudo-labels on the train and val scans, and both shipped models on the val scans."""
+    from ..evaluate.fragments import coverage_summary, object_coverage
+    val, train = val or val_frames(), train or train_frames()
+    pseudo = samples.pseudo_dir()
+
+    def cars(preds, frames):
+        return coverage_summary(np.concatenate([object_coverage(p, f.labels, mask=frustum_mask(f))
+                                                for p, f in zip(preds, frames)]))
+
+    def labels(frames):
+        return [read_pseudo(pseudo / f"{f.scan_id}.npz", len(f.points))[0] for f in frames]
+    return {f"pseudo-labels ({len(train)} train scans)": cars(labels(train), train),
+            f"pseudo-labels ({len(val)} val scans)": cars(labels(val), val),
+            "pseudo-trained (val)": cars(predict_frames(samples.checkpoint("pseudo"), val), val),
+            "GT-trained (val)": cars(predict_frames(samples.checkpoint("gt"), val), val)}
+
+
+def pq_dict(preds: list[np.ndarray], frames, masks=None) -> dict:
+    """Class-agnostic PQ (×100, semantic oracle, stuff merged, min 50 points): all-19-class and
+    present-class means."""
+    r = evaluate_class_agnostic(preds, [f.labels for f in frames], masks=masks, merge_stuff=True, min_points=50)
+    return {"pq_all": round(100 * r.pq, 2), "pq_present": round(100 * r.pq_present, 2)}
+
+
+def predict_frames(ckpt: str | Path, frames) -> list[np.ndarray]:
+    model, _ = load_model(ckpt)
+    return [predict_points(model, f.points)[0] for f in frames]
+
+
+def evaluate_ckpt(ckpt: str | Path, frames) -> dict:
+    """Full-cloud and frustum PQ of a checkpoint on ``frames``, plus per-scan full-cloud PQ."""
+    preds = predict_frames(ckpt, frames)
+    fr = [frustum_mask(f) for f in frames]
+    per = {f.scan_id: pq_dict([p], [f]) for p, f in zip(preds, frames)}
+    return {"full": pq_dict(preds, frames), "frustum": pq_dict(preds, frames, fr), "per_scan_full": per}
+
+
+def evaluate_pseudo(frames, pseudo: str | Path | None = None) -> dict:
+    """The shipped pseudo-labels themselves: frustum only (their coverage) and full cloud."""
+    base = Path(pseudo) if pseudo else samples.pseudo_dir()
+    preds = [read_pseudo(base / f"{f.scan_id}.npz", len(f.points))[0] for f in frames]
+    return {"frustum": pq_dict(preds, frames, [frustum_mask(f) for f in frames]), "full": pq_dict(preds, frames)}
+
+
+def flat(d: dict, prefix: str = "") -> dict[str, float]:
+    """{"full": {"pq_all": x}} -> {"full/pq_all": x}."""
+    out = {}
+    for k, v in d.items():
+        out |= flat(v, f"{prefix}{k}/") if isinstance(v, dict) else {f"{prefix}{k}": v}
+    return out
+
+
+def variant_row(name: str, entry: dict) -> Row:
+    """A Table 1 row from :func:`evaluate_ckpt` output merged with training info (command, wall_s, ...)."""
+    return Row(name, flat({k: entry[k] for k in _EVAL_KEYS if k in entry}),
+               {k: v for k, v in entry.items() if k not in _EVAL_KEYS})
+
+
+def table(rows: list[Row]) -> Table:
+    return Table("partial_labels", "Table 1", METRIC, tuple(rows))
+
+
+def orderings(t: Table) -> list[dict]:
+    """The paper's Table 1 orderings, each checked on our full-cloud all-class PQ."""
+    pq = {k: t.value(k, "full/pq_all") for k in TABLE1_ROWS}
+    checks = [("naive < filter", pq["naive"] < pq["filter"]), ("filter < franken", pq["filter"] < pq["franken"]),
+              ("franken <= mix", pq["franken"] <= pq["mix"]), ("mix < gt", pq["mix"] < pq["gt"]),
+              ("mix >= 80% of gt", pq["mix"] >= 0.8 * pq["gt"])]
+    return [{"ordering": n, "reproduced": bool(ok)} for n, ok in checks]
+
+
+def ship(out_dir: Path) -> dict:
+    """Copy the shipped variants (``mix`` / ``gt``, model weights only) with their logs into
+    sal_lite/assets; returns {stem: {"variant", "mb"}}."""
+    sizes, assets = {}, samples.assets_dir()
+    for name, stem in SHIPPED.items():
+        ck = torch.load(out_dir / f"{name}.pt", map_location="cpu", weights_only=False)
+        small = {k: ck[k] for k in ("model", "preset", "token_dim", "epoch")}
+        atomic_write(assets / f"{stem}.pt", lambda tmp: torch.save(small, tmp))
+        shutil.copyfile(out_dir / f"{name}.log.json", assets / f"{stem}.log.json")
+        sizes[stem] = {"variant": name, "mb": round((assets / f"{stem}.pt").stat().st_size / 1e6, 2)}
+    return sizes
+
+
+def run_table1(out_dir: Path, names=tuple(VARIANTS), jobs: int = 2, evaluate_only: bool = False,
+               ship_assets: bool = False) -> Results:
+    """Train (unless ``evaluate_only``) and evaluate the variants on the shipped sample; probe
+    ``mix`` / ``mix_notoken`` (Table 3); write ``out_dir/table1.json`` (and ship if asked)."""
+    from .linear_probe import probe_pair, probe_table
+    from .paper import TABLE3
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    runs_path = out_dir / "runs.json"
+    new = {} if evaluate_only else train_variants(names, samples.kitti_sequence(), samples.pseudo_root(), out_dir,
+                                                  jobs=jobs)
+    runs = (json.loads(runs_path.read_text()) if runs_path.is_file() else {}) | new   # read after training: another run may have written
+    if new:
+        atomic_write(runs_path, json.dumps(runs, indent=1).encode())
+    torch.set_num_threads(1)
+    frames = val_frames()
+    rows = [Row("pseudo_labels", flat(evaluate_pseudo(frames)))]
+    for name in VARIANTS:
+        if (out_dir / f"{name}.pt").is_file():
+            cmd = "python -m sal_lite " + " ".join(cli_command(name, out_dir / f"{name}.pt"))
+            rows.append(variant_row(name, {"command": cmd, **runs.get(name, {}),
+                                           **evaluate_ckpt(out_dir / f"{name}.pt", frames)}))
+            print(f"{name:12s} full PQ {rows[-1]['full/pq_all']:.1f} frustum {rows[-1]['frustum/pq_all']:.1f}")
+    t1 = table(rows)
+    meta = {"preset": "classroom", "seed": SEED, "train_scans": TRAIN_IDS, "val_scans": list(samples.VAL_SCANS)}
+    tables = [t1]
+    if all(k in t1 for k in TABLE1_ROWS):
+        meta["orderings"] = orderings(t1)
+        meta["pseudo_over_gt"] = round(t1.value("mix", "full/pq_all") / max(t1.value("gt", "full/pq_all"), 1e-9), 3)
+    if "mix" in t1 and "mix_notoken" in t1:
+        probe = probe_pair(out_dir, train_frames(), frames)
+        tables.append(probe)
+        meta["probe_command"] = f"python -m sal_lite probe --ckpt {out_dir}/mix.pt {out_dir}/mix_notoken.pt"
+        print(probe_table(probe, TABLE3))
+    path = out_dir / "table1.json"
+    if ship_assets and all(k in t1 for k in SHIPPED):
+        meta["shipped"] = ship(out_dir)
+    res = results(*tables, meta=meta)
+    write_results(path, res)
+    if ship_assets:
+        shutil.copyfile(path, samples.assets_dir() / samples.TABLE1_FILE)
+    print(json.dumps({k: meta[k] for k in ("orderings", "pseudo_over_gt", "shipped") if k in meta}, indent=1))
+    return res
+
+
+def convert_legacy(old: dict) -> Results:
+    """The layout this experiment wrote before schema 1 (variant -> {"full": {"pq_all": ...},
+    ...}, "pseudo_labels", "probe", "paper_table1_pq", ...) -> :class:`Results` with tables
+    ``partial_labels`` and ``linear_probe``; values unchanged (they were percent already), the
+    paper's numbers dropped (they live in :mod:`sal_lite.experiments.paper`)."""
+    from .linear_probe import PROBED, probe_row, probe_table_of
+    rows = [Row("pseudo_labels", flat(old["pseudo_labels"]))] + [variant_row(n, old[n]) for n in VARIANTS if n in old]
+    meta = {k: old[k] for k in ("preset", "seed", "train_scans", "val_scans", "orderings", "pseudo_over_gt",
+                                "shipped") if k in old}
+    tables = [table(rows)]
+    if "probe" in old:
+        tables.append(probe_table_of([probe_row(k, old["probe"][k]) for k in PROBED]))
+        meta["probe_command"] = old["probe"].get("command")
+    return results(*tables, meta=meta)
+
+
+def convert_legacy_file(path: str | Path, out: str | Path | None = None) -> Path:
+    """Convert a pre-schema Table 1 JSON file (in place unless ``out``); returns the path written."""
+    res = convert_legacy(json.loads(Path(path).read_text()))
+    return write_results(out or path, res)

@@ -1,0 +1,112 @@
+"""The reproduction report: the paper's orderings checked on our numbers (paper §4).
+
+On synthetic samples the absolute numbers differ from the paper's (other sensor, other
+images, offline masks and LiteCLIP instead of SAM and CLIP), so what a reproduction can
+show is whether each **ordering** the paper reports holds (DESIGN.md §3). The orderings and
+the paper's values are :data:`sal_lite.experiments.paper.ORDERINGS`; our numbers are a
+:class:`~sal_lite.experiments.results.Results` (tables ``pseudo_labels``, ``partial_labels``,
+``linear_probe``, ``zero_shot``, ``zero_shot_noeng``). :func:`verdict` says "yes" / "no" for
+our numbers, and "not measured" only where a whole table is absent (or holds NaN: a run
+with nothing to measure); a table that is present but lacks the row or metric raises
+:class:`~sal_lite.experiments.results.ResultError`.
+"""
+from __future__ import annotations
+
+import math
+from typing import Collection, Mapping, Sequence
+
+from .paper import ORDERINGS, Ordering, Ref
+from .results import Results
+
+
+def value(ours: Results, ref: Ref, not_run: Collection[str] = ()) -> float:
+    """Our number (percent) for ``ref``; NaN when its table is absent or its row is one of
+    ``not_run`` (variants the caller knows were not computed, e.g. no SAL checkpoint); raises
+    if the table is there but the row / metric is not."""
+    if not isinstance(ours, Results):
+        raise TypeError(f"our numbers must be sal_lite.experiments.results.Results, got {type(ours).__name__} "
+                        f"(a plain dict of numbers is no longer read: build Tables)")
+    if ref.table not in ours or ref.row in not_run:
+        return math.nan
+    v = ours[ref.table].value(ref.row, ref.metric)
+    return v - value(ours, ref.minus, not_run) if ref.minus is not None else v
+
+
+def verdict(o: Ordering, ours: Results, not_run: Collection[str] = ()) -> str:
+    """"yes" if our numbers show the paper's relation, "no" if not, "not measured" if either is NaN."""
+    if not o.holds(o.paper_a, o.paper_b):
+        raise ValueError(f"ordering {o.name!r}: the paper's own values {o.paper_a} {o.relation} "
+                         f"{o.paper_b} do not satisfy it; fix sal_lite/experiments/paper.py")
+    x, y = value(ours, o.a, not_run), value(ours, o.b, not_run)
+    if math.isnan(x) or math.isnan(y):
+        return "not measured"
+    return "yes" if o.holds(x, y) else "no"
+
+
+#: one sentence on why an ordering is not reproduced on the classroom samples (shown only where it is
+#: not); written from the notebooks' evidence, not measured by the code
+WHY_NOT: dict[str, str] = {
+    "NMS by area > NMS by score": "for the many small, distant objects the offline hierarchy's largest mask is often the "
+                                  "object merged with its surroundings, so area-first swallows them (notebook 01, section 5)",
+    "NMS area > +erosion": "erosion by 5 px removes a larger share of our small, low-resolution masks",
+    "DBS filter: things up": "few of our unprojected masks find a DBSCAN cluster with IoU > 0.5 (notebook 04)",
+    "DBS replace > NMS area": "few of our masks are replaced (notebook 04), so replace changes little",
+    "SAL model > its pseudo-labels": "a fragmented teacher: the offline masks split a car into 2.5 pseudo-segments "
+                                     "on average and only 38 % of training cars get one at IoU > 0.5; the model does "
+                                     "not learn clean objects from that in 960 steps on 12 scans (notebook 06, "
+                                     "section 7; paper: ~19k scans, 30 epochs)",
+    "frustum filter > naive": "one seed each on 12 scans; the naive model is the one the paper expects to fail",
+    "+FrankenFrustum > frustum": "same-scan copies repeat each fragmented pseudo-object four times per cloud, and the "
+                                 "100-target cap then drops the rest; +mix (other scans) does beat the frustum filter "
+                                 "(one seed each, 4 val scans, seed spread not measured)",
+    "+mix > +FrankenFrustum": "the paper's own gap is 0.3 PQ; ours rests on 4 val scans and one seed",
+    "GT-trained > pseudo-trained": "unexpected: GT labels are complete and exact; check the Table 1 file",
+    "SAL > lifted, frustum": "inside the frustum the baseline uses the image tokens directly, while the model's "
+                             "segments there are weaker than its teacher's (10.6 vs 24.3 class-agnostic PQ)",
+    "SAL > lifted, full cloud": "the model's segments outside the camera rarely reach the 0.5-IoU match, so "
+                                "covering the full cloud does not pay off yet",
+    "gap grows on the full cloud": "SAL stays below the baseline in both settings: there is no gap in its favour to grow",
+    "super-classes > default": "unexpected: coarser classes are easier for any token; check the super-class GT mapping",
+    "prompt engineering helps (super)": "LiteCLIP learnt from captions that use the class and super-class names "
+                                        "themselves, so Table A.3's extra prompts add little (notebook 02)",
+    "token loss helps the linear probe": "one seed each; the probe reads the same 12 training scans for both models",
+    "zero-shot beats the probe without token loss": "the probe is fitted on only ~500-800 segments of 12 scans, and "
+                                                    "LiteCLIP's tokens are weaker than CLIP's",
+}
+
+
+def ordering_rows(ours: Results, orderings: Sequence[Ordering] = ORDERINGS,
+                  notes: Mapping[str, str] | None = None, not_run: Collection[str] = ()) -> list[dict]:
+    """One dict per ordering: name, group, paper a/b, ours a/b (percent or NaN), reproduced, note
+    (``notes[name]``, default :data:`WHY_NOT`, kept only where the ordering is not reproduced)."""
+    notes, rows = (WHY_NOT if notes is None else notes), []
+    for o in orderings:
+        v = verdict(o, ours, not_run)
+        rows.append({"name": o.name, "group": o.group, "relation": o.relation, "paper_a": o.paper_a,
+                     "paper_b": o.paper_b, "ours_a": value(ours, o.a, not_run), "ours_b": value(ours, o.b, not_run),
+                     "reproduced": v, "note": "" if v == "yes" else notes.get(o.name, "")})
+    return rows
+
+
+def _f(v: float) -> str:
+    return "n/a" if v != v else f"{v:.1f}"
+
+
+def markdown_table(rows: Sequence[dict]) -> str:
+    """The ordering rows as a Markdown table."""
+    lines = ["| group | ordering | paper | ours | reproduced | note |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        rel = r["relation"]
+        lines.append(f"| {r['group']} | {r['name']} | {r['paper_a']:.1f} {rel} {r['paper_b']:.1f} | "
+                     f"{_f(r['ours_a'])} vs {_f(r['ours_b'])} | {r['reproduced']} | {r['note']} |")
+    return "\n".join(lines)
+
+
+def text_table(rows: Sequence[dict]) -> str:
+    """The ordering rows as fixed-width text (for notebooks)."""
+    lines = [f"{'ordering':<36}{'paper':>14}{'ours':>16}  reproduced"]
+    for r in rows:
+        paper = f"{r['paper_a']:.1f} {r['relation']} {r['paper_b']:.1f}"
+        lines.append(f"{r['name']:<36}{paper:>14}{_f(r['ours_a']) + ' vs ' + _f(r['ours_b']):>16}  {r['reproduced']}")
+    why = [f"- {r['name']}: {r['note']}" for r in rows if r.get("note")]
+    return "\n".join(lines + (["", "why not:"] + why if why else []))

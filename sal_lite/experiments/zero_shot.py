@@ -1,0 +1,95 @@
+"""Paper Table 4 (``tab:zero_shot_baselines``): the class-agnostic pseudo-label rows and zero-shot LPS.
+
+Top of the table (class-agnostic, semantic oracle, frustum points): the pseudo-label engine
+with one setting changed per row — SAM (``NMS area``; ``NMS score`` is our extra row, paper
+App. A.1), SAM+Erosion (``+erosion``), SAM+DBS filter / replace — and the SAL model trained on
+them (``SAL model``). Bottom (zero-shot LPS, classes present in the GT): the SAL model against
+the lifted SAM+DBS+CLIP baseline (``lifted``: the pseudo-labels with their image tokens),
+frustum and full cloud, default and super-classes. Table A.2 (prompt engineering) is
+:mod:`sal_lite.experiments.prompt_engineering`.
+
+Result tables (:mod:`sal_lite.experiments.results`): ``pseudo_labels`` (rows = the variants
+below + ``SAL model``; metrics pq, pq_things, pq_stuff, sq) and ``zero_shot`` (rows
+``<method>/<frustum|full>``; metrics ``<semantic_kitti|super>/<pq|sq|pq_things|pq_stuff|miou>``).
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .paper import TABLE4_PSEUDO
+from .results import Row, Table, percent
+
+#: pseudo-label variants of Table 4 (name -> EngineConfig overrides). The paper erodes
+#: "slightly" without a size: 5 px is ours.
+PSEUDO_LABEL_VARIANTS: dict[str, dict[str, Any]] = {
+    "NMS area": dict(refine="none"),
+    "NMS score": dict(refine="none", flatten_sort="score"),
+    "+erosion": dict(refine="none", erode_px=5),
+    "+DBS filter": dict(refine="filter"),
+    "+DBS replace": dict(refine="replace"),
+}
+AGNOSTIC_METRICS = ("pq", "pq_things", "pq_stuff", "sq")
+ZS_METRICS = ("pq", "sq", "pq_things", "pq_stuff", "miou")
+
+
+def pseudo_label_scores(frames: Sequence, stages, preset: str = "classroom") -> dict[str, object]:
+    """Per :data:`PSEUDO_LABEL_VARIANTS` entry, class-agnostic PQ (semantic oracle, frustum
+    points, means over all 19 classes) of the pseudo-labels of ``frames`` (with images)."""
+    from ..data import frustum_mask
+    from ..evaluate import evaluate_class_agnostic
+    from ..lidar.engine import get_config, pseudo_label_scan
+    masks = [frustum_mask(f) for f in frames]
+    out = {}
+    for name, overrides in PSEUDO_LABEL_VARIANTS.items():
+        inst = [pseudo_label_scan(f, stages, get_config(preset, **overrides)).instance for f in frames]
+        out[name] = evaluate_class_agnostic(inst, [f.labels for f in frames], masks=masks)
+    return out
+
+
+def model_scores(frames: Sequence, predict, frustum: bool = True) -> object:
+    """Class-agnostic PQ (semantic oracle; frustum points, or the full cloud) of a label source
+    ``predict(frame) -> (instance (N,), tokens (K, D))`` (a model, or pseudo-labels)."""
+    from ..data import frustum_mask
+    from ..evaluate import evaluate_class_agnostic
+    inst = [np.asarray(predict(f)[0]) for f in frames]
+    masks = [frustum_mask(f) for f in frames] if frustum else None
+    return evaluate_class_agnostic(inst, [f.labels for f in frames], masks=masks)
+
+
+def pseudo_label_table(scores: Mapping[str, object]) -> Table:
+    """{variant: PanopticResult} -> the ``pseudo_labels`` table (percent)."""
+    return Table("pseudo_labels", "Table 4", "class-agnostic PQ %, semantic oracle, frustum points, 19-class means",
+                 tuple(Row(name, percent(r, AGNOSTIC_METRICS)) for name, r in scores.items()))
+
+
+def pseudo_label_text(scores: Mapping[str, object]) -> str:
+    """Ours beside the paper's Table 4 class-agnostic rows (percent), as in notebook 04."""
+    lines = [f"{'variant':<14}{'PQ':>6}{'PQth':>6}{'PQst':>6}{'SQ':>6}   paper: {'PQ':>5}{'PQth':>6}{'PQst':>6}{'SQ':>6}"]
+    for name, r in scores.items():
+        ours = "".join(f"{100 * getattr(r, m):6.1f}" for m in AGNOSTIC_METRICS)
+        lines.append(f"{name:<14}{ours}          " + "".join(f"{v:6.1f}" for v in TABLE4_PSEUDO.get(name, ())))
+    return "\n".join(lines)
+
+
+def zero_shot_rows(seq, sources: Mapping, encoder, scans: Sequence[str] | None,
+                   prompt_engineering: bool = True) -> tuple[list[dict], str]:
+    """:func:`sal_lite.prompt.lps.zero_shot_table`: (rows in [0, 1], readable text in percent)."""
+    from ..prompt.lps import zero_shot_table
+    return zero_shot_table(seq, dict(sources), encoder, scans, prompt_engineering=prompt_engineering)
+
+
+def zero_shot_result(rows: Sequence[dict], name: str = "zero_shot", paper: str = "Table 4") -> Table:
+    """Rows of :func:`zero_shot_rows` -> a table (percent), rows ``<method>/<frustum|full>``."""
+    out = []
+    for r in rows:
+        values = {f"{v}/{m}": 100 * float(r[f"{v}/{m}"]) for v in ("semantic_kitti", "super") for m in ZS_METRICS}
+        out.append(Row(f"{r['method']}/{'frustum' if r['frustum'] else 'full'}", values))
+    return Table(name, paper, "zero-shot LPS %, classes present in GT", tuple(out))
+
+
+def zero_shot(seq, sources: Mapping, encoder, scans: Sequence[str] | None) -> tuple[Table, str]:
+    """The zero-shot block of Table 4 for ``sources`` (name -> label source): (table, text)."""
+    rows, text = zero_shot_rows(seq, sources, encoder, scans)
+    return zero_shot_result(rows), text
