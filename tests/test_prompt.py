@@ -17,7 +17,7 @@ from sal_lite.data.kitti import write_frame, write_rig
 from sal_lite.data.labels import CLASS_NAMES, encode_labels
 from sal_lite.evaluate import evaluate_sequence
 from sal_lite.lidar.pseudo_io import write_pseudo
-from sal_lite.prompt import cli as prompt_cli
+from sal_lite.commands import prompt as prompt_cli
 from sal_lite.prompt import lps, query as Q, vocab as V, zeroshot as Z
 from sal_lite.tokens import get_encoder
 from sal_lite.tokens.zeroshot import prompt_embeddings

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from sal_lite.data import Camera, Frame, load_sequence
+from sal_lite.commands import tour as tour_cmd
 from sal_lite.data import tour
 from sal_lite.data.labels import encode_labels
 from sal_lite.data.synth import generate_sequence, render_frame
@@ -70,8 +71,8 @@ def test_tour_cli_writes_figures(tmp_path, rig, n_figs, capsys):
     root = generate_sequence(tmp_path / "data", rig, 1, seed=1, azimuth_steps=128, image_scale=0.25,
                              calib_rot_deg=1.0)
     p = argparse.ArgumentParser()
-    tour.add_arguments(p)
-    assert tour.run(p.parse_args(["--data", str(root), "--scan", "0", "--out", str(tmp_path / "fig")])) == 0
+    tour_cmd.add_arguments(p)
+    assert tour_cmd.run(p.parse_args(["--data", str(root), "--scan", "0", "--out", str(tmp_path / "fig")])) == 0
     pngs = sorted((tmp_path / "fig").glob("*.png"))
     assert len(pngs) == n_figs
     img = cv2.imread(str(tmp_path / "fig" / "bev.png"))
@@ -102,8 +103,8 @@ def test_tour_on_unlabelled_scan(tmp_path, rig, n_figs, capsys):
     """Unlabelled scans: image, BEV by height, depth overlay (+ camera ring); no class legend."""
     root = _unlabelled_copy(tmp_path, rig, columns=5)
     p = argparse.ArgumentParser()
-    tour.add_arguments(p)
-    assert tour.run(p.parse_args(["--data", str(root), "--out", str(tmp_path / "fig")])) == 0
+    tour_cmd.add_arguments(p)
+    assert tour_cmd.run(p.parse_args(["--data", str(root), "--out", str(tmp_path / "fig")])) == 0
     names = sorted(q.stem for q in (tmp_path / "fig").glob("*.png"))
     assert names == sorted(["image", "bev", "depth_overlay"] + (["camera_ring"] if rig == "nuscenes" else []))
     assert len(names) == n_figs and "no labels" in capsys.readouterr().out
@@ -135,6 +136,6 @@ def test_bev_unlabelled_has_colourbar_not_legend():
 def test_tour_scan_out_of_range(tmp_path):
     root = generate_sequence(tmp_path / "data", "kitti", 1, seed=1, azimuth_steps=128, image_scale=0.25)
     p = argparse.ArgumentParser()
-    tour.add_arguments(p)
+    tour_cmd.add_arguments(p)
     with pytest.raises(IndexError, match=r"scan index 99 out of range; the sequence has 1 scans"):
-        tour.run(p.parse_args(["--data", str(root), "--scan", "99", "--out", str(tmp_path / "fig")]))
+        tour_cmd.run(p.parse_args(["--data", str(root), "--scan", "99", "--out", str(tmp_path / "fig")]))

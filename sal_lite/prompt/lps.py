@@ -32,7 +32,7 @@ from ..evaluate import PanopticResult, write_predictions
 from ..evaluate.oracle import gt_learning
 from ..model.sources import LabelFn, label_source
 from .query import QueryPR, check_texts, instance_pr, named_instances, query
-from .vocab import BACKGROUND_PROMPT, OOV_NAMES, TEMPLATES
+from ..tokens.vocab import BACKGROUND_PROMPT, OOV_NAMES, TEMPLATES
 from .zeroshot import Vocab, check_token_dim, label_space, zero_shot_segment
 
 
@@ -134,7 +134,7 @@ def evaluate_queries(seq: str | Path | KittiSequence, source: str | Path | Label
                      scans: Sequence[str] | None = None) -> dict[str, QueryPR]:
     """Instance precision / recall of single-text queries (each with the background prompt)
     against the synthetic per-instance names. names: default the out-of-vocabulary names
-    (:data:`~sal_lite.prompt.vocab.OOV_NAMES`). Returns name -> :class:`QueryPR` over scans."""
+    (:data:`~sal_lite.tokens.vocab.OOV_NAMES`). Returns name -> :class:`QueryPR` over scans."""
     encoder, fn = _encoder(encoder), label_source(source)
     names = check_texts(list(OOV_NAMES if names is None else names), encoder)
     out = {n: QueryPR(n) for n in names}

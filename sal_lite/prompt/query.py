@@ -23,7 +23,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .vocab import BACKGROUND_PROMPT, TEMPLATES
+from ..tokens.vocab import BACKGROUND_PROMPT, TEMPLATES
 from .zeroshot import check_instance, classify_tokens
 
 

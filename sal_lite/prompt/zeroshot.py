@@ -2,7 +2,7 @@
 
 Pipeline stage: after class-agnostic segmentation (the SAL model, or the pseudo-labels of
 the lifted baseline), each instance's CLIP token is matched against the text embeddings of
-a class vocabulary (:mod:`sal_lite.prompt.vocab`, paper Table A.3).
+a class vocabulary (:mod:`sal_lite.tokens.vocab`, paper Table A.3).
 
 **Aggregation.** Each prompt is wrapped in every full-sentence template; the template
 embeddings are averaged and re-normalised (CLIP's prompt ensembling, Radford et al. 2021
@@ -25,7 +25,7 @@ template sentence, no template averaging) are there to measure the choice.
 
 **Label spaces.** Classes are numbered 1..C in vocabulary order, 0 = unlabelled. The
 SemanticKITTI vocabulary's ids are the learning ids; the six super-classes get ids 1..6 and
-the GT is mapped onto them through :data:`~sal_lite.prompt.vocab.SUPER_CLASS_MEMBERS`.
+the GT is mapped onto them through :data:`~sal_lite.tokens.vocab.SUPER_CLASS_MEMBERS`.
 Things / stuff of the super-classes are *derived*: a super-class is a thing iff all its
 members are SemanticKITTI things (vehicle, human), stuff iff all are stuff (ground,
 structure, nature, object) - the grouping of Behley et al. (ICCV 2019) that paper §4.3 cites;
@@ -43,7 +43,7 @@ from ..data.labels import CLASS_NAMES, STUFF_IDS, THING_IDS
 from ..evaluate import PanopticEvaluator
 from ..tokens.base import l2_normalise
 from ..tokens.zeroshot import prompt_embeddings
-from .vocab import (SEMANTIC_KITTI, SUPER_CLASS_MEMBERS, SUPER_CLASSES, TEMPLATES,
+from ..tokens.vocab import (SEMANTIC_KITTI, SUPER_CLASS_MEMBERS, SUPER_CLASSES, TEMPLATES,
                     expand_templates, get_vocabulary)
 
 Vocab = str | Mapping[str, Sequence[str]]

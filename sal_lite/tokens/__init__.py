@@ -6,7 +6,8 @@
 flattened SAM mask, from one crop per mask (App. A.1). Backends: LiteCLIP (offline default,
 weights shipped in ``sal_lite/assets/liteclip.pt``) and OpenCLIP (optional dependency).
 """
-from .base import BACKENDS, Encoder, get_encoder, l2_normalise
+from .base import BACKENDS, Encoder, l2_normalise
+from .encoders import get_encoder
 from .crops import CROP_MODES, mask_crop, mask_crops, mask_tokens, record_from_mask
 from .zeroshot import class_scores, classify, prompt_embeddings, top1_accuracy
 

@@ -1,4 +1,4 @@
-"""Image-text encoder interface and factory (paper §3.2 "CLIP image token generation").
+"""Image-text encoder interface (paper §3.2 "CLIP image token generation"); the factory is :mod:`.encoders`.
 
 Every encoder maps image crops and text prompts into one joint embedding space:
 
@@ -17,7 +17,6 @@ Backends: ``"liteclip"`` (default, offline, weights shipped in ``sal_lite/assets
 """
 from __future__ import annotations
 
-import os
 from typing import Protocol, Sequence
 
 import numpy as np
@@ -32,23 +31,6 @@ class Encoder(Protocol):
     def encode_image(self, crops: Sequence[np.ndarray]) -> np.ndarray: ...
 
     def encode_text(self, prompts: Sequence[str]) -> np.ndarray: ...
-
-
-def get_encoder(backend: str | None = None, checkpoint: str | None = None, **kw) -> Encoder:
-    """Build an encoder. ``backend`` defaults to ``$SAL_CLIP_BACKEND`` or ``"liteclip"``;
-    ``checkpoint`` to ``$SAL_CLIP_CHECKPOINT`` or the backend's default (LiteCLIP: the shipped
-    ``sal_lite/assets/liteclip.pt``; OpenCLIP: random weights when None). Extra keywords go to
-    the backend (OpenCLIP: ``model_name``, ``device``)."""
-    backend = backend or os.environ.get("SAL_CLIP_BACKEND") or "liteclip"
-    checkpoint = checkpoint or os.environ.get("SAL_CLIP_CHECKPOINT") or None
-    if backend == "liteclip":
-        from .liteclip import LiteCLIPEncoder
-        return LiteCLIPEncoder.load(checkpoint, **kw)
-    if backend == "openclip":
-        from .openclip import OpenCLIPEncoder
-        return OpenCLIPEncoder(pretrained=checkpoint, **kw)
-    raise ValueError(f"backend must be one of {BACKENDS} (argument or $SAL_CLIP_BACKEND), "
-                     f"got {backend!r}")
 
 
 def check_crops(crops: Sequence[np.ndarray]) -> None:

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from ..data.labels import CLASS_NAMES, LEARNING_MAP, STUFF_IDS
-from ..prompt.vocab import (BACKGROUND_PROMPT, NUSCENES, OOV_NAMES, SEMANTIC_KITTI,
+from .vocab import (BACKGROUND_PROMPT, NUSCENES, OOV_NAMES, SEMANTIC_KITTI,
                             SUPER_CLASS_MEMBERS, SUPER_CLASSES, TEMPLATES)
 from .crops import record_from_mask
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..prompt.vocab import SEMANTIC_KITTI, TEMPLATES
+from .vocab import SEMANTIC_KITTI, TEMPLATES
 from .captions import gt_regions
 from .crops import CROP_MODES
 from .dataset import CropSet, image_cropset, scene_images

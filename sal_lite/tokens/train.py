@@ -120,7 +120,8 @@ def add_arguments(p) -> None:
     p.add_argument("--threads", type=int, default=2, help="torch threads (fixed: determinism)")
     p.add_argument("--source", choices=("synth", "drawn"), default="synth",
                    help="synth: the synthetic world's photos; drawn: cv2 shapes (smoke runs)")
-    p.add_argument("--out", default=None, help="checkpoint path (default: the shipped asset)")
+    p.add_argument("--out", default=None, help="checkpoint path (default: out/liteclip.pt; with --ship the shipped asset)")
+    p.add_argument("--ship", action="store_true", help="write the shipped sal_lite/assets/liteclip.pt (unless --out)")
     p.add_argument("--eval-scenes", type=int, default=4,
                    help="rendered held-out scenes (seeds EVAL_SEED0+) for the report (0: none)")
 
@@ -152,7 +153,7 @@ def _report(enc, size: int, eval_scenes: int) -> dict:
 def train_and_save(preset: str = "classroom", seed: int = 0, threads: int = 2, source: str = "synth",
                    out: str | Path | None = None, eval_scenes: int = 4, command: str = "") -> Path:
     """Train LiteCLIP (preset of :data:`PRESETS`) and save it with its meta to ``out``
-    (default: the shipped asset); returns the path written."""
+    (None: the shipped asset ``sal_lite/assets/liteclip.pt``); returns the path written."""
     from .liteclip import ASSET, LiteCLIPEncoder, save
     torch.set_num_threads(threads)
     pre, cfg = PRESETS[preset], LiteCLIPConfig()
@@ -179,5 +180,6 @@ def train_and_save(preset: str = "classroom", seed: int = 0, threads: int = 2, s
 
 def run(args) -> int:
     cmd = "python -m sal_lite train-clip " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["train-clip"] else [])
-    train_and_save(args.preset, args.seed, args.threads, args.source, args.out, args.eval_scenes, cmd)
+    out = args.out or (None if args.ship else "out/liteclip.pt")          # None: the shipped asset
+    train_and_save(args.preset, args.seed, args.threads, args.source, out, args.eval_scenes, cmd)
     return 0

@@ -18,7 +18,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ..prompt.vocab import TEMPLATES, expand_templates
+from .vocab import TEMPLATES, expand_templates
 from .base import l2_normalise
 
 

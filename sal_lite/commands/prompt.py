@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .query import check_texts, query, query_points
-from .vocab import BACKGROUND_PROMPT, TEMPLATES
-from .zeroshot import check_token_dim
+from ..prompt.query import check_texts, query, query_points
+from ..prompt.zeroshot import check_token_dim
+from ..tokens.vocab import BACKGROUND_PROMPT, TEMPLATES
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
