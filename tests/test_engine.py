@@ -183,3 +183,16 @@ def test_mask_cache_calls_generator_once_per_image():
     frame.cameras[0].image[0, 0] = 1                            # another image -> generated again
     pseudo_label_scan(frame, stages, get_config("classroom"))
     assert len(calls) == 2
+
+
+def test_engine_presets_are_built_from_the_stage_presets():
+    """Every ground / DBSCAN preset value that exists is the one the engine uses (no dead preset)."""
+    from sal_lite.lidar import dbscan, engine, ground
+    for name in ("paper", "classroom"):
+        c = engine.PRESETS[name]
+        assert c.ground == ground.PRESETS[name].method
+        assert (c.radii, c.min_samples) == (dbscan.PRESETS[name].radii, dbscan.PRESETS[name].min_samples)
+        assert dbscan.PRESETS[name].min_points == 1          # the engine's pool keeps every cluster
+    xyz = np.random.default_rng(0).normal(size=(400, 3)) * [10.0, 10.0, 0.3]
+    params = ground.PRESETS["classroom"].params
+    assert np.array_equal(engine._ground(xyz, "plane"), ground.remove_ground(xyz, "plane", **params))

@@ -54,9 +54,11 @@ PRESETS: dict[str, DBSCANConfig] = {
     # (App. A.1); sklearn's default min_samples=5 would give only 1,324.
     "paper": DBSCANConfig(radii=PAPER_RADII, min_samples=1, min_points=1),
     # classroom: the same six radii (the exact ensemble costs ~0.15 s CPU on that scan, see
-    # `bench dbscan`); clusters of 1-2 points dropped (isolated far points): on that scan the
-    # distinct pool shrinks from 2,737 to 1,221 clusters, so mask matching is ~2x cheaper.
-    "classroom": DBSCANConfig(radii=PAPER_RADII, min_samples=1, min_points=3),
+    # `bench dbscan`) and, like the paper preset, every cluster kept: the engine's pool
+    # (sal_lite.lidar.engine, cluster_pool's default) keeps clusters of any size and every shipped
+    # pseudo-label was made so. (Dropping clusters of 1-2 points would shrink that scan's distinct
+    # pool from 2,737 to 1,221 clusters, but it changes the pseudo-labels: not done.)
+    "classroom": DBSCANConfig(radii=PAPER_RADII, min_samples=1, min_points=1),
 }
 
 

@@ -67,14 +67,25 @@ class EngineConfig:
             raise ValueError(f"flatten_sort must be 'area' or 'score', got {self.flatten_sort!r}")
 
 
+def _from_stage_presets(preset: str, **overrides: Any) -> EngineConfig:
+    """The engine preset built from the stage presets of the same name: ground removal
+    (:data:`sal_lite.lidar.ground.PRESETS`, method; its parameters are applied by the ground
+    stage) and DBSCAN (:data:`sal_lite.lidar.dbscan.PRESETS`, radii and min_samples)."""
+    from .dbscan import PRESETS as DBSCAN_PRESETS
+    from .ground import PRESETS as GROUND_PRESETS
+    dbs = DBSCAN_PRESETS[preset]
+    return EngineConfig(ground=GROUND_PRESETS[preset].method, radii=dbs.radii, min_samples=dbs.min_samples,
+                        **overrides)
+
+
 PRESETS: dict[str, EngineConfig] = {
     # paper: Table A.1 values (NMS 0.01, multi-view 0.01, DBSCAN IoU 0.5, six radii),
     # NMS by area, DBSCAN replace, Patchwork++ ground removal; backends as the user has them.
-    "paper": EngineConfig(),
+    "paper": _from_stage_presets("paper"),
     # classroom: same thresholds (they cost nothing); the mask generator's small CPU preset;
     # RANSAC-plane ground (no C++ extension needed); all six radii (the shared-tree DBSCAN
     # ensemble costs little more than one radius).
-    "classroom": EngineConfig(mask_preset="classroom", ground="plane"),
+    "classroom": _from_stage_presets("classroom", mask_preset="classroom"),
 }
 
 
@@ -108,8 +119,10 @@ def _cluster(xyz: np.ndarray, radii: tuple, min_samples: int) -> list:
 
 
 def _ground(xyz: np.ndarray, method: str) -> np.ndarray:
-    from .ground import remove_ground
-    return remove_ground(xyz, method=method)
+    """Ground mask by ``method`` with the parameters of its preset (sal_lite.lidar.ground.PRESETS)."""
+    from .ground import PRESETS as GROUND_PRESETS, remove_ground
+    params = next((p.params for p in GROUND_PRESETS.values() if p.method == method), {})
+    return remove_ground(xyz, method=method, **params)
 
 
 def build_stages(config: EngineConfig) -> Stages:
