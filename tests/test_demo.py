@@ -1,4 +1,4 @@
-"""The end-to-end demo (sal_lite.demo): report numbers equal a direct library computation;
+"""The end-to-end demo (sal_lite.experiments.demo, command sal_lite.commands.demo): report numbers equal a direct library computation;
 bad input (empty / unknown-word query, mismatched checkpoint) gives a clear message."""
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ import argparse
 import pytest
 import torch
 
-from sal_lite import demo
+from sal_lite.commands import demo as demo_cmd
+from sal_lite.experiments import demo
 from sal_lite.data import load_sequence
 from sal_lite.experiments.results import read_results
 from sal_lite.lidar.engine import build_stages, get_config, pseudo_label_scan
@@ -18,7 +19,7 @@ SCAN = "000012"
 
 def _args(out, *extra):
     p = argparse.ArgumentParser()
-    demo.add_arguments(p)
+    demo_cmd.add_arguments(p)
     return p.parse_args(["--scans", SCAN, "--out", str(out), "--no-progress", *extra])
 
 
@@ -29,7 +30,7 @@ def demo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
     old, demo.CKPT = demo.CKPT, out / "absent.pt"
     try:
-        assert demo.run(_args(out)) == 0
+        assert demo_cmd.run(_args(out)) == 0
     finally:
         demo.CKPT = old
     return out
@@ -64,7 +65,7 @@ def test_missing_checkpoint_is_reported_and_rest_runs(demo_run):
 @pytest.mark.parametrize("text, msg", [("", "empty prompt"), ("qwxzy blorf", "only words unknown")])
 def test_bad_query_message(tmp_path, text, msg):
     with pytest.raises(ValueError, match=msg):
-        demo.run(_args(tmp_path, "--query", text))
+        demo_cmd.run(_args(tmp_path, "--query", text))
     assert not (tmp_path / "report.md").exists()
 
 
@@ -75,7 +76,7 @@ def test_checkpoint_token_size_mismatch_message(tmp_path):
     ck = tmp_path / "d64.pt"
     torch.save({"model": SALModel(p.model, 64).state_dict(), "preset": p.to_dict(), "token_dim": 64}, ck)
     with pytest.raises(ValueError, match=r"token_dim 64.*D = 128"):
-        demo.run(_args(tmp_path, "--ckpt", str(ck)))
+        demo_cmd.run(_args(tmp_path, "--ckpt", str(ck)))
 
 
 def test_sal_rows_match_direct_computation(tmp_path, samples_dir):
@@ -85,7 +86,7 @@ def test_sal_rows_match_direct_computation(tmp_path, samples_dir):
     from sal_lite.model.sources import checkpoint_source
     from sal_lite.tokens import get_encoder
     ck = samples.checkpoint("pseudo")
-    assert demo.run(_args(tmp_path / "out", "--ckpt", str(ck))) == 0
+    assert demo_cmd.run(_args(tmp_path / "out", "--ckpt", str(ck))) == 0
     res = read_results(tmp_path / "out" / "results.json")
     seq = load_sequence(samples_dir / "kitti/sequences/00")
     src = checkpoint_source(ck, get_encoder())
@@ -107,3 +108,4 @@ def test_scans_argument(samples_dir):
     assert demo.resolve_scans(seq, "000003,000015") == ["000003", "000015"]
     with pytest.raises(ValueError, match="000099"):
         demo.resolve_scans(seq, "000099")                                        # an id, not a count of 99
+

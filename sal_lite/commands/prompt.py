@@ -13,12 +13,9 @@ bird's-eye view and over the camera image (:func:`sal_lite.viz.prompt.query_figu
 from __future__ import annotations
 
 import argparse
-from collections import Counter
 from pathlib import Path
 
-import numpy as np
-
-from ..prompt.query import check_texts, query, query_points
+from ..prompt.query import check_texts, describe, load_instances, query, query_points
 from ..prompt.zeroshot import check_token_dim
 from ..tokens.vocab import BACKGROUND_PROMPT, TEMPLATES
 
@@ -41,49 +38,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clip", default=None, help="text encoder backend: liteclip | openclip "
                                                 "(default $SAL_CLIP_BACKEND or liteclip)")
     p.add_argument("--clip-checkpoint", default=None, help="text encoder weights (default: the backend's)")
-
-
-def predict_frame(ckpt: Path, frame, encoder) -> tuple[np.ndarray, np.ndarray]:
-    """(instance (N,), tokens (K, D)) of one frame from a model checkpoint whose token size
-    must equal the text encoder's."""
-    from ..model.sources import checkpoint_source
-    try:
-        source = checkpoint_source(ckpt, encoder)
-    except ValueError as e:
-        raise ValueError(f"--ckpt {ckpt}: {e}; choose it with --clip") from e
-    return source(frame)
-
-
-def load_instances(args, frame, encoder) -> tuple[np.ndarray, np.ndarray, str]:
-    """(instance, tokens, source description) from --ckpt or --labels."""
-    if args.ckpt is not None:
-        return (*predict_frame(args.ckpt, frame, encoder), f"model {args.ckpt}")
-    from ..lidar.pseudo_io import read_pseudo
-    instance, tokens, _ = read_pseudo(args.labels, len(frame.points))
-    return instance, tokens, f"labels {args.labels}"
-
-
-def gt_name(frame, points: np.ndarray) -> str:
-    """Majority GT of the points: the synthetic instance name if named, else the class name."""
-    from ..data.labels import class_name, to_learning
-    g = int(np.bincount(frame.inst[points]).argmax())
-    named = frame.meta.get("instances", {}).get(str(g), {}).get("name")
-    if g and named:
-        return named
-    return class_name(int(np.bincount(to_learning(frame.sem[points])).argmax()))
-
-
-def describe(frame, instance: np.ndarray, match: np.ndarray, texts: list[str]) -> list[str]:
-    """One line per text: matched instances and points, and their majority GT when known."""
-    lines = []
-    for t, text in enumerate(texts):
-        ids = np.flatnonzero(match == t) + 1
-        line = f"{text!r}: {len(ids)} instance(s), {int(np.isin(instance, ids).sum())} points"
-        if frame.labels is not None and len(ids):
-            got = Counter(gt_name(frame, instance == i) for i in ids)
-            line += "; majority GT: " + ", ".join(f"{k} x{v}" for k, v in got.most_common())
-        lines.append(line)
-    return lines
 
 
 def _sequence_and_scan(args):
@@ -110,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     background = () if args.no_background else tuple(args.background or (BACKGROUND_PROMPT,))
     texts = check_texts(args.texts, encoder)
     frame = seq.frame(scan, images=args.out is not None, labels=True)
-    instance, tokens, source = load_instances(args, frame, encoder)
+    instance, tokens, source = load_instances(frame, encoder, args.ckpt, args.labels)
     check_token_dim(tokens, encoder, source)
     match = query(tokens, texts, encoder, background, templates)
     print(f"scan {scan}: {len(tokens)} instances from {source}; encoder {encoder.name}; "

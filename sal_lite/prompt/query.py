@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import math
 import re
+from collections import Counter
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -137,3 +139,49 @@ def instance_pr(instance: np.ndarray, hit: np.ndarray, gt_inst: np.ndarray, gt_i
 def named_instances(meta: dict, name: str) -> list[int]:
     """GT instance ids whose synthetic name (``meta["instances"][id]["name"]``) is ``name``."""
     return [int(i) for i, v in meta.get("instances", {}).items() if v.get("name") == name]
+
+
+# ----------------------------------------------------------------- one scan, for the prompt command
+def predict_frame(ckpt: Path, frame, encoder) -> tuple[np.ndarray, np.ndarray]:
+    """(instance (N,), tokens (K, D)) of one frame from a model checkpoint whose token size
+    must equal the text encoder's."""
+    from ..model.sources import checkpoint_source
+    try:
+        source = checkpoint_source(ckpt, encoder)
+    except ValueError as e:
+        raise ValueError(f"--ckpt {ckpt}: {e}; choose it with --clip") from e
+    return source(frame)
+
+
+def load_instances(frame, encoder, ckpt: Path | None = None, labels: Path | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, str]:
+    """(instance, tokens, source description) of ``frame`` from a checkpoint or a
+    pseudo-label format ``.npz`` file."""
+    if ckpt is not None:
+        return (*predict_frame(ckpt, frame, encoder), f"model {ckpt}")
+    from ..lidar.pseudo_io import read_pseudo
+    instance, tokens, _ = read_pseudo(labels, len(frame.points))
+    return instance, tokens, f"labels {labels}"
+
+
+def gt_name(frame, points: np.ndarray) -> str:
+    """Majority GT of the points: the synthetic instance name if named, else the class name."""
+    from ..data.labels import class_name, to_learning
+    g = int(np.bincount(frame.inst[points]).argmax())
+    named = frame.meta.get("instances", {}).get(str(g), {}).get("name")
+    if g and named:
+        return named
+    return class_name(int(np.bincount(to_learning(frame.sem[points])).argmax()))
+
+
+def describe(frame, instance: np.ndarray, match: np.ndarray, texts: list[str]) -> list[str]:
+    """One line per text: matched instances and points, and their majority GT when known."""
+    lines = []
+    for t, text in enumerate(texts):
+        ids = np.flatnonzero(match == t) + 1
+        line = f"{text!r}: {len(ids)} instance(s), {int(np.isin(instance, ids).sum())} points"
+        if frame.labels is not None and len(ids):
+            got = Counter(gt_name(frame, instance == i) for i in ids)
+            line += "; majority GT: " + ", ".join(f"{k} x{v}" for k, v in got.most_common())
+        lines.append(line)
+    return lines

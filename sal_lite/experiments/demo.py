@@ -1,4 +1,4 @@
-"""``python -m sal_lite demo``: SAL end to end on the shipped samples (paper §3, §4.3, Fig. 1).
+"""The end-to-end demo on the shipped samples (paper §3, §4.3, Fig. 1); command: :mod:`sal_lite.commands.demo`.
 
 On a few validation scans of ``data_samples/kitti/sequences/00``: pseudo-label each scan
 (paper Alg. 1, offline masks + LiteCLIP), load the shipped SAL checkpoint, predict
@@ -17,7 +17,6 @@ the lifted baseline alone. Re-running overwrites the same files (each written at
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import time
@@ -26,26 +25,11 @@ from typing import Callable
 
 import numpy as np
 
-from .data import samples
+from ..data import samples
 
 VAL_SCANS = samples.VAL_SCANS
 CKPT: Path | None = None                                 # None = the shipped checkpoint (samples.checkpoint())
 QUERIES = ("trash bin", "fire hydrant", "tram")          # outside SemanticKITTI's vocabulary
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", type=Path, default=None,
-                   help="sequence folder (SemanticKITTI layout, with GT; default: data_samples/kitti/sequences/00, "
-                        f"found as sal_lite.data.samples says, or ${samples.ENV})")
-    p.add_argument("--scans", default=None, help="N (the first N val scans; N > 4: the last N scans) or comma-separated scan ids "
-                                                 f"(default: {','.join(VAL_SCANS)})")
-    p.add_argument("--ckpt", type=Path, default=None, help="SAL checkpoint (default: the shipped sal_classroom_pseudo.pt)")
-    p.add_argument("--query", action="append", default=None, metavar="TEXT",
-                   help=f"any-text query, repeatable (default: {', '.join(QUERIES)})")
-    p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (report.md, PNGs)")
-    p.add_argument("--threads", type=int, default=1,
-                   help="torch CPU threads (1 is fastest on a shared 2-core machine; 0 = torch default)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def resolve_scans(seq, text: str | None) -> list[str]:
@@ -69,13 +53,13 @@ def resolve_scans(seq, text: str | None) -> list[str]:
 
 def train_command() -> str:
     """The command that trains the shipped checkpoint (Table 1's ``mix`` variant)."""
-    from .experiments.partial_labels import cli_command
+    from .partial_labels import cli_command
     return "python -m sal_lite " + " ".join(cli_command("mix", "sal_lite/assets/sal_classroom_pseudo.pt"))
 
 
 def load_checkpoint_source(arg: Path | None, encoder) -> tuple[Callable | None, str]:
     """(label source or None, message). A missing *shipped* checkpoint is not an error."""
-    from .model.sources import checkpoint_source
+    from ..model.sources import checkpoint_source
     path = arg or CKPT or samples.checkpoint("pseudo")
     if not path.is_file():
         if arg is not None:
@@ -90,8 +74,8 @@ def load_checkpoint_source(arg: Path | None, encoder) -> tuple[Callable | None, 
 
 def pseudo_label(frames: list, out: Path, bar) -> Callable:
     """Pseudo-label each frame (classroom engine), write ``out/pseudo/<id>.npz``; cached source."""
-    from .lidar.engine import build_stages, get_config, pseudo_label_scan
-    from .lidar.pseudo_io import write_pseudo
+    from ..lidar.engine import build_stages, get_config, pseudo_label_scan
+    from ..lidar.pseudo_io import write_pseudo
     config = get_config("classroom")
     stages = build_stages(config)
     store = {}
@@ -114,50 +98,51 @@ def remove_stale(out: Path, scans: list[str]) -> None:
 
 
 def check_queries(texts, encoder) -> list[str]:
-    from .prompt.query import check_texts
+    from ..prompt.query import check_texts
     return check_texts(list(texts), encoder, "--query")
 
 
-def run(args: argparse.Namespace) -> int:
+def run_demo(data: str | Path | None = None, scans: str | None = None, ckpt: Path | None = None,
+             queries: list[str] | None = None, out: str | Path = "out/demo", progress: bool = True,
+             log: Callable[[str], None] = print) -> tuple[dict, Path]:
+    """The demo on ``scans`` (see :func:`resolve_scans`) of ``data`` (default: the shipped
+    sample): pseudo-label, predict with ``ckpt`` (default: the shipped checkpoint; absent ->
+    the lifted baseline alone), evaluate, write figures, ``report.md`` and ``results.json`` to
+    ``out``. Returns (results, report path)."""
     from tqdm.auto import tqdm
 
-    from .data import load_sequence
-    from .tokens import get_encoder
-    t0 = time.perf_counter()
-    if args.threads:
-        import torch
-        torch.set_num_threads(args.threads)
-    data = args.data or samples.kitti_sequence()
+    from ..data import load_sequence
+    from ..tokens import get_encoder
+    t0, out = time.perf_counter(), Path(out)
+    data = data or samples.kitti_sequence()
     seq = load_sequence(data)
-    scans = resolve_scans(seq, args.scans)
+    scan_ids = resolve_scans(seq, scans)
     encoder = get_encoder()
-    queries = check_queries(args.query or QUERIES, encoder)
-    sal, msg = load_checkpoint_source(args.ckpt, encoder)
-    print(msg)
-    frames = [seq.frame(s, images=True, labels=True) for s in scans]
-    with tqdm(total=len(frames) * (2 if sal else 1) + 3, disable=args.no_progress, unit="step") as bar:
-        lifted = pseudo_label(frames, args.out, bar)
+    queries = check_queries(queries or QUERIES, encoder)
+    sal, msg = load_checkpoint_source(ckpt, encoder)
+    log(msg)
+    frames = [seq.frame(s, images=True, labels=True) for s in scan_ids]
+    with tqdm(total=len(frames) * (2 if sal else 1) + 3, disable=not progress, unit="step") as bar:
+        lifted = pseudo_label(frames, out, bar)
         if sal is not None:
-            predict_all(frames, sal, args.out, bar)
+            predict_all(frames, sal, out, bar)
         sources = {k: v for k, v in (("SAL", sal), ("lifted", lifted)) if v is not None}
-        results = evaluate_all(seq, scans, frames, sources, encoder, queries, bar)
+        results = evaluate_all(seq, scan_ids, frames, sources, encoder, queries, bar)
         results["sources"] = sources
-        results["meta"] = {"scans": scans, "data": str(data), "encoder": encoder.name,
-                           "checkpoint": str(args.ckpt or CKPT or samples.checkpoint("pseudo")) if sal else None,
+        results["meta"] = {"scans": scan_ids, "data": str(data), "encoder": encoder.name,
+                           "checkpoint": str(ckpt or CKPT or samples.checkpoint("pseudo")) if sal else None,
                            "queries": queries}
         bar.set_description("figures + report")
-        figures = write_figures(frames[0], results, args.out, encoder, queries)
+        figures = write_figures(frames[0], results, out, encoder, queries)
         results["meta"]["seconds"] = round(time.perf_counter() - t0, 1)
-        path = write_report(results, figures, args.out, msg)
+        path = write_report(results, figures, out, msg)
         bar.update(1)
-    print(headline(results))
-    print(f"report: {path.resolve()}  ({results['meta']['seconds']:.0f} s)")
-    return 0
+    return results, path
 
 
 def predict_all(frames: list, sal: Callable, out: Path, bar) -> None:
     """Run the model on each frame (cached in ``sal``) and save ``out/predictions/<id>.npz``."""
-    from .lidar.pseudo_io import write_pseudo
+    from ..lidar.pseudo_io import write_pseudo
     for f in frames:
         bar.set_description(f"SAL predict {f.scan_id}")
         inst, tok = sal(f)
@@ -169,9 +154,9 @@ def evaluate_all(seq, scans, frames, sources: dict, encoder, queries, bar) -> di
     """Zero-shot table (+ without prompt engineering), class-agnostic PQ and query P/R per source;
     ``tables``: a :class:`~sal_lite.experiments.results.Results` (zero_shot, zero_shot_noeng,
     class_agnostic; percent)."""
-    from .experiments import prompt_engineering, zero_shot
-    from .experiments.results import Row, Table, percent, results
-    from .prompt.lps import evaluate_queries
+    from . import prompt_engineering, zero_shot
+    from .results import Row, Table, percent, results
+    from ..prompt.lps import evaluate_queries
     bar.set_description("zero-shot LPS")
     zs, text = zero_shot.zero_shot(seq, sources, encoder, scans)
     zs_ne, _ = prompt_engineering.without_prompt_engineering(seq, sources, encoder, scans)
@@ -193,15 +178,15 @@ def write_figures(frame, results: dict, out: Path, encoder, queries) -> list[str
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .utils import atomic_write
-    from .viz import report as vr
+    from ..utils import atomic_write
+    from ..viz import report as vr
     names = []
     for name, fig in (("zero_shot_bars.png", vr.zero_shot_bars(results["tables"]["zero_shot"])),
                       ("zero_shot_classes.png", vr.class_maps(frame, results["sources"], encoder))):
         atomic_write(out / name, lambda tmp: fig.savefig(tmp, dpi=80, bbox_inches="tight", format="png"))
         plt.close(fig)
         names.append(name)
-    from .viz.prompt import query_figure
+    from ..viz.prompt import query_figure
     name, pm = query_source(frame, results["sources"], queries, encoder)
     fig = query_figure(frame, pm, queries,
                        title=f"scan {frame.scan_id}: any-text queries vs 'other', {name} instances ({encoder.name})")
@@ -213,7 +198,7 @@ def write_figures(frame, results: dict, out: Path, encoder, queries) -> list[str
 def query_source(frame, sources: dict, queries, encoder) -> tuple[str, np.ndarray]:
     """(source name, (N,) per-point text index or -1) of the first source (SAL, then lifted)
     with any match on ``frame``; the last source if none matches."""
-    from .prompt.query import query, query_points
+    from ..prompt.query import query, query_points
     for name, src in sources.items():
         inst, tok = src(frame)
         pm = query_points(inst, query(tok, queries, encoder))
@@ -248,10 +233,10 @@ def headline(results: dict) -> str:
 def write_report(results: dict, figures: list[str], out: Path, msg: str) -> Path:
     """``out/report.md`` and ``out/results.json`` (:mod:`sal_lite.experiments.results` layout;
     the queries and run facts in its ``meta``), atomically."""
-    from .experiments.paper import ORDERINGS, TABLE4_ZERO_SHOT
-    from .experiments.report import markdown_table, ordering_rows
-    from .experiments.results import Results, write_results
-    from .utils import atomic_write
+    from .paper import ORDERINGS, TABLE4_ZERO_SHOT
+    from .report import markdown_table, ordering_rows
+    from .results import Results, write_results
+    from ..utils import atomic_write
     meta, tables = results["meta"], results["tables"]
     zs = [o for o in ORDERINGS if o.group.startswith("zero-shot")]
     agn = tables["class_agnostic"]

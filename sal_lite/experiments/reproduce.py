@@ -1,4 +1,4 @@
-"""``python -m sal_lite reproduce``: every table of notebook 08 from scratch (paper §4).
+"""Every table of notebook 08 from scratch (paper §4); command: :mod:`sal_lite.commands.reproduce`.
 
 A chain of the repo's own library functions, each stage timed, all output in ``--out``
 (default ``out/reproduce``):
@@ -29,26 +29,15 @@ byte for byte (16 s measured).
 """
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from dataclasses import replace
 from pathlib import Path
 
-from .data import samples
+from ..data import samples
 
 #: realism knobs of data_samples/kitti (its README), over the synth "samples" preset
 SYNTH_KNOBS = dict(calib_rot_deg=0.3, calib_trans_m=0.02, ego_speed_mps=10.0, range_noise_m=0.02, dropout=0.05)
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--preset", default="classroom", choices=["classroom", "paper"],
-                   help="engine + model preset (paper: Table A.1 values; needs a GPU and real SAM/CLIP)")
-    p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output folder")
-    p.add_argument("--quick", action="store_true", help="shipped samples + LiteCLIP, 4 training epochs")
-    p.add_argument("--epochs", type=int, default=None, help="override the training epochs")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 is fastest on a shared 2-core box)")
-    p.add_argument("--jobs", type=int, default=2, help="models trained at once (separate processes, 1 thread each)")
 
 
 class Chain:
@@ -66,63 +55,63 @@ class Chain:
         return res
 
 
-def make_data(args, out: Path) -> Path:
+def make_data(quick: bool, out: Path) -> Path:
     """The sequence folder: regenerated (16 scans, seed 0) unless --quick (the shipped sample)."""
-    from .data.synth.render import PRESETS
-    from .data.synth.sequence import generate_sequence
-    if args.quick:
+    from ..data.synth.render import PRESETS
+    from ..data.synth.sequence import generate_sequence
+    if quick:
         return samples.kitti_sequence()
     knobs = dict(PRESETS["samples"], **SYNTH_KNOBS, azimuth_steps=None, scan_interval_s=0.5, image_scale=1.0,
                  shadows=True)
     return generate_sequence(out / "data", rig="kitti", n_scans=16, seed=0, progress=True, **knobs)
 
 
-def make_clip(args, out: Path) -> Path | None:
+def make_clip(quick: bool, out: Path) -> Path | None:
     """LiteCLIP weights: trained (seed 0, 2 threads) unless --quick (None = the shipped ones)."""
-    from .tokens.train import train_and_save
-    if args.quick:
+    from ..tokens.train import train_and_save
+    if quick:
         return None
     return train_and_save(seed=0, threads=2, out=out / "liteclip.pt", command="sal_lite reproduce: train-clip")
 
 
 def pseudo_labels(seq_dir: Path, out: Path, preset: str, clip: Path | None) -> Path:
-    from .lidar.engine import get_config
-    from .lidar.runner import run_dataset
+    from ..lidar.engine import get_config
+    from ..lidar.runner import run_dataset
     config = get_config(preset, clip_checkpoint=str(clip) if clip else None)
     run_dataset(seq_dir, out / "pseudo", config)
     return out / "pseudo"
 
 
 def pseudo_label_rows(frames, preset: str, clip: Path | None) -> dict:
-    from .experiments.zero_shot import pseudo_label_scores
-    from .lidar.engine import build_stages, get_config, with_mask_cache
+    from .zero_shot import pseudo_label_scores
+    from ..lidar.engine import build_stages, get_config, with_mask_cache
     stages = with_mask_cache(build_stages(get_config(preset, clip_checkpoint=str(clip) if clip else None)))
     return pseudo_label_scores(frames, stages, preset)
 
 
 def model_table(frames, ckpts: dict[str, Path]):
     """Table 1: class-agnostic PQ (semantic oracle, full cloud, all classes) of each checkpoint, percent."""
-    from .experiments.partial_labels import table
-    from .experiments.results import Row
-    from .experiments.zero_shot import model_scores
-    from .model.sources import checkpoint_source
+    from .partial_labels import table
+    from .results import Row
+    from .zero_shot import model_scores
+    from ..model.sources import checkpoint_source
     return table([Row(name, {"full/pq_all": 100 * model_scores(frames, checkpoint_source(ck), frustum=False).pq})
                   for name, ck in ckpts.items()])
 
 
 def linear_probe(seq, val_frames, models: Path):
     """Table 3: linear probe of +mix trained with / without the token loss (full cloud, %)."""
-    from .experiments.linear_probe import probe_pair
-    from .experiments.partial_labels import TRAIN_IDS
+    from .linear_probe import probe_pair
+    from .partial_labels import TRAIN_IDS
     train = [seq.frame(s, images=False, labels=True) for s in seq.scan_ids[:TRAIN_IDS]]
     return probe_pair(models, train, val_frames, strict=False)      # --quick: 24-step models may predict nothing
 
 
 def zero_shot(seq, sal, pseudo_dir: Path, encoder, scans):
     """Table 4 zero-shot rows, Table A.2 (no prompt engineering) and the any-text queries of SAL."""
-    from .experiments.prompt_engineering import without_prompt_engineering
-    from .experiments.zero_shot import zero_shot as zs_table
-    from .prompt.lps import evaluate_queries
+    from .prompt_engineering import without_prompt_engineering
+    from .zero_shot import zero_shot as zs_table
+    from ..prompt.lps import evaluate_queries
     src = {"SAL": sal, "lifted": str(pseudo_dir)}
     zs, text = zs_table(seq, src, encoder, scans)
     zs_ne, _ = without_prompt_engineering(seq, src, encoder, scans)
@@ -130,29 +119,31 @@ def zero_shot(seq, sal, pseudo_dir: Path, encoder, scans):
     return zs, zs_ne, text, q
 
 
-def run(args: argparse.Namespace) -> int:
+def reproduce(preset: str = "classroom", out: str | Path = "out/reproduce", quick: bool = False,
+              epochs: int | None = None, threads: int = 1, jobs: int = 2) -> Path:
+    """The whole chain (module doc); returns the path of ``report.md``."""
     import torch
 
-    from .data import load_sequence
-    from .experiments.partial_labels import TABLE1_ROWS, train_variants
-    from .experiments.report import ordering_rows
-    from .experiments.results import results
-    from .experiments.zero_shot import model_scores, pseudo_label_table
-    from .model.sources import checkpoint_source
-    from .tokens import get_encoder
-    torch.set_num_threads(args.threads)
-    out, c = args.out, Chain(args.out)
-    epochs = args.epochs or (4 if args.quick else None)
-    seq_dir = c.stage("synth", make_data, args, out)
-    clip = c.stage("train-clip", make_clip, args, out)
+    from ..data import load_sequence
+    from .partial_labels import TABLE1_ROWS, train_variants
+    from .report import ordering_rows
+    from .results import results
+    from .zero_shot import model_scores, pseudo_label_table
+    from ..model.sources import checkpoint_source
+    from ..tokens import get_encoder
+    torch.set_num_threads(threads)
+    out = Path(out)
+    c, run_epochs = Chain(out), epochs or (4 if quick else None)
+    seq_dir = c.stage("synth", make_data, quick, out)
+    clip = c.stage("train-clip", make_clip, quick, out)
     encoder = get_encoder("liteclip", str(clip) if clip else None)
-    pseudo_root = c.stage("pseudo-label", pseudo_labels, seq_dir, out, args.preset, clip)
+    pseudo_root = c.stage("pseudo-label", pseudo_labels, seq_dir, out, preset, clip)
     seq = load_sequence(seq_dir)
     scans = [s for s in samples.VAL_SCANS if s in seq.scan_ids]
     frames = [seq.frame(s, images=True, labels=True) for s in scans]
-    t4 = c.stage("table 4 (pseudo-labels)", pseudo_label_rows, frames, args.preset, clip)
+    t4 = c.stage("table 4 (pseudo-labels)", pseudo_label_rows, frames, preset, clip)
     c.stage("train (Table 1, 3)", train_variants, list(TABLE1_ROWS) + ["mix_notoken"], seq_dir, pseudo_root,
-            out / "models", args.preset, epochs, args.jobs)
+            out / "models", preset, run_epochs, jobs)
     ckpts = {n: out / "models" / f"{n}.pt" for n in TABLE1_ROWS}
     t1 = c.stage("table 1", model_table, frames, ckpts)
     probe = c.stage("table 3", linear_probe, seq, frames, out / "models")
@@ -161,24 +152,23 @@ def run(args: argparse.Namespace) -> int:
     zs, zs_ne, zs_text, q = c.stage("table 4 (zero-shot)", zero_shot, seq, sal,
                                     pseudo_root / "sequences" / "00" / "pseudo", encoder, scans)
     res = results(pseudo_label_table(t4), t1, probe, zs, zs_ne)
-    write_outputs(c, res, t4, zs_text, q, args, ordering_rows(res))
-    return 0
+    run = {"preset": preset, "quick": bool(quick), "epochs": epochs}
+    return write_outputs(c, res, t4, zs_text, q, run, ordering_rows(res))
 
 
-def write_outputs(c: Chain, res, t4, zs_text, q, args, rows) -> None:
-    from .experiments.linear_probe import probe_table
-    from .experiments.paper import TABLE3
-    from .experiments.report import markdown_table
-    from .experiments.results import Results, write_results
-    from .experiments.zero_shot import pseudo_label_text
-    from .prompt.lps import query_table
-    from .utils import atomic_write
+def write_outputs(c: Chain, res, t4, zs_text, q, run: dict, rows) -> Path:
+    from .linear_probe import probe_table
+    from .paper import TABLE3
+    from .report import markdown_table
+    from .results import Results, write_results
+    from .zero_shot import pseudo_label_text
+    from ..prompt.lps import query_table
+    from ..utils import atomic_write
     wall = round(time.perf_counter() - c.t0, 1)
-    meta = {"preset": args.preset, "quick": bool(args.quick), "epochs": args.epochs, "stage_seconds": c.seconds,
-            "wall_seconds": wall, "orderings": rows}
+    meta = {**run, "stage_seconds": c.seconds, "wall_seconds": wall, "orderings": rows}
     write_results(c.out / "tables.json", Results(res.tables, json.loads(json.dumps(meta))))
     t1 = res["partial_labels"]
-    md = [f"# sal_lite reproduction ({args.preset}{', quick' if args.quick else ''})", "",
+    md = [f"# sal_lite reproduction ({run['preset']}{', quick' if run['quick'] else ''})", "",
           f"Wall time {wall:.0f} s: " + ", ".join(f"{k} {v:.0f} s" for k, v in c.seconds.items()), "",
           "## Orderings", "", markdown_table(rows), "", "## Table 4, class-agnostic rows (pseudo-labels)", "", "```",
           pseudo_label_text(t4), "```", "", "## Table 1 (class-agnostic PQ, full cloud)", ""]
@@ -188,3 +178,4 @@ def write_outputs(c: Chain, res, t4, zs_text, q, args, rows) -> None:
            query_table(q), "```"]
     atomic_write(c.out / "report.md", ("\n".join(md) + "\n").encode())
     print(f"wall time {wall:.0f} s; report: {(c.out / 'report.md').resolve()}")
+    return c.out / "report.md"
