@@ -8,7 +8,6 @@ partition is identical, and prints the speed-up ratio. Exit status 1 if any part
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import numpy as np
 from ..data.kitti import read_bin
 from ..lidar.dbscan import PAPER_RADII, cluster_pool, dbscan_ensemble, same_partition
 from ..lidar.ground import PRESETS as GROUND_PRESETS, remove_ground
+from . import add_json_argument, report, text_output
 
 
 
@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--radii", type=float, nargs="+", default=list(PAPER_RADII), help="metres")
     parser.add_argument("--min-samples", type=int, default=1, help="DBSCAN min_samples")
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats (median reported)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_argument(parser)
 
 
 def sklearn_ensemble(xyz: np.ndarray, radii, min_samples: int) -> list[np.ndarray]:
@@ -87,9 +87,7 @@ def run(args: argparse.Namespace) -> int:
     xyz = points[~ground, :3]
     res = {"scan": str(args.scan), "n_points": len(points), "n_nonground": len(xyz),
            "ground": g_stats, **measure(xyz, args.radii, args.min_samples, args.repeats)}
-    if args.json:
-        print(json.dumps(res))
-    else:
+    with text_output(args.json):
         print(f"{args.scan}: {len(points)} points, ground ({args.ground}) "
               f"{g_stats.get('fraction', 0):.1%}, {len(xyz)} clustered")
         for r, n, same in zip(res["radii"], res["n_clusters"], res["identical_partitions"]):
@@ -97,4 +95,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"{len(res['radii'])} sklearn DBSCAN runs: {res['sklearn_s']:.3f} s, ensemble: "
               f"{res['ensemble_s']:.3f} s, speed-up {res['speedup']:.1f}x wall-clock, "
               f"{res['speedup_cpu']:.1f}x CPU time (median of {args.repeats})")
+    report("dbscan", {"ensemble_s": res["ensemble_s"], "ensemble_cpu_s": res["ensemble_cpu_s"]},
+           {"sklearn_s": res["sklearn_s"], "sklearn_cpu_s": res["sklearn_cpu_s"]}, res["speedup"], args.json, res)
     return 0 if res["all_identical"] else 1

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import add_json_argument, report, text_output
+
 # App. A.6 table: Scan, SAM, CLIP, Unprojection, DBSCAN (seconds per scan, A100)
 PAPER_A6 = {"SemanticKITTI (1 cam)": (31.9, 6.7, 1.8, 0.9, 22.2),
             "Panoptic nuScenes (6 cams)": (129.2, 56.4, 14.8, 14.34, 41.1)}
@@ -27,6 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scan", type=int, default=0, help="scan index in the sequence")
     p.add_argument("--preset", default="classroom", choices=["classroom", "paper"])
     p.add_argument("--repeat", type=int, default=1, help="runs (median reported)")
+    add_json_argument(p)
     p.add_argument("--no-baseline", action="store_true", help="skip the IoU-loop baseline")
 
 
@@ -65,15 +68,28 @@ def print_table(t: dict[str, float], n_cams: int) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import torch
     from ..data.kitti import load_sequence
-    from ..lidar.engine import build_pool, build_stages, camera_masks, get_config, pseudo_label_scan
-    from ..lidar.refine import best_match, unique_clusters
     from ..data.samples import kitti_sequence
+    from ..lidar.engine import build_stages, get_config
     config = get_config(args.preset)
     args.data = args.data or str(kitti_sequence())
     frame = load_sequence(args.data).frame(args.scan, labels=False)
     stages = build_stages(config)
+    with text_output(args.json):
+        t, s, match = _measure(args, frame, stages, config)
+    ours = {"scan_s": t["total"]} | ({"sparse_match_s": match["sparse_s"]} if match else {})
+    base = {"loop_match_s": match["loop_s"]} if match else {}
+    report("engine", ours, base, match["loop_s"] / max(match["sparse_s"], 1e-9) if match else None, args.json,
+           {"stage_seconds": t, "n_instances": s["n_instances"], "coverage": s["coverage"],
+            "pool_size": s["pool_size"], "match": match, "paper_a6": PAPER_A6})
+    return 0
+
+
+def _measure(args, frame, stages, config) -> tuple[dict, dict, dict | None]:
+    """(median stage timings, stats of the first run, IoU-matching baseline or None)."""
+    import torch
+    from ..lidar.engine import build_pool, camera_masks, pseudo_label_scan
+    from ..lidar.refine import best_match, unique_clusters
     print(f"scan {args.data} #{args.scan}: {len(frame.points)} points, {len(frame.cameras)} camera(s); "
           f"preset {args.preset}: masks {config.mask_backend}, tokens {config.token_backend}, "
           f"ground {config.ground}, {len(config.radii)} radii; torch threads {torch.get_num_threads()}")
@@ -84,12 +100,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"instances {s['n_instances']}, coverage {100 * s['coverage']:.1f} % of all points, "
           f"pool {s['pool_size']} clusters, replaced {s['replaced']}; per camera raw -> flat -> lidar: "
           + ", ".join(f"{c['masks_raw']}->{c['masks_flat']}->{c['masks_lidar']}" for c in s["cameras"]))
-    if not args.no_baseline:
-        baseline(frame, stages, config, build_pool, camera_masks, best_match, unique_clusters)
-    return 0
+    if args.no_baseline:
+        return t, s, None
+    return t, s, baseline(frame, stages, config, build_pool, camera_masks, best_match, unique_clusters)
 
 
-def baseline(frame, stages, config, build_pool, camera_masks, best_match, unique_clusters) -> None:
+def baseline(frame, stages, config, build_pool, camera_masks, best_match, unique_clusters) -> dict:
     """Sparse-product IoU matching vs a per-pair loop on this scan's masks and pool."""
     pool = unique_clusters(build_pool(frame.xyz, stages, config, {}))
     stats = {"cameras": [], "warnings": []}
@@ -103,3 +119,4 @@ def baseline(frame, stages, config, build_pool, camera_masks, best_match, unique
                 and np.allclose(fast[1], slow[1]))
     print(f"IoU matching, {len(masks)} masks x {len(pool)} clusters: sparse {t1 - t0:.4f} s, "
           f"per-pair loop {t2 - t1:.4f} s, ratio {(t2 - t1) / max(t1 - t0, 1e-9):.1f}x; same result: {same}")
+    return {"sparse_s": t1 - t0, "loop_s": t2 - t1, "masks": len(masks), "clusters": len(pool), "same": same}

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..data.labels import STUFF_IDS, THING_IDS
 from ..evaluate import PanopticEvaluator
+from . import add_json_argument, report, text_output
 
 
 def synthetic_scan(rng: np.random.Generator, n_points: int, n_gt: int, n_pred: int):
@@ -74,6 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pred-segments", type=int, default=200, help="predicted segments per scan")
     parser.add_argument("--scans", type=int, default=3, help="scans timed")
     parser.add_argument("--seed", type=int, default=0)
+    add_json_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -93,9 +95,13 @@ def run(args: argparse.Namespace) -> int:
         diff = max(diff, float(np.abs(got - ref).max()))
     n_p = len(np.unique(np.c_[scans[0][0], scans[0][1]], axis=0))
     n_g = len(np.unique(np.c_[scans[0][2], scans[0][3]][scans[0][2] > 0], axis=0))
-    print(f"{args.scans} scans x {args.points} points, ~{n_g} GT and ~{n_p} predicted segments (scan 0)")
-    print(f"PanopticEvaluator.add : {1e3 * np.mean(fast):8.1f} ms / scan")
-    print(f"brute-force reference : {1e3 * np.mean(slow):8.1f} ms / scan")
-    print(f"speed-up              : {np.mean(slow) / np.mean(fast):8.1f} x   "
-          f"(max |difference| of TP/FP/FN/sum-IoU: {diff:.2e})")
+    with text_output(args.json):
+        print(f"{args.scans} scans x {args.points} points, ~{n_g} GT and ~{n_p} predicted segments (scan 0)")
+        print(f"PanopticEvaluator.add : {1e3 * np.mean(fast):8.1f} ms / scan")
+        print(f"brute-force reference : {1e3 * np.mean(slow):8.1f} ms / scan")
+        print(f"speed-up              : {np.mean(slow) / np.mean(fast):8.1f} x   "
+              f"(max |difference| of TP/FP/FN/sum-IoU: {diff:.2e})")
+    report("evaluate", {"evaluator_s_per_scan": float(np.mean(fast))}, {"brute_force_s_per_scan": float(np.mean(slow))},
+           np.mean(slow) / np.mean(fast), args.json,
+           {"scans": args.scans, "points": args.points, "gt_segments": n_g, "pred_segments": n_p, "max_diff": diff})
     return 0 if diff < 1e-9 else 1

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..masks.flatten import flatten_masks, max_overlap, nms_indices, nms_indices_loop
 from ..masks.records import make_record
+from . import add_json_argument, report, text_output
 
 
 def random_masks(n: int, width: int, height: int, seed: int = 0) -> list[dict]:
@@ -42,6 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed of the masks")
     parser.add_argument("--iou", type=float, default=0.01, help="NMS IoU threshold (Table A.1)")
     parser.add_argument("--repeat", type=int, default=3, help="runs of each; the fastest is reported")
+    add_json_argument(parser)
 
 
 def _time(repeat: int, fn, *args) -> tuple[float, object]:
@@ -56,6 +58,16 @@ def _time(repeat: int, fn, *args) -> tuple[float, object]:
 
 def run(args: argparse.Namespace) -> int:
     masks = random_masks(args.masks, args.width, args.height, args.seed)
+    with text_output(args.json):
+        ours, base = _measure(args, masks)
+    report("flatten", ours, base, base["loop_nms_area_s"] / ours["nms_area_s"], args.json,
+           {"masks": len(masks), "width": args.width, "height": args.height, "iou": args.iou})
+    return 0
+
+
+def _measure(args, masks) -> tuple[dict, dict]:
+    """Vectorised NMS and flatten_masks (ours) and the per-pair loop (baseline), per sort order."""
+    ours, base = {}, {}
     print(f"{len(masks)} random masks at {args.width}x{args.height}, IoU threshold {args.iou}")
     for sort_by in ("area", "score"):
         t_vec, keep_vec = _time(args.repeat, nms_indices, masks, sort_by, args.iou)
@@ -66,4 +78,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"sort_by={sort_by:5s}: kept {len(keep_vec):3d} | vectorised NMS {t_vec * 1e3:7.1f} ms"
               f" | per-pair loop {t_loop * 1e3:8.1f} ms | ratio {t_loop / t_vec:6.1f}x"
               f" | full flatten_masks {t_flat * 1e3:7.1f} ms -> {len(flat)} disjoint masks")
-    return 0
+        ours |= {f"nms_{sort_by}_s": t_vec, f"flatten_{sort_by}_s": t_flat}
+        base[f"loop_nms_{sort_by}_s"] = t_loop
+    return ours, base

@@ -8,7 +8,6 @@ masks, whether two calls give identical masks, and — when ``--label`` gives a 
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import numpy as np
 from ..data.kitti import read_bin, read_label
 from ..data.labels import decode_labels, to_learning
 from ..lidar.ground import PRESETS, ground_precision_recall, remove_ground
+from . import add_json_argument, report, text_output
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="(N, 4) float32 .bin scan (default: ../shared/real/kitti_raw_scans/000000.bin)")
     parser.add_argument("--label", type=Path, default=None, help="its .label file (optional)")
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats (median reported)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_argument(parser)
 
 
 def _method_stats(points: np.ndarray, preset: str, repeats: int, sem) -> tuple[np.ndarray, dict]:
@@ -59,14 +59,14 @@ def run(args: argparse.Namespace) -> int:
     for preset in ("paper", "classroom"):
         masks[preset], res[preset] = _method_stats(points, preset, args.repeats, sem)
     res["agreement"] = round(float((masks["paper"] == masks["classroom"]).mean()), 4)
-    if args.json:
-        print(json.dumps(res))
-        return 0
-    print(f"{args.scan}: {len(points)} points")
-    for preset in ("paper", "classroom"):
-        s = res[preset]
-        pr = f", precision {s['precision']:.3f}, recall {s['recall']:.3f}" if sem is not None else ""
-        print(f"  {preset:9s} {s['method']:11s}: ground {s['fraction']:.1%}, median z "
-              f"{s['median_z_m']} m, {s['seconds'] * 1e3:.0f} ms, deterministic {s['deterministic']}{pr}")
-    print(f"  masks agree on {res['agreement']:.1%} of the points")
+    with text_output(args.json):
+        print(f"{args.scan}: {len(points)} points")
+        for preset in ("paper", "classroom"):
+            s = res[preset]
+            pr = f", precision {s['precision']:.3f}, recall {s['recall']:.3f}" if sem is not None else ""
+            print(f"  {preset:9s} {s['method']:11s}: ground {s['fraction']:.1%}, median z "
+                  f"{s['median_z_m']} m, {s['seconds'] * 1e3:.0f} ms, deterministic {s['deterministic']}{pr}")
+        print(f"  masks agree on {res['agreement']:.1%} of the points")
+    ours, base = res["classroom"]["seconds"], res["paper"]["seconds"]     # plane vs the paper's Patchwork++
+    report("ground", {"plane_s": ours}, {"patchworkpp_s": base}, base / max(ours, 1e-9), args.json, res)
     return 0

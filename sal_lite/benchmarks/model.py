@@ -27,6 +27,7 @@ from ..model.losses import scan_loss
 from ..model.network import SALModel, count_parameters
 from ..model.presets import get_preset
 from ..model.sparse import OFFSETS_3, SparseTensor, SubMConv3d, voxelize
+from . import add_json_argument, report, text_output
 
 
 
@@ -37,6 +38,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--token-dim", type=int, default=512, help="token head size (LiteCLIP/CLIP dim)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--train-steps", type=int, default=4)
+    add_json_argument(p)
 
 
 def _time(fn, repeats: int) -> float:
@@ -96,6 +98,19 @@ def run(args: argparse.Namespace) -> int:
     scans = [Path(s) for s in args.scan] if args.scan else [kitti_sequence() / "velodyne" / "000000.bin"] + (
         [real] if real.is_file() else [])
     model = SALModel(preset.model, args.token_dim).eval()
+    with text_output(args.json):
+        rows, sps = _measure(args, preset, model, scans)
+    first = rows[0]
+    report("model", {"inference_s_per_scan": first["inference_s"], "sparse_conv_s": first["sparse_conv_s"],
+                     "train_steps_per_s": sps}, {"dense_conv_s": first["dense_conv_s"]},
+           first["dense_conv_s"] / max(first["sparse_conv_s"], 1e-12), args.json,
+           {"scans": rows, "preset": preset.name, "token_dim": args.token_dim})
+    return 0
+
+
+def _measure(args, preset, model, scans) -> tuple[list[dict], float]:
+    """Per scan: inference time, voxels, one sparse vs dense conv; then training steps / s."""
+    rows = []
     print(f"preset {preset.name}: {count_parameters(model) / 1e6:.2f} M parameters "
           f"(token_dim {args.token_dim}); paper preset: "
           f"{count_parameters(SALModel(get_preset('paper').model, 768)) / 1e6:.2f} M; torch threads {args.threads}")
@@ -108,7 +123,9 @@ def run(args: argparse.Namespace) -> int:
         ts, td, nv = conv_baseline(pts[:, :3], preset.model.voxel_size, args.repeats)
         print(f"  one 16-ch submanifold conv on {nv} voxels (|x|,|y|<20 m): sparse {ts * 1e3:.1f} ms "
               f"vs dense conv3d {td * 1e3:.1f} ms -> sparse/dense = {ts / td:.2f}")
+        rows.append({"scan": str(path), "points": len(pts), "voxels": n_vox, "inference_s": t,
+                     "sparse_conv_s": ts, "dense_conv_s": td, "conv_voxels": nv})
     sps = train_speed(preset, args.token_dim, args.train_steps)
     print(f"training ({preset.name}, batch {preset.train.batch_size}, sample-scan GT, token_dim "
           f"{args.token_dim}): {sps:.2f} steps/s  ({1 / sps:.2f} s/step)")
-    return 0
+    return rows, sps

@@ -1,0 +1,27 @@
+"""Every benchmark ends with sal_lite.benchmarks.report: one JSON shape (figures, baseline, ratio, threads)."""
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+
+from sal_lite.benchmarks import report
+
+
+def test_report_shape_and_ratio(capsys):
+    out = report("x", {"ours_s": 0.5}, {"base_s": 2.0}, 4.0, True, {"n": 3})
+    printed = json.loads(capsys.readouterr().out)
+    assert printed == out
+    assert set(out) == {"bench", "figures", "baseline", "ratio", "threads", "details"}
+    assert out["ratio"] == 4.0 and out["threads"]["cpu_count"] >= 1
+
+
+def test_flatten_bench_json_is_one_object_with_the_loop_as_baseline(capsys):
+    from sal_lite.benchmarks import flatten
+    p = argparse.ArgumentParser()
+    flatten.add_arguments(p)
+    assert flatten.run(p.parse_args(["--masks", "30", "--repeat", "1", "--json"])) == 0
+    out = json.loads(capsys.readouterr().out)                     # nothing else printed
+    assert out["bench"] == "flatten" and "loop_nms_area_s" in out["baseline"]
+    assert out["ratio"] == pytest.approx(out["baseline"]["loop_nms_area_s"] / out["figures"]["nms_area_s"], rel=1e-2)
