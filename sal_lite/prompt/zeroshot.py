@@ -15,8 +15,9 @@ $$ s_c(f) = \\max_{p \\in \\mathcal{P}_c} \\cos\\big(f, \\bar t_p\\big), \\qquad
    \\bar t_p \\propto \\textstyle\\sum_{\\tau \\in T} E_{text}(\\tau(p)) , \\qquad
    \\hat c(f) = \\arg\\max_c s_c(f). $$
 
-This is the aggregation of :func:`sal_lite.tokens.zeroshot.prompt_embeddings` (one code
-path for image crops and lidar tokens). ``prompt_engineering=False`` prompts each class by
+The text side and the scoring are :mod:`sal_lite.tokens.zeroshot` (:func:`text_embeddings`,
+:func:`best_of_prompts`: one code path for image crops and lidar tokens); this module adds
+vocabulary resolution, label spaces and zero-shot panoptic segmentation. ``prompt_engineering=False`` prompts each class by
 its name only (paper Table A.2, "CLIP token distillation and text prompt engineering",
 rows without prompt engineering; label tab:ablation_semantics); the templates are a
 separate argument (``templates=None`` drops them). ``reduce="mean"`` (one embedding per
@@ -33,7 +34,6 @@ Table 4 / Table 5 report PQ-Th and PQ-St for super-classes without listing the s
 """
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
@@ -42,15 +42,10 @@ import numpy as np
 from ..data.labels import CLASS_NAMES, STUFF_IDS, THING_IDS
 from ..evaluate import PanopticEvaluator
 from ..tokens.base import l2_normalise
-from ..tokens.zeroshot import prompt_embeddings
-from ..tokens.vocab import (SEMANTIC_KITTI, SUPER_CLASS_MEMBERS, SUPER_CLASSES, TEMPLATES,
-                    expand_templates, get_vocabulary)
+from ..tokens.vocab import SEMANTIC_KITTI, SUPER_CLASS_MEMBERS, SUPER_CLASSES, TEMPLATES, get_vocabulary
+from ..tokens.zeroshot import REDUCE, best_of_prompts, text_embeddings  # noqa: F401 (re-exported)
 
 Vocab = str | Mapping[str, Sequence[str]]
-_CACHE: dict[tuple, tuple] = {}       # key -> (weakref to encoder, emb (P, D), owner (P,))
-_CACHE_MAX = 64
-#: prompt aggregations: "max" (paper-style default), "mean" and "sentence_max" (ablations)
-REDUCE = ("max", "mean", "sentence_max")
 
 
 def resolve_vocab(vocab: Vocab, prompt_engineering: bool = True) -> dict[str, tuple[str, ...]]:
@@ -81,42 +76,6 @@ def check_token_dim(tokens: np.ndarray, encoder, source: str = "tokens") -> np.n
     return tokens
 
 
-def _units(vocab: Mapping[str, Sequence[str]], templates: tuple[str, ...], reduce: str
-           ) -> tuple[list[str], tuple[str, ...], list[int]]:
-    """(texts to embed, templates to average over, class index of each text) for ``reduce``."""
-    if reduce == "sentence_max":        # every prompt x template sentence on its own
-        texts = [[s for p in ps for s in expand_templates(p, templates)] for ps in vocab.values()]
-        templates = ()
-    else:
-        texts = [list(ps) for ps in vocab.values()]
-    return [t for ts in texts for t in ts], templates, [c for c, ts in enumerate(texts) for _ in ts]
-
-
-def text_embeddings(encoder, vocab: Mapping[str, Sequence[str]],
-                    templates: Sequence[str] | None = TEMPLATES, reduce: str = "max"
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """(emb (P, D) float32 unit rows, owner (P,) int64 class index) of ``vocab``'s prompts,
-    cached per (encoder, vocabulary, templates, reduce). reduce: "max" - one row per prompt
-    (template mean; the default, see module doc); "mean" - one row per class (mean of its
-    prompt rows); "sentence_max" - one row per prompt x template sentence."""
-    if reduce not in REDUCE:
-        raise ValueError(f"reduce must be one of {REDUCE}, got {reduce!r}")
-    items = tuple((c, tuple(ps)) for c, ps in vocab.items())
-    key = (id(encoder), getattr(encoder, "name", ""), items, tuple(templates or ()), reduce)
-    hit = _CACHE.get(key)
-    if hit is not None and hit[0]() is encoder:
-        return hit[1], hit[2]
-    texts, tpl, owner = _units(dict(items), tuple(templates or ()), reduce)
-    emb, owner = prompt_embeddings(encoder, texts, tpl), np.asarray(owner, np.int64)   # (P, D)
-    if reduce == "mean":
-        emb = l2_normalise(np.stack([emb[owner == c].mean(0) for c in range(len(items))]))
-        owner = np.arange(len(items))
-    if len(_CACHE) >= _CACHE_MAX:
-        _CACHE.clear()
-    _CACHE[key] = (weakref.ref(encoder), emb, owner)
-    return emb, owner
-
-
 def classify_tokens(tokens: np.ndarray, vocab: Vocab, encoder, prompt_engineering: bool = True,
                     templates: Sequence[str] | None = TEMPLATES, reduce: str = "max"
                     ) -> tuple[np.ndarray, np.ndarray]:
@@ -126,10 +85,7 @@ def classify_tokens(tokens: np.ndarray, vocab: Vocab, encoder, prompt_engineerin
     classes = resolve_vocab(vocab, prompt_engineering)
     f = l2_normalise(check_token_dim(tokens, encoder))                    # (K, D)
     emb, owner = text_embeddings(encoder, classes, templates, reduce)
-    sim = f @ emb.T                                                        # (K, P)
-    scores = np.full((len(f), len(classes)), -np.inf, np.float32)
-    for c in range(len(classes)):
-        scores[:, c] = sim[:, owner == c].max(1)
+    scores = best_of_prompts(f, emb, owner, len(classes))                  # (K, C)
     return scores.argmax(1).astype(np.int64), scores
 
 
