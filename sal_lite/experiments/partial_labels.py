@@ -34,7 +34,7 @@ from ..data import frustum_mask, samples
 from ..data.samples import train_frames, val_frames
 from ..evaluate import evaluate_class_agnostic
 from ..lidar.pseudo_io import read_pseudo
-from ..model.infer import load_model, predict_points
+from ..model.sources import checkpoint_source
 from ..utils import atomic_write
 from .results import Results, Row, Table, read_results, results, write_results
 
@@ -159,8 +159,9 @@ def pq_dict(preds: list[np.ndarray], frames, masks=None) -> dict:
 
 
 def predict_frames(ckpt: str | Path, frames) -> list[np.ndarray]:
-    model, _ = load_model(ckpt)
-    return [predict_points(model, f.points)[0] for f in frames]
+    """(N,) instance ids the checkpoint predicts for each frame (tokens unchecked)."""
+    source = checkpoint_source(ckpt)
+    return [source(f)[0] for f in frames]
 
 
 def evaluate_ckpt(ckpt: str | Path, frames) -> dict:

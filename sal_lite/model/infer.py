@@ -124,24 +124,36 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
 
 
-def run(args: argparse.Namespace) -> int:
+def predict_dataset(ckpt: str | Path, data: str | Path, out: str | Path, obj_threshold: float | None = None,
+                    overlap_threshold: float | None = None, point_columns: int | None = None,
+                    limit: int | None = None) -> list[Path]:
+    """Predict every scan (the first ``limit``) of each sequence under ``data`` with the model
+    ``ckpt`` and write ``out/sequences/XX/pseudo/NNNNNN.npz`` (pseudo-label format); thresholds
+    default to the checkpoint preset's. Returns the folders written."""
     from tqdm import tqdm
 
     from ..data import load_sequence
     from .data import sequence_dirs
+    model, preset = load_model(ckpt)
+    cfg = InferConfig(preset.infer.obj_threshold if obj_threshold is None else obj_threshold,
+                      preset.infer.overlap_threshold if overlap_threshold is None else overlap_threshold)
+    written = []
+    for seq_dir in sequence_dirs(data):
+        seq = load_sequence(seq_dir, point_columns)
+        for sid in tqdm(seq.scan_ids[:limit], desc=f"predict {seq_dir.name}"):
+            inst, tok = predict_points(model, seq.frame(sid, images=False, labels=False).points, cfg)
+            write_pseudo(pseudo_path(out, seq_dir.name, sid), inst, tok,
+                         {"source": "sal_model", "ckpt": str(ckpt), "preset": preset.name,
+                          "obj_threshold": cfg.obj_threshold, "overlap_threshold": cfg.overlap_threshold})
+        folder = pseudo_path(out, seq_dir.name, "x").parent
+        print(f"wrote {min(len(seq.scan_ids), limit or 10**9)} predictions to {folder}")
+        written.append(folder)
+    return written
+
+
+def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
-    model, preset = load_model(args.ckpt)
-    cfg = InferConfig(preset.infer.obj_threshold if args.obj_threshold is None else args.obj_threshold,
-                      preset.infer.overlap_threshold if args.overlap_threshold is None else args.overlap_threshold)
-    seqs = sequence_dirs(args.data)
-    for seq_dir in seqs:
-        seq = load_sequence(seq_dir, args.point_columns)
-        for sid in tqdm(seq.scan_ids[:args.limit], desc=f"predict {seq_dir.name}"):
-            inst, tok = predict_points(model, seq.frame(sid, images=False, labels=False).points, cfg)
-            write_pseudo(pseudo_path(args.out, seq_dir.name, sid), inst, tok,
-                         {"source": "sal_model", "ckpt": str(args.ckpt), "preset": preset.name,
-                          "obj_threshold": cfg.obj_threshold, "overlap_threshold": cfg.overlap_threshold})
-        print(f"wrote {min(len(seq.scan_ids), args.limit or 10**9)} predictions to "
-              f"{pseudo_path(args.out, seq_dir.name, 'x').parent}")
+    predict_dataset(args.ckpt, args.data, args.out, args.obj_threshold, args.overlap_threshold,
+                    args.point_columns, args.limit)
     return 0
