@@ -180,8 +180,9 @@ def write_figures(frame, results: dict, out: Path, encoder, queries) -> list[str
 
     from ..utils import atomic_write
     from ..viz import report as vr
+    from .paper import TABLE4_ZERO_SHOT
     names = []
-    for name, fig in (("zero_shot_bars.png", vr.zero_shot_bars(results["tables"]["zero_shot"])),
+    for name, fig in (("zero_shot_bars.png", vr.zero_shot_bars(results["tables"]["zero_shot"], TABLE4_ZERO_SHOT)),
                       ("zero_shot_classes.png", vr.class_maps(frame, results["sources"], encoder))):
         atomic_write(out / name, lambda tmp: fig.savefig(tmp, dpi=80, bbox_inches="tight", format="png"))
         plt.close(fig)

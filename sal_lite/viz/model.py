@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Mapping
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -82,23 +83,22 @@ def samples_bev(points_list: list, instance_list: list, titles: list, extent: fl
     return fig
 
 
-def table1_bars(res, ax=None, dpi: int = 80):
-    """Paper Table 1 (PQ) beside ours (full-cloud class-agnostic PQ, all-class and present-class
-    means) from the ``partial_labels`` table of a :class:`~sal_lite.experiments.results.Results`
-    (e.g. ``sal_lite/assets/table1_classroom.json``)."""
-    from ..experiments.paper import TABLE1_LABELS, TABLE1_PQ
-    from ..experiments.partial_labels import TABLE1_ROWS
+def table1_bars(table, paper: Mapping[str, float], labels: Mapping[str, str], ax=None, dpi: int = 80):
+    """Paper Table 1 (PQ, ``paper``: variant -> PQ, in row order) beside ours (full-cloud
+    class-agnostic PQ, all-class and present-class means) from a ``partial_labels`` table
+    (:mod:`sal_lite.experiments.results`, e.g. ``sal_lite/assets/table1_classroom.json``);
+    ``labels``: variant -> tick label."""
     if ax is None:
         _, ax = plt.subplots(figsize=(8, 3.5), dpi=dpi)
-    t = res["partial_labels"]
-    x = np.arange(len(TABLE1_ROWS))
-    paper = [TABLE1_PQ[k] for k in TABLE1_ROWS]
-    ours = [t.value(k, "full/pq_all") for k in TABLE1_ROWS]
-    present = [t.value(k, "full/pq_present") for k in TABLE1_ROWS]
+    rows = list(paper)
+    x = np.arange(len(rows))
+    ours = [table.value(k, "full/pq_all") for k in rows]
+    present = [table.value(k, "full/pq_present") for k in rows]
+    paper = [paper[k] for k in rows]
     ax.bar(x - 0.27, paper, 0.27, label="paper (real KITTI, 300 queries)", color="0.6")
     ax.bar(x, ours, 0.27, label="ours, mean over 19 classes", color="tab:blue")
     ax.bar(x + 0.27, present, 0.27, label="ours, mean over present classes", color="tab:orange")
-    ax.set_xticks(x, [TABLE1_LABELS[k] for k in TABLE1_ROWS])
+    ax.set_xticks(x, [labels[k] for k in rows])
     ax.set_ylabel("class-agnostic PQ (%)")
     ax.set_title("Table 1: training with partial labels (val, full cloud)")
     ax.legend(fontsize=8)

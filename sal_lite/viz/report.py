@@ -21,9 +21,9 @@ SETTINGS = (("frustum", "semantic_kitti"), ("full", "semantic_kitti"), ("frustum
 def zero_shot_bars(table, paper: Mapping[str, float] | None = None, ax=None, metric: str = "pq"):
     """Grouped bars of a ``zero_shot`` table (:mod:`sal_lite.experiments.zero_shot`; rows
     ``<source>/<frustum|full>``, metrics ``<vocab>/<metric>``, percent) per setting; paper values
-    (keys ``<source>/<where>/<vocab>``, default Table 4) as black ticks."""
-    from ..experiments.paper import TABLE4_ZERO_SHOT
-    paper = TABLE4_ZERO_SHOT if paper is None else paper
+    (keys ``<source>/<where>/<vocab>``, e.g. ``sal_lite.experiments.paper.TABLE4_ZERO_SHOT``;
+    None: none) as black ticks."""
+    paper = {} if paper is None else paper
     sources = sorted({v.split("/")[0] for v in table.variants}, key=lambda s: (s != "SAL", s))
     fig = None
     if ax is None:
