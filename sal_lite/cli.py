@@ -15,10 +15,10 @@ from .errors import USER_ERRORS
 
 #: command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("sal_lite.demo", "the end-to-end demo on the shipped samples (writes a short report)"),
-    "reproduce": ("sal_lite.reproduce", "regenerate every table of notebook 08 from scratch"),
+    "demo": ("sal_lite.commands.demo", "the end-to-end demo on the shipped samples (writes a short report)"),
+    "reproduce": ("sal_lite.commands.reproduce", "regenerate every table of notebook 08 from scratch"),
     "synth": ("sal_lite.data.synth.cli", "generate synthetic SemanticKITTI-layout scans"),
-    "tour": ("sal_lite.data.tour", "render the data-tour figures of one scan"),
+    "tour": ("sal_lite.commands.tour", "render the data-tour figures of one scan"),
     "convert": ("sal_lite.data.convert", "convert nuScenes (devkit dataroot or toolbox info .pkl) to the project's multi-camera layout"),
     "train-clip": ("sal_lite.tokens.train", "train the offline LiteCLIP image/text encoder on captioned synthetic crops"),
     "train-sam": ("sal_lite.masks.litesam_train", "train the offline LiteSAM promptable segmenter on synthetic 2D masks"),
@@ -26,7 +26,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("sal_lite.evaluate.cli", "panoptic quality (PQ/SQ/RQ/PQ†/mIoU) of prediction .label files"),
     "train": ("sal_lite.model.train", "train the SAL zero-shot model on pseudo or GT labels"),
     "predict": ("sal_lite.model.infer", "run a trained SAL model; writes instance ids + tokens (pseudo-label format)"),
-    "prompt": ("sal_lite.prompt.cli", "any-text query of a scan's instances (bird's-eye view + camera figure), background prompt 'other'"),
+    "prompt": ("sal_lite.commands.prompt", "any-text query of a scan's instances (bird's-eye view + camera figure), background prompt 'other'"),
+    "table1": ("sal_lite.commands.table1", "paper Table 1 (partial labels, FrankenFrustum) + the Table 3 probe on the sample"),
+    "probe": ("sal_lite.commands.probe", "linear probe of SAL checkpoints (paper Table 3)"),
     "bench": ("sal_lite.bench", "benchmarks (ratios against a baseline in the same process)"),
 }
 

@@ -27,12 +27,12 @@ import numpy as np
 
 from ..data.frame import Frame, project_points
 from ..utils import seed_everything, timer
+from .dbscan import PAPER_RADII
 from .fusion import FusedMasks, insert_or_merge
 from .refine import MODES, refine
 from .unproject import ids_to_masks, label_point_cloud, to_instance
 
 log = logging.getLogger(__name__)
-PAPER_RADII = (1.2488, 0.8136, 0.6952, 0.594, 0.4353, 0.3221)   # Table A.1, metres
 STAGE_KEYS = ("masks", "tokens", "unprojection", "ground", "dbscan", "refine", "fusion")
 
 
@@ -67,31 +67,25 @@ class EngineConfig:
             raise ValueError(f"flatten_sort must be 'area' or 'score', got {self.flatten_sort!r}")
 
 
+def _from_stage_presets(preset: str, **overrides: Any) -> EngineConfig:
+    """The engine preset built from the stage presets of the same name: ground removal
+    (:data:`sal_lite.lidar.ground.PRESETS`, method; its parameters are applied by the ground
+    stage) and DBSCAN (:data:`sal_lite.lidar.dbscan.PRESETS`, radii and min_samples)."""
+    from .dbscan import PRESETS as DBSCAN_PRESETS
+    from .ground import PRESETS as GROUND_PRESETS
+    dbs = DBSCAN_PRESETS[preset]
+    return EngineConfig(ground=GROUND_PRESETS[preset].method, radii=dbs.radii, min_samples=dbs.min_samples,
+                        **overrides)
+
+
 PRESETS: dict[str, EngineConfig] = {
     # paper: Table A.1 values (NMS 0.01, multi-view 0.01, DBSCAN IoU 0.5, six radii),
     # NMS by area, DBSCAN replace, Patchwork++ ground removal; backends as the user has them.
-    "paper": EngineConfig(),
+    "paper": _from_stage_presets("paper"),
     # classroom: same thresholds (they cost nothing); the mask generator's small CPU preset;
     # RANSAC-plane ground (no C++ extension needed); all six radii (the shared-tree DBSCAN
     # ensemble costs little more than one radius).
-    "classroom": EngineConfig(mask_preset="classroom", ground="plane"),
-}
-
-
-#: pseudo-label variants of paper Table 3 / App. Table "Segmentation pseudo-labels analysis"
-#: (name -> EngineConfig overrides). The paper erodes "slightly" without a size: 5 px is ours.
-TABLE3_VARIANTS: dict[str, dict[str, Any]] = {
-    "NMS area": dict(refine="none"),
-    "NMS score": dict(refine="none", flatten_sort="score"),
-    "+erosion": dict(refine="none", erode_px=5),
-    "+DBS filter": dict(refine="filter"),
-    "+DBS replace": dict(refine="replace"),
-}
-#: the paper's numbers for those variants (SemanticKITTI val, frustum, semantic oracle, %)
-PAPER_TABLE3 = {  # name: (PQ, PQ-things, PQ-stuff, SQ)
-    "NMS area": (46.0, 49.7, 43.4, 72.1), "NMS score": (28.5, 19.4, 35.0, 71.9),
-    "+erosion": (42.2, 45.6, 39.6, 69.4), "+DBS filter": (46.7, 76.8, 24.8, 70.3),
-    "+DBS replace": (48.7, 53.1, 45.4, 73.7),
+    "classroom": _from_stage_presets("classroom", mask_preset="classroom"),
 }
 
 
@@ -130,8 +124,10 @@ def _cluster(xyz: np.ndarray, radii: tuple, min_samples: int) -> list:
 
 
 def _ground(xyz: np.ndarray, method: str) -> np.ndarray:
-    from .ground import remove_ground
-    return remove_ground(xyz, method=method)
+    """Ground mask by ``method`` with the parameters of its preset (sal_lite.lidar.ground.PRESETS)."""
+    from .ground import PRESETS as GROUND_PRESETS, remove_ground
+    params = next((p.params for p in GROUND_PRESETS.values() if p.method == method), {})
+    return remove_ground(xyz, method=method, **params)
 
 
 def build_stages(config: EngineConfig) -> Stages:

@@ -126,30 +126,44 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
 
 
-def run(args: argparse.Namespace) -> int:
+def predict_dataset(ckpt: str | Path, data: str | Path, out: str | Path, obj_threshold: float | None = None,
+                    overlap_threshold: float | None = None, point_columns: int | None = None,
+                    limit: int | None = None) -> list[Path]:
+    """Predict every scan (the first ``limit``) of each sequence under ``data`` with the model
+    ``ckpt`` and write ``out/sequences/XX/pseudo/NNNNNN.npz`` (pseudo-label format); thresholds
+    default to the checkpoint preset's. Returns the folders written."""
     from tqdm import tqdm
 
     from ..data import load_sequence
     from ..data.checks import check_sequence, load_frame
     from .data import sequence_dirs
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    seqs = sequence_dirs(args.data)
-    opened = [load_sequence(d, args.point_columns) for d in seqs]
+    seqs = sequence_dirs(data)
+    opened = [load_sequence(d, point_columns) for d in seqs]
     if not any(len(q) for q in opened):
-        raise FileNotFoundError(f"{args.data}: expected scans velodyne/NNNNNN.bin, got none")
+        raise FileNotFoundError(f"{data}: expected scans velodyne/NNNNNN.bin, got none")
     for seq_dir, seq in zip(seqs, opened):                        # before any computation
-        ensure_writable_dir(pseudo_path(args.out, seq_dir.name, "x").parent, "--out")
+        ensure_writable_dir(pseudo_path(out, seq_dir.name, "x").parent, "--out")
         check_sequence(seq, cameras=False)
-    model, preset = load_model(args.ckpt)
-    cfg = InferConfig(preset.infer.obj_threshold if args.obj_threshold is None else args.obj_threshold,
-                      preset.infer.overlap_threshold if args.overlap_threshold is None else args.overlap_threshold)
+    model, preset = load_model(ckpt)
+    cfg = InferConfig(preset.infer.obj_threshold if obj_threshold is None else obj_threshold,
+                      preset.infer.overlap_threshold if overlap_threshold is None else overlap_threshold)
+    written = []
     for seq_dir, seq in zip(seqs, opened):
-        scans = seq.scan_ids[:args.limit]
+        scans = seq.scan_ids[:limit]
         for sid in tqdm(scans, desc=f"predict {seq_dir.name}"):
             inst, tok = predict_points(model, load_frame(seq, sid, images=False, labels=False).points, cfg)
-            write_pseudo(pseudo_path(args.out, seq_dir.name, sid), inst, tok,
-                         {"source": "sal_model", "ckpt": str(args.ckpt), "preset": preset.name,
+            write_pseudo(pseudo_path(out, seq_dir.name, sid), inst, tok,
+                         {"source": "sal_model", "ckpt": str(ckpt), "preset": preset.name,
                           "obj_threshold": cfg.obj_threshold, "overlap_threshold": cfg.overlap_threshold})
-        print(f"wrote {len(scans)} predictions to {pseudo_path(args.out, seq_dir.name, 'x').parent}")
+        folder = pseudo_path(out, seq_dir.name, "x").parent
+        print(f"wrote {len(scans)} predictions to {folder}")
+        written.append(folder)
+    return written
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    predict_dataset(args.ckpt, args.data, args.out, args.obj_threshold, args.overlap_threshold,
+                    args.point_columns, args.limit)
     return 0

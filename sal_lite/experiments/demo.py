@@ -1,4 +1,4 @@
-"""``python -m sal_lite demo``: SAL end to end on the shipped samples (paper §3, §4.3, Fig. 1).
+"""The end-to-end demo on the shipped samples (paper §3, §4.3, Fig. 1); command: :mod:`sal_lite.commands.demo`.
 
 On a few validation scans of ``data_samples/kitti/sequences/00``: pseudo-label each scan
 (paper Alg. 1, offline masks + LiteCLIP), load the shipped SAL checkpoint, predict
@@ -17,7 +17,6 @@ the lifted baseline alone. Re-running overwrites the same files (each written at
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import time
@@ -26,26 +25,12 @@ from typing import Callable
 
 import numpy as np
 
-from .utils import ensure_writable_dir
+from ..data import samples
+from ..utils import ensure_writable_dir
 
-ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT / "data_samples" / "kitti" / "sequences" / "00"
-CKPT = Path(__file__).resolve().parent / "assets" / "sal_classroom_pseudo.pt"
-VAL_SCANS = ("000012", "000013", "000014", "000015")   # the sample's val split (data_samples README)
+VAL_SCANS = samples.VAL_SCANS
+CKPT: Path | None = None                                 # None = the shipped checkpoint (samples.checkpoint())
 QUERIES = ("trash bin", "fire hydrant", "tram")          # outside SemanticKITTI's vocabulary
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", type=Path, default=DATA, help="sequence folder (SemanticKITTI layout, with GT)")
-    p.add_argument("--scans", default=None, help="N (the first N val scans; N > 4: the last N scans) or comma-separated scan ids "
-                                                 f"(default: {','.join(VAL_SCANS)})")
-    p.add_argument("--ckpt", type=Path, default=None, help=f"SAL checkpoint (default: the shipped {CKPT.name})")
-    p.add_argument("--query", action="append", default=None, metavar="TEXT",
-                   help=f"any-text query, repeatable (default: {', '.join(QUERIES)})")
-    p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (report.md, PNGs)")
-    p.add_argument("--threads", type=int, default=1,
-                   help="torch CPU threads (1 is fastest on a shared 2-core machine; 0 = torch default)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def resolve_scans(seq, text: str | None) -> list[str]:
@@ -67,61 +52,31 @@ def resolve_scans(seq, text: str | None) -> list[str]:
     return ids
 
 
-def cached_source(fn: Callable) -> Callable:
-    """Memoise a label source ``frame -> (instance, tokens)`` by scan id (one prediction per scan
-    serves the four evaluations of the zero-shot table)."""
-    store: dict[str, tuple] = {}
-
-    def source(frame):
-        if frame.scan_id not in store:
-            store[frame.scan_id] = fn(frame)
-        return store[frame.scan_id]
-    source.store = store
-    return source
-
-
-def model_source(ckpt: str | Path, encoder) -> Callable:
-    """Cached label source of a SAL checkpoint; ValueError if its token size is not the encoder's."""
-    from .model.infer import load_model, predict_points
-    try:
-        model, _ = load_model(ckpt, token_dim=encoder.dim)
-    except ValueError as e:
-        if "token_dim" not in str(e):                  # not a token-size mismatch
-            raise
-        raise ValueError(f"{e}; the text encoder {encoder.name!r} embeds D = {encoder.dim} "
-                         f"(use the CLIP backend the model was trained with)") from e
-    return cached_source(lambda frame: predict_points(model, frame.points))
-
-
-def instance_source(ckpt: str | Path) -> Callable:
-    """Cached label source of any SAL checkpoint, tokens unchecked (a GT-trained model has
-    token size 0): for class-agnostic evaluation only."""
-    from .model.infer import load_model, predict_points
-    model, _ = load_model(ckpt)
-    return cached_source(lambda frame: predict_points(model, frame.points))
-
-
 def train_command() -> str:
     """The command that trains the shipped checkpoint (Table 1's ``mix`` variant)."""
-    from .model.table1 import cli_command
+    from .partial_labels import cli_command
     return "python -m sal_lite " + " ".join(cli_command("mix", "sal_lite/assets/sal_classroom_pseudo.pt"))
 
 
 def load_checkpoint_source(arg: Path | None, encoder) -> tuple[Callable | None, str]:
     """(label source or None, message). A missing *shipped* checkpoint is not an error."""
-    path = arg or CKPT
+    from ..model.sources import checkpoint_source
+    path = arg or CKPT or samples.checkpoint("pseudo")
     if not path.is_file():
         if arg is not None:
             raise FileNotFoundError(f"--ckpt {arg}: checkpoint not found")
         return None, (f"NOTE: the shipped SAL checkpoint {path} is absent: the SAL model rows are "
                       f"skipped, the lifted baseline is still reported. Build it with:\n  {train_command()}")
-    return model_source(path, encoder), f"SAL checkpoint: {path}"
+    try:
+        return checkpoint_source(path, encoder), f"SAL checkpoint: {path}"
+    except ValueError as e:
+        raise ValueError(f"--ckpt {path}: {e}") from e
 
 
 def pseudo_label(frames: list, out: Path, bar) -> Callable:
     """Pseudo-label each frame (classroom engine), write ``out/pseudo/<id>.npz``; cached source."""
-    from .lidar.engine import build_stages, get_config, pseudo_label_scan
-    from .lidar.pseudo_io import write_pseudo
+    from ..lidar.engine import build_stages, get_config, pseudo_label_scan
+    from ..lidar.pseudo_io import write_pseudo
     config = get_config("classroom")
     stages = build_stages(config)
     store = {}
@@ -144,51 +99,54 @@ def remove_stale(out: Path, scans: list[str]) -> None:
 
 
 def check_queries(texts, encoder) -> list[str]:
-    from .prompt.query import check_texts
+    from ..prompt.query import check_texts
     return check_texts(list(texts), encoder, "--query")
 
 
-def run(args: argparse.Namespace) -> int:
+def run_demo(data: str | Path | None = None, scans: str | None = None, ckpt: Path | None = None,
+             queries: list[str] | None = None, out: str | Path = "out/demo", progress: bool = True,
+             log: Callable[[str], None] = print) -> tuple[dict, Path]:
+    """The demo on ``scans`` (see :func:`resolve_scans`) of ``data`` (default: the shipped
+    sample): pseudo-label, predict with ``ckpt`` (default: the shipped checkpoint; absent ->
+    the lifted baseline alone), evaluate, write figures, ``report.md`` and ``results.json`` to
+    ``out``. Returns (results, report path)."""
     from tqdm.auto import tqdm
 
-    from .data import load_sequence
-    from .data.checks import check_sequence
-    from .tokens import get_encoder
-    t0 = time.perf_counter()
-    if args.threads:
-        import torch
-        torch.set_num_threads(args.threads)
-    seq = load_sequence(args.data)
+    from ..data import load_sequence
+    from ..data.checks import check_sequence
+    from ..tokens import get_encoder
+    t0, out = time.perf_counter(), Path(out)
+    data = data or samples.kitti_sequence()
+    seq = load_sequence(data)
     check_sequence(seq)
-    scans = resolve_scans(seq, args.scans)
-    ensure_writable_dir(args.out, "--out")                        # before any computation
+    scan_ids = resolve_scans(seq, scans)
+    ensure_writable_dir(out, "--out")                             # before any computation
     encoder = get_encoder()
-    queries = check_queries(args.query or QUERIES, encoder)
-    sal, msg = load_checkpoint_source(args.ckpt, encoder)
-    print(msg)
-    frames = [seq.frame(s, images=True, labels=True) for s in scans]
-    with tqdm(total=len(frames) * (2 if sal else 1) + 3, disable=args.no_progress, unit="step") as bar:
-        lifted = pseudo_label(frames, args.out, bar)
+    queries = check_queries(queries or QUERIES, encoder)
+    sal, msg = load_checkpoint_source(ckpt, encoder)
+    log(msg)
+    frames = [seq.frame(s, images=True, labels=True) for s in scan_ids]
+    with tqdm(total=len(frames) * (2 if sal else 1) + 3, disable=not progress, unit="step") as bar:
+        lifted = pseudo_label(frames, out, bar)
         if sal is not None:
-            predict_all(frames, sal, args.out, bar)
+            predict_all(frames, sal, out, bar)
         sources = {k: v for k, v in (("SAL", sal), ("lifted", lifted)) if v is not None}
-        results = evaluate_all(seq, scans, frames, sources, encoder, queries, bar)
+        results = evaluate_all(seq, scan_ids, frames, sources, encoder, queries, bar)
         results["sources"] = sources
-        results["meta"] = {"scans": scans, "data": str(args.data), "encoder": encoder.name,
-                           "checkpoint": str(args.ckpt or CKPT) if sal else None, "queries": queries}
+        results["meta"] = {"scans": scan_ids, "data": str(data), "encoder": encoder.name,
+                           "checkpoint": str(ckpt or CKPT or samples.checkpoint("pseudo")) if sal else None,
+                           "queries": queries}
         bar.set_description("figures + report")
-        figures = write_figures(frames[0], results, args.out, encoder, queries)
+        figures = write_figures(frames[0], results, out, encoder, queries)
         results["meta"]["seconds"] = round(time.perf_counter() - t0, 1)
-        path = write_report(results, figures, args.out, msg)
+        path = write_report(results, figures, out, msg)
         bar.update(1)
-    print(headline(results))
-    print(f"report: {path.resolve()}  ({results['meta']['seconds']:.0f} s)")
-    return 0
+    return results, path
 
 
 def predict_all(frames: list, sal: Callable, out: Path, bar) -> None:
     """Run the model on each frame (cached in ``sal``) and save ``out/predictions/<id>.npz``."""
-    from .lidar.pseudo_io import write_pseudo
+    from ..lidar.pseudo_io import write_pseudo
     for f in frames:
         bar.set_description(f"SAL predict {f.scan_id}")
         inst, tok = sal(f)
@@ -197,22 +155,25 @@ def predict_all(frames: list, sal: Callable, out: Path, bar) -> None:
 
 
 def evaluate_all(seq, scans, frames, sources: dict, encoder, queries, bar) -> dict:
-    """Zero-shot table (+ without prompt engineering), class-agnostic PQ and query P/R per source."""
-    from .prompt.lps import evaluate_queries, zero_shot_table
-    from .report import flatten_zero_shot, model_scores
+    """Zero-shot table (+ without prompt engineering), class-agnostic PQ and query P/R per source;
+    ``tables``: a :class:`~sal_lite.experiments.results.Results` (zero_shot, zero_shot_noeng,
+    class_agnostic; percent)."""
+    from . import prompt_engineering, zero_shot
+    from .results import Row, Table, percent, results
+    from ..prompt.lps import evaluate_queries
     bar.set_description("zero-shot LPS")
-    rows, text = zero_shot_table(seq, sources, encoder, scans)
-    rows_ne, _ = zero_shot_table(seq, sources, encoder, scans, prompt_engineering=False)
+    zs, text = zero_shot.zero_shot(seq, sources, encoder, scans)
+    zs_ne, _ = prompt_engineering.without_prompt_engineering(seq, sources, encoder, scans)
     bar.update(1)
     bar.set_description("queries + class-agnostic PQ")
-    ours = flatten_zero_shot(rows) | flatten_zero_shot(rows_ne, "zs_noeng")
-    agn = {name: model_scores(frames, src) for name, src in sources.items()}
-    ours |= {f"agnostic/{n}/{m}": 100 * getattr(r, m) for n, r in agn.items() for m in ("pq", "pq_things", "pq_stuff")}
+    agn = Table("class_agnostic", "Table 4", "class-agnostic PQ %, semantic oracle, frustum points, 19-class means",
+                tuple(Row(n, percent(zero_shot.model_scores(frames, src), ("pq", "pq_things", "pq_stuff")))
+                      for n, src in sources.items()))
     q = {name: {t: vars(r) | {"precision": _num(r.precision), "recall": _num(r.recall)}
                 for t, r in evaluate_queries(seq, src, queries, encoder, scans=scans).items()}
          for name, src in sources.items()}
     bar.update(1)
-    return {"numbers": ours, "zero_shot_text": text, "queries": q}
+    return {"tables": results(zs, zs_ne, agn), "zero_shot_text": text, "queries": q}
 
 
 def write_figures(frame, results: dict, out: Path, encoder, queries) -> list[str]:
@@ -221,15 +182,16 @@ def write_figures(frame, results: dict, out: Path, encoder, queries) -> list[str
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .utils import atomic_write
-    from .viz import report as vr
+    from ..utils import atomic_write
+    from ..viz import report as vr
+    from .paper import TABLE4_ZERO_SHOT
     names = []
-    for name, fig in (("zero_shot_bars.png", vr.zero_shot_bars(results["numbers"])),
+    for name, fig in (("zero_shot_bars.png", vr.zero_shot_bars(results["tables"]["zero_shot"], TABLE4_ZERO_SHOT)),
                       ("zero_shot_classes.png", vr.class_maps(frame, results["sources"], encoder))):
         atomic_write(out / name, lambda tmp: fig.savefig(tmp, dpi=80, bbox_inches="tight", format="png"))
         plt.close(fig)
         names.append(name)
-    from .viz.prompt import query_figure
+    from ..viz.prompt import query_figure
     name, pm = query_source(frame, results["sources"], queries, encoder)
     fig = query_figure(frame, pm, queries,
                        title=f"scan {frame.scan_id}: any-text queries vs 'other', {name} instances ({encoder.name})")
@@ -241,7 +203,7 @@ def write_figures(frame, results: dict, out: Path, encoder, queries) -> list[str
 def query_source(frame, sources: dict, queries, encoder) -> tuple[str, np.ndarray]:
     """(source name, (N,) per-point text index or -1) of the first source (SAL, then lifted)
     with any match on ``frame``; the last source if none matches."""
-    from .prompt.query import query, query_points
+    from ..prompt.query import query, query_points
     for name, src in sources.items():
         inst, tok = src(frame)
         pm = query_points(inst, query(tok, queries, encoder))
@@ -264,36 +226,40 @@ def query_lines(q: dict) -> list[str]:
 
 def headline(results: dict) -> str:
     """The numbers the demo prints: zero-shot PQ (present classes) per source, full cloud and frustum."""
-    n = results["numbers"]
-    parts = []
+    zs, parts = results["tables"]["zero_shot"], []
     for src in ("SAL", "lifted"):
-        if f"zs/{src}/full/semantic_kitti/pq" in n:
-            parts.append(f"{src}: zero-shot PQ full cloud {n[f'zs/{src}/full/semantic_kitti/pq']:.1f} "
-                         f"(super-classes {n[f'zs/{src}/full/super/pq']:.1f}), frustum "
-                         f"{n[f'zs/{src}/frustum/semantic_kitti/pq']:.1f}")
+        if f"{src}/full" in zs:
+            parts.append(f"{src}: zero-shot PQ full cloud {zs.value(f'{src}/full', 'semantic_kitti/pq'):.1f} "
+                         f"(super-classes {zs.value(f'{src}/full', 'super/pq'):.1f}), frustum "
+                         f"{zs.value(f'{src}/frustum', 'semantic_kitti/pq'):.1f}")
     return "\n".join(parts)
 
 
 def write_report(results: dict, figures: list[str], out: Path, msg: str) -> Path:
-    """``out/report.md`` and ``out/results.json``, atomically."""
-    from .report import ORDERINGS, PAPER_TABLE4, markdown_table, ordering_rows
-    from .utils import atomic_write
-    meta, n = results["meta"], results["numbers"]
+    """``out/report.md`` and ``out/results.json`` (:mod:`sal_lite.experiments.results` layout;
+    the queries and run facts in its ``meta``), atomically."""
+    from .paper import ORDERINGS, TABLE4_ZERO_SHOT
+    from .report import markdown_table, ordering_rows
+    from .results import Results, write_results
+    from ..utils import atomic_write
+    meta, tables = results["meta"], results["tables"]
     zs = [o for o in ORDERINGS if o.group.startswith("zero-shot")]
+    agn = tables["class_agnostic"]
+    not_run = () if "SAL" in agn else ("SAL/frustum", "SAL/full")     # no SAL checkpoint: its rows "not measured"
     md = [f"# sal_lite demo report", "",
           f"Scans {', '.join(meta['scans'])} of `{meta['data']}`; text encoder {meta['encoder']}; "
           f"{meta['seconds']:.0f} s.", "", msg, "",
           "## Zero-shot lidar panoptic segmentation (paper Table 4)", "",
           "Means over the classes present in the GT, percent.", "", "```", results["zero_shot_text"], "```", "",
-          "Paper Table 4 (PQ, SemanticKITTI val): " + ", ".join(f"{k} {v}" for k, v in PAPER_TABLE4.items()), "",
+          "Paper Table 4 (PQ, SemanticKITTI val): " + ", ".join(f"{k} {v}" for k, v in TABLE4_ZERO_SHOT.items()), "",
           "## Class-agnostic PQ (semantic oracle, frustum, all 19 classes)", ""]
-    md += [f"- {k.split('/')[1]}: PQ {v:.1f}" for k, v in n.items() if k.startswith("agnostic/") and k.endswith("/pq")]
+    md += [f"- {r.variant}: PQ {r['pq']:.1f}" for r in agn.rows]
     md += ["", "## Any-text queries (against 'other'; instance P/R vs synthetic names)", ""] + query_lines(results["queries"])
-    md += ["", "## The paper's zero-shot orderings", "", markdown_table(ordering_rows(n, zs)), "", "## Figures", ""]
+    md += ["", "## The paper's zero-shot orderings", "", markdown_table(ordering_rows(tables, zs, not_run=not_run)), "", "## Figures", ""]
     md += [f"![{f}]({f})" for f in figures]
     atomic_write(out / "report.md", ("\n".join(md) + "\n").encode())
-    clean = {k: v for k, v in results.items() if k != "sources"}
-    atomic_write(out / "results.json", json.dumps(clean, indent=1, default=_json).encode())
+    extra = {"zero_shot_text": results["zero_shot_text"], "queries": results["queries"], **meta}
+    write_results(out / "results.json", Results(tables.tables, json.loads(json.dumps(extra, default=_json))))
     return out / "report.md"
 
 

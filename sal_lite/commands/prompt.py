@@ -13,17 +13,13 @@ bird's-eye view and over the camera image (:func:`sal_lite.viz.prompt.query_figu
 from __future__ import annotations
 
 import argparse
-from collections import Counter
 from pathlib import Path
 
-import numpy as np
-
+from ..prompt.query import check_texts, describe, load_instances, query, query_points
+from ..prompt.zeroshot import check_token_dim
+from ..tokens.vocab import BACKGROUND_PROMPT, TEMPLATES
 from ..data.checks import load_frame
-from ..errors import UserError
 from ..utils import ensure_writable_file
-from .query import check_texts, query, query_points
-from .vocab import BACKGROUND_PROMPT, TEMPLATES
-from .zeroshot import check_token_dim
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -44,56 +40,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clip", default=None, help="text encoder backend: liteclip | openclip "
                                                 "(default $SAL_CLIP_BACKEND or liteclip)")
     p.add_argument("--clip-checkpoint", default=None, help="text encoder weights (default: the backend's)")
-
-
-def predict_frame(ckpt: Path, frame, encoder) -> tuple[np.ndarray, np.ndarray]:
-    """(instance (N,), tokens (K, D)) of one frame from a model checkpoint whose token size
-    must equal the text encoder's."""
-    try:
-        from ..model.infer import load_model, predict_points
-    except ImportError as e:
-        raise UserError(f"--ckpt {ckpt}: needs the model module sal_lite.model.infer, which "
-                         f"failed to import ({e}); use --labels PSEUDO.npz instead") from e
-    try:
-        model, _ = load_model(ckpt, token_dim=encoder.dim)
-    except ValueError as e:
-        if "token_dim" not in str(e):                  # not a token-size mismatch
-            raise
-        raise ValueError(f"{e} (the text encoder {encoder.name!r} embeds D = {encoder.dim}; "
-                         f"choose the CLIP backend the model was trained with: --clip)") from e
-    return predict_points(model, frame.points)
-
-
-def load_instances(args, frame, encoder) -> tuple[np.ndarray, np.ndarray, str]:
-    """(instance, tokens, source description) from --ckpt or --labels."""
-    if args.ckpt is not None:
-        return (*predict_frame(args.ckpt, frame, encoder), f"model {args.ckpt}")
-    from ..lidar.pseudo_io import read_pseudo
-    instance, tokens, _ = read_pseudo(args.labels, len(frame.points))
-    return instance, tokens, f"labels {args.labels}"
-
-
-def gt_name(frame, points: np.ndarray) -> str:
-    """Majority GT of the points: the synthetic instance name if named, else the class name."""
-    from ..data.labels import class_name, to_learning
-    g = int(np.bincount(frame.inst[points]).argmax())
-    named = frame.meta.get("instances", {}).get(str(g), {}).get("name")
-    if g and named:
-        return named
-    return class_name(int(np.bincount(to_learning(frame.sem[points])).argmax()))
-
-
-def describe(frame, instance: np.ndarray, match: np.ndarray, texts: list[str]) -> list[str]:
-    """One line per text: matched instances and points, and their majority GT when known."""
-    lines = []
-    for t, text in enumerate(texts):
-        ids = np.flatnonzero(match == t) + 1
-        line = f"{text!r}: {len(ids)} instance(s), {int(np.isin(instance, ids).sum())} points"
-        if frame.labels is not None and len(ids):
-            got = Counter(gt_name(frame, instance == i) for i in ids)
-            line += "; majority GT: " + ", ".join(f"{k} x{v}" for k, v in got.most_common())
-        lines.append(line)
-    return lines
 
 
 def _sequence_and_scan(args):
@@ -122,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         ensure_writable_file(args.out, "--out")              # before any computation
     frame = load_frame(seq, scan, images=args.out is not None, labels=True)
-    instance, tokens, source = load_instances(args, frame, encoder)
+    instance, tokens, source = load_instances(frame, encoder, args.ckpt, args.labels)
     check_token_dim(tokens, encoder, source)
     match = query(tokens, texts, encoder, background, templates)
     print(f"scan {scan}: {len(tokens)} instances from {source}; encoder {encoder.name}; "
@@ -137,9 +83,3 @@ def run(args: argparse.Namespace) -> int:
         fig.savefig(args.out, dpi=80, bbox_inches="tight")
         print(f"wrote {args.out}")
     return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_arguments(p)
-    raise SystemExit(run(p.parse_args()))
