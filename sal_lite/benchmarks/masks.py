@@ -35,7 +35,6 @@ from ..masks.litesam_data import EVAL_SEED0
 from ..masks.quality import gt_thing_masks, object_scores
 
 BINS = {"small (<500 px)": (0, 500), "medium (500-2000 px)": (500, 2000), "large (>=2000 px)": (2000, np.inf)}
-SAMPLES = Path(__file__).resolve().parents[2] / "data_samples" / "kitti" / "sequences" / "00"
 
 
 def oov_masks(sem: np.ndarray, inst: np.ndarray, min_px: int = 100) -> list[np.ndarray]:
@@ -58,7 +57,9 @@ def heldout_images(streets: int, seed0: int = EVAL_SEED0, scans=(0, 8)):
 def sample_images(scans) -> list:
     """[(name, image, sem, inst)] of the shipped KITTI-like samples (2D ground truth in gt2d/)."""
     from ..data.kitti import read_image
+    from ..data.samples import kitti_sequence
     from ..data.synth import load_gt2d
+    SAMPLES = kitti_sequence()
     out = []
     for s in scans:
         sid = f"{int(s):06d}"

@@ -2,7 +2,7 @@
 App. A.6: "we can pseudo-label datasets in 1-3 days using a compute cluster").
 
 ``python -m sal_lite pseudo-label --data DIR --out DIR [--preset classroom|paper]
-[--backend litesam|classical|sam] [--clip liteclip|openclip] [--refine replace|filter|none]
+[--backend classical|litesam|sam] [--clip liteclip|openclip] [--refine replace|filter|none]
 [--workers N] [--shard K/N]``
 
 * every scan of ``DIR/sequences/*/`` (or of ``DIR`` itself if it is one sequence folder)
@@ -78,7 +78,15 @@ def parse_shard(text: str) -> tuple[int, int]:
 
 
 def _same_config(settings: dict, config: EngineConfig) -> bool:
-    return json.loads(json.dumps(asdict(config))) == settings.get("config")
+    """Whether a file's stored engine config is ``config`` (mask backend aliases are one backend:
+    files written before the rename say ``"offline"`` for ``"classical"``)."""
+    from ..masks import ALIASES
+    stored = dict(settings.get("config") or {})
+    if "mask_backend" in stored:
+        stored["mask_backend"] = ALIASES.get(stored["mask_backend"], stored["mask_backend"])
+    want = json.loads(json.dumps(asdict(config)))
+    want["mask_backend"] = ALIASES.get(want["mask_backend"], want["mask_backend"])
+    return want == stored
 
 
 def input_files(folder: str | Path, sid: str) -> list[Path]:
@@ -291,7 +299,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="classroom", choices=["classroom", "paper"],
                    help="engine preset (sal_lite.lidar.engine.PRESETS); options below override it")
     p.add_argument("--backend", default=None, choices=["litesam", "classical", "sam", "offline"],
-                   help="mask backend (default litesam; 'offline' = deprecated alias of classical)")
+                   help="mask backend (default classical; litesam is experimental; 'offline' = deprecated alias of classical)")
     p.add_argument("--sam-checkpoint", default=None,
                    help="SAM weights (--backend sam) or LiteSAM weights (default: the shipped litesam.pt)")
     p.add_argument("--clip", default=None, choices=["liteclip", "openclip"], help="token backend")

@@ -54,10 +54,14 @@ PRESETS: dict[str, dict] = {
         box_nms_thresh=0.7,            # SAM's default
         mask_threshold=0.0,            # SAM's default (logit 0 = probability 0.5)
         points_per_batch=128,          # SAM: 64; a CPU runs larger batches faster
-        decoder="click",               # "click": LiteSAM's mask decoder; "components": its affinity decoder
+        decoder="components",          # LiteSAM's affinity decoder (measured better than "click", see below)
     ),
 }
-PRESETS["classroom"] = dict(PRESETS["paper"])
+#: classroom: the same algorithm with LiteSAM's own score scale. Measured on held-out renders
+#: (``bench masks``, litesam.pt v2): the paper's 0.84 / 0.86 leave ~2 masks per image (its scores
+#: are not SAM's), so both filters are off; recall@0.5 of objects >= 2000 px 0.46 (components)
+#: vs 0.38 (click decoder, also unfiltered) and 0.12 / 0.19 with thresholds 0.5 / 0.5 and 0.3 / 0.5.
+PRESETS["classroom"] = dict(PRESETS["paper"], pred_iou_thresh=0.0, stability_score_thresh=0.0)
 
 
 def build_point_grid(n: int) -> np.ndarray:

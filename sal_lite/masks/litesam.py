@@ -256,8 +256,9 @@ def save_litesam(model: LiteSAM, path: str | Path, meta: dict) -> None:
 
 
 def default_checkpoint() -> Path:
-    """The shipped weights: ``sal_lite/assets/litesam.pt``."""
-    return Path(__file__).resolve().parents[1] / "assets" / "litesam.pt"
+    """The shipped weights: ``sal_lite/assets/litesam.pt`` (:func:`sal_lite.data.samples.asset`)."""
+    from ..data.samples import asset
+    return asset("litesam.pt", must_exist=False)
 
 
 def load_litesam(path: str | Path | None = None) -> tuple[LiteSAM, dict]:

@@ -40,6 +40,8 @@ def checkpoint_source(ckpt: str | Path, encoder=None) -> LabelFn:
         try:
             model, _ = load_model(ckpt, token_dim=encoder.dim)
         except ValueError as e:
+            if "token_dim" not in str(e):                  # not a token-size mismatch
+                raise
             raise ValueError(f"{e}; the text encoder {encoder.name!r} embeds D = {encoder.dim} "
                              f"(use the CLIP backend the model was trained with)") from e
     return cached(lambda frame: predict_points(model, frame.points))

@@ -149,6 +149,8 @@ def predict_frame(ckpt: Path, frame, encoder) -> tuple[np.ndarray, np.ndarray]:
     try:
         source = checkpoint_source(ckpt, encoder)
     except ValueError as e:
+        if "token_dim" not in str(e):                      # not a token-size mismatch
+            raise
         raise ValueError(f"--ckpt {ckpt}: {e}; choose it with --clip") from e
     return source(frame)
 
