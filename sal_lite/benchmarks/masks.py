@@ -2,6 +2,11 @@
 
 ``python -m sal_lite bench masks [--streets 6] [--sample-scans 12 13 14 15] [--json]``
 
+Output in the shared bench shape (:func:`sal_lite.benchmarks.report`): ``figures`` = the first
+backend's recall@0.5 of objects >= 2000 px, fragments and seconds per image on each image set,
+``baseline`` = the same for the last backend, ``ratio`` = mean time ratio first / last,
+``details`` = every number below.
+
 For each backend (default ``litesam`` and its baseline ``classical``, same images, same
 process): the automatic masks of every image (timed), flattened by area (NMS IoU 0.01,
 the paper's flattening), scored against the GT instance masks (:mod:`sal_lite.masks.quality`):
@@ -21,15 +26,13 @@ training) and the shipped **data_samples** validation scans.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import resource
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ..data.labels import THING_IDS, to_learning
+from . import report
 from ..masks import flatten_masks, get_mask_generator
 from ..masks.litesam_data import EVAL_SEED0
 from ..masks.quality import gt_thing_masks, object_scores
@@ -147,8 +150,7 @@ def run(args: argparse.Namespace) -> int:
     if args.streets < 0:
         raise ValueError(f"--streets: expected >= 0, got {args.streets}")
     sets = {"heldout": heldout_images(args.streets), "samples": sample_images(args.sample_scans)}
-    res = {"benchmark": "masks", "threads": int(os.environ.get("OMP_NUM_THREADS", 0)) or os.cpu_count(),
-           "torch_threads": __import__("torch").get_num_threads(), "preset": args.preset,
+    res = {"torch_threads": __import__("torch").get_num_threads(), "preset": args.preset,
            "baseline": args.backends[-1], "results": {}}
     for b in args.backends:
         gen = get_mask_generator(b, preset=args.preset)
@@ -156,13 +158,16 @@ def run(args: argparse.Namespace) -> int:
         if hasattr(gen, "model"):
             res.setdefault("single_click", {})[b] = {n: click_iou(gen.model, imgs) for n, imgs in sets.items() if imgs}
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    base = res["results"][args.backends[-1]]
-    res["time_ratio_vs_baseline"] = {b: {n: r[n]["seconds_per_image"] / base[n]["seconds_per_image"] for n in r}
-                                     for b, r in res["results"].items()}
-    if args.json:
-        print(json.dumps(res, indent=1))
-    else:
+    base_name, ours_name = args.backends[-1], args.backends[0]
+    base, ours = res["results"][base_name], res["results"][ours_name]
+    key = "recall50 large (>=2000 px)"
+    fig = lambda r: {f"{n} {k}": v for n, x in r.items() for k, v in
+                     (("recall50_large", x["things"][key]), ("fragments", x["things"]["fragments"]),
+                      ("seconds_per_image", x["seconds_per_image"]))}
+    ratio = np.mean([ours[n]["seconds_per_image"] / base[n]["seconds_per_image"] for n in ours])
+    if not args.json:
         print(format_results(res))
+    report("masks", fig(ours), fig(base), ratio, args.json, details=res)
     return 0
 
 
