@@ -134,17 +134,8 @@ def test_parallel_workers_give_the_same_files(tmp_path):
 def test_cli_on_two_sample_scans(samples_dir, tmp_path, capsys):
     """``python -m sal_lite pseudo-label`` argument handling with the real offline backends."""
     import argparse
-    import shutil
     from sal_lite.lidar import runner
-    src = samples_dir / "kitti" / "sequences" / "00"
-    if not (src / "velodyne").is_dir():
-        pytest.skip(f"sample sequence not found at {src}")
-    seq = tmp_path / "data" / "sequences" / "00"
-    for sub in ("velodyne", "image_2"):
-        (seq / sub).mkdir(parents=True)
-        for p in sorted((src / sub).iterdir())[:2]:
-            shutil.copy(p, seq / sub / p.name)
-    shutil.copy(src / "calib.txt", seq / "calib.txt")
+    _copy_sample_scans(samples_dir, tmp_path, 2)
     p = argparse.ArgumentParser()
     runner.add_arguments(p)
     args = p.parse_args(["--data", str(tmp_path / "data"), "--out", str(tmp_path / "out"),
@@ -291,16 +282,7 @@ def _alive(pid: int) -> bool:
 def test_workers_die_when_the_parent_is_killed(tmp_path, samples_dir):
     """``pseudo-label --workers 2`` killed with SIGKILL (parent only): no worker outlives it
     by more than 5 s (PR_SET_PDEATHSIG, parent-pid watch)."""
-    import shutil
-    src = samples_dir / "kitti" / "sequences" / "00"
-    if not (src / "velodyne").is_dir():
-        pytest.skip(f"sample sequence not found at {src}")
-    seq = tmp_path / "data" / "sequences" / "00"
-    for sub in ("velodyne", "image_2"):
-        (seq / sub).mkdir(parents=True)
-        for p in sorted((src / sub).iterdir())[:8]:
-            shutil.copy(p, seq / sub / p.name)
-    shutil.copy(src / "calib.txt", seq / "calib.txt")
+    _copy_sample_scans(samples_dir, tmp_path, 8)
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "sal_lite", "pseudo-label", "--data", str(tmp_path / "data"),
                              "--out", str(out), "--workers", "2", "--no-progress"],
@@ -322,3 +304,19 @@ def test_workers_die_when_the_parent_is_killed(tmp_path, samples_dir):
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)       # the group started above, if anything is left
+
+
+def _copy_sample_scans(samples_dir, tmp_path, n: int) -> Path:
+    """The first ``n`` scans (bin + image) and calib.txt of the KITTI-like sample under
+    ``tmp_path/data/sequences/00``; skips when the sample is absent. Returns the data root."""
+    import shutil
+    src = samples_dir / "kitti" / "sequences" / "00"
+    if not (src / "velodyne").is_dir():
+        pytest.skip(f"sample sequence not found at {src}")
+    seq = tmp_path / "data" / "sequences" / "00"
+    for sub in ("velodyne", "image_2"):
+        (seq / sub).mkdir(parents=True)
+        for p in sorted((src / sub).iterdir())[:n]:
+            shutil.copy(p, seq / sub / p.name)
+    shutil.copy(src / "calib.txt", seq / "calib.txt")
+    return tmp_path / "data"

@@ -41,7 +41,7 @@ import numpy as np
 import torch
 
 from .litesam import LiteSAM, load_litesam, prepare_image, upsample_logits
-from .records import check_image, make_record
+from .records import check_image, preset_params, make_record
 
 #: AutomaticMaskGenerator parameters (SAM's names).
 PRESETS: dict[str, dict] = {
@@ -187,13 +187,7 @@ class LiteSamMaskGenerator:
     """
 
     def __init__(self, checkpoint=None, preset: str = "paper", model: LiteSAM | None = None, **overrides):
-        if preset not in PRESETS:
-            raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {preset!r}")
-        unknown = set(overrides) - set(PRESETS[preset])
-        if unknown:
-            raise TypeError(f"LiteSamMaskGenerator: unknown parameters {sorted(unknown)}; "
-                            f"known: {sorted(PRESETS[preset])}")
-        self.params = {**PRESETS[preset], **overrides}
+        self.params = preset_params(PRESETS, preset, overrides, "LiteSamMaskGenerator")
         self.preset = preset
         self.model, self.meta = (model.eval(), {}) if model is not None else load_litesam(checkpoint)
         self.last_timing: dict[str, float] = {}

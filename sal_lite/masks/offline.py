@@ -48,7 +48,7 @@ import numpy as np
 from scipy import ndimage
 
 from .hierarchy import Tree, build_tree
-from .records import check_image
+from .records import check_image, preset_params
 from .superpixels import slic, to_lab
 
 #: Named parameter sets (values are ours unless cited; tuned on KITTI-sized 1242×375 images).
@@ -125,13 +125,7 @@ class OfflineMaskGenerator:
     """
 
     def __init__(self, preset: str = "paper", **overrides):
-        if preset not in PRESETS:
-            raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {preset!r}")
-        unknown = set(overrides) - set(PRESETS[preset])
-        if unknown:
-            raise TypeError(f"OfflineMaskGenerator: unknown parameters {sorted(unknown)}; "
-                            f"known: {sorted(PRESETS[preset])}")
-        self.params = {**PRESETS[preset], **overrides}
+        self.params = preset_params(PRESETS, preset, overrides, "OfflineMaskGenerator")
         self.preset = preset
         self.last_timing: dict[str, float] = {}
 

@@ -110,3 +110,16 @@ def label_image(masks: Sequence[dict], shape: tuple[int, int] | None = None) -> 
     for i in range(len(masks) - 1, -1, -1):  # paint last first so the first record wins
         lab[masks[i]["segmentation"]] = i + 1
     return lab
+
+
+def preset_params(presets: dict[str, dict], preset: str, overrides: dict, owner: str) -> dict:
+    """A mask generator's parameters: ``presets[preset]`` with ``overrides`` replacing values.
+
+    ValueError for an unknown preset, TypeError naming ``owner`` for an unknown parameter.
+    """
+    if preset not in presets:
+        raise ValueError(f"preset: expected one of {sorted(presets)}, got {preset!r}")
+    unknown = set(overrides) - set(presets[preset])
+    if unknown:
+        raise TypeError(f"{owner}: unknown parameters {sorted(unknown)}; known: {sorted(presets[preset])}")
+    return {**presets[preset], **overrides}
