@@ -135,7 +135,7 @@ def test_cli_on_two_sample_scans(samples_dir, tmp_path, capsys):
     """``python -m sal_lite pseudo-label`` argument handling with the real offline backends."""
     import argparse
     from sal_lite.lidar import runner
-    _copy_sample_scans(samples_dir, tmp_path, 2)
+    seq = _copy_sample_scans(samples_dir, tmp_path, 2) / "sequences" / "00"
     p = argparse.ArgumentParser()
     runner.add_arguments(p)
     args = p.parse_args(["--data", str(tmp_path / "data"), "--out", str(tmp_path / "out"),
