@@ -16,6 +16,11 @@ class UserError(RuntimeError):
     A ``RuntimeError`` subclass, so code that caught the older ``RuntimeError`` still does."""
 
 
+class ScanIndexError(UserError, IndexError):
+    """A scan index or id that the sequence does not have (an ``IndexError`` too, so code
+    that indexes a sequence like a list keeps working)."""
+
+
 #: exception types reported as ``error: <message>`` without a traceback
 #: (``json.JSONDecodeError`` is a ``ValueError``; ``FileExistsError`` is an existing output).
 USER_ERRORS: tuple[type[BaseException], ...] = (

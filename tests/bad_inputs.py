@@ -295,6 +295,8 @@ CASES: tuple[Case, ...] = (
          ("nope", "velodyne")),
     Case("tour_scan_missing", "tour --scan 000099 (not in the data)",
          ("tour", "--data", "{seq}", "--scan", "000099", "--out", "{outdir}"), ("000099",)),
+    Case("tour_scan_index", "tour --scan 99 (an index past the end)",
+         ("tour", "--data", "{seq}", "--scan", "99", "--out", "{outdir}"), ("scan index 99", "out of range")),
     Case("prompt_scan_missing", "prompt --scan not in the data",
          ("prompt", "--ckpt", "{ckpt}", "--data", "{seq}", "--scan", "000099", "car"), ("--scan", "000099")),
     Case("prompt_no_scan", "prompt --ckpt without --scan", ("prompt", "--ckpt", "{ckpt}", "--data", "{seq}", "car"),

@@ -30,6 +30,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..errors import ScanIndexError
 from ..utils import atomic_write
 from .frame import Camera, Frame
 from .rig import LAYOUT_FILE, POINT_COLUMNS, read_cameras_json, read_layout, write_layout  # noqa: F401 (re-exported)
@@ -249,7 +250,7 @@ class Sequence:
                                f"(has {len(self)} scans: {_id_range(self.scan_ids)})")
             return index_or_id
         if not -len(self) <= int(index_or_id) < len(self):
-            raise IndexError(f"{self.root}: scan index {index_or_id} out of range; the sequence has "
+            raise ScanIndexError(f"{self.root}: scan index {index_or_id} out of range; the sequence has "
                              f"{len(self)} scans (indices 0..{len(self) - 1}, ids {_id_range(self.scan_ids)})")
         return self.scan_ids[int(index_or_id)]
 
