@@ -252,6 +252,7 @@ def add_arguments(p) -> None:
     p.add_argument("--workers", type=int, default=2, help="processes rendering the training images")
     p.add_argument("--steps", type=int, default=None, help="override the preset's optimiser steps")
     p.add_argument("--streets", type=int, default=None, help="override the preset's number of training streets")
+    p.add_argument("--aff-weight", type=float, default=None, help="override the preset's affinity-loss weight")
     p.add_argument("--out", default=str(default_checkpoint()), help="checkpoint to write")
 
 
@@ -264,6 +265,8 @@ def run(args) -> int:
         P["steps"] = args.steps
     if args.streets is not None:
         P["streets"] = args.streets
+    if args.aff_weight is not None:
+        P["aff_weight"] = args.aff_weight
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
     jobs = scan_jobs(P["streets"], P["scans"], TRAIN_SEED0, rigs=RIGS)
