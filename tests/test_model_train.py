@@ -90,6 +90,21 @@ def test_checkpoint_from_other_preset_or_token_size_is_refused(tmp_path):
         load_model(tmp_path / "ck.pt", token_dim=512)
 
 
+def test_inference_uses_the_checkpoints_own_thresholds(tmp_path):
+    """A checkpoint whose preset says obj_threshold = 1.01 (no query can pass) predicts no
+    segment through load_model + predict_points, while an explicit InferConfig still overrides."""
+    extreme = replace(TINY, infer=InferConfig(obj_threshold=1.01, overlap_threshold=0.0))
+    train.train(replace(extreme, train=replace(TINY.train, epochs=1)), [_sample(2)], tmp_path / "ck.pt",
+                progress=False)
+    model, preset = load_model(tmp_path / "ck.pt")
+    assert preset.infer.obj_threshold == 1.01 and model.infer_cfg == preset.infer
+    points = _scene(2)[0]
+    inst, tok = predict_points(model, points)
+    assert inst.max() == 0 and len(tok) == 0                   # the checkpoint's 1.01 was used
+    inst_all, _ = predict_points(model, points, InferConfig(0.0, 0.0))
+    assert inst_all.max() > 0                                   # ... and an override still works
+
+
 def test_empty_scan_gives_empty_prediction():
     model = SALModel(TINY.model, 8)
     inst, tok = predict_points(model, np.zeros((0, 4), np.float32))

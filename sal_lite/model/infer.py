@@ -53,6 +53,7 @@ def load_model(path: str | Path, preset: str | None = None, token_dim: int | Non
     p = preset_from_dict(ck["preset"])
     model = SALModel(p.model, int(ck["token_dim"]))
     model.load_state_dict(ck["model"])
+    model.infer_cfg = p.infer            # predict_points / predict_segments default to the checkpoint's own settings
     return model.to(device).eval(), p
 
 
@@ -87,7 +88,7 @@ def predict_segments(model: SALModel, points: np.ndarray, cfg: InferConfig | Non
     """One scan (N, 4) float32 -> (instance (N,) int32 0..K, final-layer prediction dict,
     kept query index (K,)): segment id i is query ``kept[i-1]``. An empty scan gives an
     empty instance array and ``{}``. cfg defaults to the checkpoint preset's InferConfig."""
-    cfg = cfg or getattr(model, "infer_cfg", InferConfig(0.5, 0.0))
+    cfg = cfg or getattr(model, "infer_cfg", None) or InferConfig(0.5, 0.0)   # load_model sets infer_cfg
     points = np.asarray(points, np.float32)
     if points.ndim != 2 or points.shape[1] != 4:
         raise ValueError(f"points must be (N, 4) float32, got {points.shape}")
