@@ -57,9 +57,9 @@ PRESETS: dict[str, dict] = {
         decoder="components",          # LiteSAM's affinity decoder (measured better than "click", see below)
     ),
 }
-#: classroom: the same algorithm with LiteSAM's own score scale. Measured on held-out renders
-#: (``bench masks``, litesam.pt v2): the paper's 0.84 / 0.86 leave ~2 masks per image (its scores
-#: are not SAM's), so both filters are off; recall@0.5 of objects >= 2000 px 0.46 (components)
+#: classroom: the same algorithm with LiteSAM's own score scale. Measured on 6 held-out renders
+#: (LiteSAM v2 weights): the paper's 0.84 / 0.86 leave ~2 masks per image (its scores are not
+#: SAM's), so both filters are off; recall@0.5 of objects >= 2000 px 0.46 (components decoder)
 #: vs 0.38 (click decoder, also unfiltered) and 0.12 / 0.19 with thresholds 0.5 / 0.5 and 0.3 / 0.5.
 PRESETS["classroom"] = dict(PRESETS["paper"], pred_iou_thresh=0.0, stability_score_thresh=0.0)
 

@@ -48,7 +48,7 @@ PRESETS: dict[str, dict] = {
         lr=2e-3,             # AdamW peak learning rate (cosine decay after 100 warm-up steps)
         weight_decay=1e-4,
         loss="levels",       # "levels" (each output its own granularity) or "best" (SAM's best-of-three)
-        aff_weight=4.0,      # weight of the neighbour-affinity loss (the affinity decoder's only signal)
+        aff_weight=12.0,     # weight of the neighbour-affinity loss (the affinity decoder's only signal; 4 -> 12: recall 0.51 -> 0.57)
     ),
     "smoke": dict(streets=2, scans=1, steps=30, batch=2, crop=(64, 128), prompts=8, lr=2e-3,
                   weight_decay=1e-4, loss="levels", aff_weight=4.0),   # tests: seconds
