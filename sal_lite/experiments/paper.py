@@ -14,7 +14,6 @@ Variant names are the ones used in code and in the result files
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 #: Table 1: class-agnostic PQ, full cloud (rows 1-5 of the paper's table)
@@ -28,12 +27,10 @@ TABLE1_SHORT: dict[str, str] = {"naive": "naive", "filter": "frustum", "franken"
 TABLE3: dict[str, dict[str, float]] = {"with": {"pq": 33.1, "rq": 41.9, "sq": 68.3, "miou": 40.0},
                                        "without": {"pq": 20.0, "rq": 26.3, "sq": 55.2, "miou": 23.4}}
 #: Table 4, class-agnostic rows (semantic oracle, frustum): name -> (PQ, PQ-things, PQ-stuff, SQ).
-#: The SAL model row is given by its PQ only, as the report shows it (the paper also lists
-#: SQ 81.9, PQ-things 75.4, PQ-stuff 67.3).
 TABLE4_PSEUDO: dict[str, tuple[float, ...]] = {
     "NMS area": (46.0, 49.7, 43.4, 72.1), "NMS score": (28.5, 19.4, 35.0, 71.9),
     "+erosion": (42.2, 45.6, 39.6, 69.4), "+DBS filter": (46.7, 76.8, 24.8, 70.3),
-    "+DBS replace": (48.7, 53.1, 45.4, 73.7), "SAL model": (70.7, math.nan, math.nan, math.nan),
+    "+DBS replace": (48.7, 53.1, 45.4, 73.7), "SAL model": (70.7, 75.4, 67.3, 81.9),
 }
 #: Table 4, zero-shot rows: "<method>/<frustum|full>/<vocab>" -> PQ (lifted = SAM+DBS+CLIP)
 TABLE4_ZERO_SHOT: dict[str, float] = {"SAL/frustum/semantic_kitti": 33.1, "lifted/frustum/semantic_kitti": 27.5,
