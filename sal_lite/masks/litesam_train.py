@@ -164,38 +164,6 @@ def affinity_loss(aff: torch.Tensor, ids: torch.Tensor, max_weight: float = 10.0
     return sum(terms) / 2
 
 
-def embedding_loss(emb: torch.Tensor, ids: torch.Tensor, pull_margin: float = 0.1,
-                   push_margin: float = 0.5) -> torch.Tensor:
-    """Discriminative loss on the unit pixel embeddings (De Brabandere et al., 2017, in cosine form).
-
-    ``emb`` (B, 3, D, h, w), ``ids`` (B, 3, h, w): per crop and granularity, each region's pixels
-    are pulled to within ``1 - cos <= pull_margin`` of the region's mean direction, and the mean
-    directions of different regions pushed below ``cos <= push_margin``; region-balanced means.
-    This supervises every pixel of every crop at once, where the click loss sees P masks.
-    """
-    total, n = emb.new_zeros(()), 0
-    B, L, D = emb.shape[:3]
-    for b in range(B):
-        for l in range(L):
-            e = emb[b, l].flatten(1).T                                                 # (n, D)
-            _, inv = torch.unique(ids[b, l].flatten(), return_inverse=True)
-            K = int(inv.max()) + 1
-            mu = torch.zeros(K, D, dtype=e.dtype).index_add_(0, inv, e)
-            mu = torch.nn.functional.normalize(mu, dim=1)
-            pull = torch.relu(1 - (e * mu[inv]).sum(1) - pull_margin) ** 2                 # (n,)
-            cnt = torch.bincount(inv, minlength=K).clamp(min=1).to(e.dtype)
-            pull = (torch.zeros(K, dtype=e.dtype).index_add_(0, inv, pull) / cnt).mean()
-            if K > 1:
-                cos = mu @ mu.T
-                off = ~torch.eye(K, dtype=torch.bool)
-                push = (torch.relu(cos[off] - push_margin) ** 2).mean()
-            else:
-                push = e.new_zeros(())
-            total = total + pull + push
-            n += 1
-    return total / max(n, 1)
-
-
 def _lr_at(step: int, total: int, warm: int, peak: float) -> float:
     if step < warm:
         return peak * (step + 1) / warm
@@ -204,7 +172,7 @@ def _lr_at(step: int, total: int, warm: int, peak: float) -> float:
 
 def train_litesam(data: MaskSet, steps: int, batch: int, crop, prompts: int, lr: float, weight_decay: float,
                   loss: str = "levels", seed: int = 0, cfg: LiteSAMConfig | None = None,
-                  progress: bool = False, log_every: int = 50, embed_weight: float = 0.0,
+                  progress: bool = False, log_every: int = 50,
                   aff_weight: float = 1.0) -> tuple[LiteSAM, list[dict]]:
     """Train a LiteSAM on ``data``; returns (model in eval mode, log rows every ``log_every`` steps)."""
     if len(data) == 0:
@@ -227,9 +195,8 @@ def train_litesam(data: MaskSet, steps: int, batch: int, crop, prompts: int, lr:
         state = model.encode(x)
         z, iou = model.decode(state, pts, (x.shape[-2] / WORK_SCALE, x.shape[-1] / WORK_SCALE))
         terms = litesam_loss(z, iou, tg, loss, rng)
-        terms["embed"] = embedding_loss(state["emb"], ids) if embed_weight > 0 else z.new_zeros(())
         terms["affinity"] = affinity_loss(state["aff"], ids)
-        total = terms["mask"] + terms["iou_mse"] + embed_weight * terms["embed"] + aff_weight * terms["affinity"]
+        total = terms["mask"] + terms["iou_mse"] + aff_weight * terms["affinity"]
         opt.zero_grad()
         total.backward()
         opt.step()
