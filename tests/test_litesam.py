@@ -94,6 +94,48 @@ def test_generator_filters_on_hand_made_model():
     assert r["predicted_iou"] == pytest.approx(0.95) and r["stability_score"] == 1.0
 
 
+def test_region_decoder_on_hand_made_affinities():
+    """Affinities that say "same region" exactly where a hand-made partition agrees (a car of
+    two parts on a road, a sign beside it): the generator returns the wholes, the parts nested
+    in them, no mask twice, and the paper's flattening by area keeps exactly the wholes."""
+    from sal_lite.masks import flatten_masks
+    whole = np.ones((16, 24), int)                       # stride-4 grid of a 64 x 96 image
+    whole[4:12, 3:13] = 2                                # the car
+    whole[2:14, 17:21] = 3                               # the sign
+    part = whole.copy()
+    part[4:8, 3:13] = 4                                  # the car's cabin (its body stays 2)
+    levels = [part, part, whole]                          # sub-part = part here
+
+    def links(ids, offsets):
+        out = torch.zeros(2 * len(offsets), *ids.shape)
+        for k, d in enumerate(offsets):
+            out[2 * k, :, :-d] = torch.from_numpy(np.where(ids[:, d:] == ids[:, :-d], 6.0, -6.0))
+            out[2 * k + 1, :-d, :] = torch.from_numpy(np.where(ids[d:, :] == ids[:-d, :], 6.0, -6.0))
+        return out
+
+    class Fixed(LiteSAM):
+        def encode(self, x):
+            offs = (1, 3)
+            aff = torch.stack([links(ids, offs) for ids in levels])[None]
+            return {"feat": torch.zeros(1, 1, 16, 24), "emb": None, "aff": aff, "offsets": offs, "stride": 4.0}
+
+    gen = amg.LiteSamMaskGenerator(model=Fixed(TINY), preset="classroom", points_per_side=16,
+                                   min_mask_region_area=0, seed_min_area=2)
+    recs = gen.generate(np.zeros((64, 96, 3), np.uint8))
+    by_level = {l: sorted(r["area"] for r in recs if r["level"] == l) for l in range(3)}
+    assert len(by_level[2]) == 3                          # road, car, sign: once each
+    assert by_level[2][0] == pytest.approx(48 * 16, rel=0.15)        # the sign: 12 x 4 cells of 4 x 4 px
+    assert by_level[2][1] == pytest.approx(80 * 16, rel=0.15)        # the car: 8 x 10 cells
+    assert len(by_level[1]) == 4                          # road, body, cabin, sign
+    wholes = [r["segmentation"] for r in recs if r["level"] == 2]
+    for r in recs:                                        # nested: every part lies inside one whole
+        inside = max((r["segmentation"] & w).sum() for w in wholes)
+        assert inside >= 0.97 * r["area"]
+    flat = flatten_masks(recs, sort_by="area")
+    assert sorted(r["level"] for r in flat) == [2, 2, 2]
+    assert all(0.9 < r["stability_score"] <= 1.0 for r in recs)      # clean partitions are stable
+
+
 # --- the model and its training ----------------------------------------------------------------
 def _toy_set(n: int = 4, seed: int = 0) -> MaskSet:
     """Images of coloured rectangles (wholes) made of two halves (parts) on a grey background."""

@@ -218,8 +218,8 @@ def test_backend_from_environment(monkeypatch):
     monkeypatch.setenv(ENV_BACKEND, "offline")                  # the deprecated alias
     assert type(get_mask_generator()).__name__ == "OfflineMaskGenerator"
     monkeypatch.delenv(ENV_BACKEND)
-    assert type(get_mask_generator()).__name__ == "OfflineMaskGenerator"   # the default: classical
-    assert type(get_mask_generator("litesam")).__name__ == "LiteSamMaskGenerator"
+    assert type(get_mask_generator()).__name__ == "LiteSamMaskGenerator"   # the default: litesam
+    assert type(get_mask_generator("classical")).__name__ == "OfflineMaskGenerator"
     monkeypatch.setenv(ENV_BACKEND, "mobile")
     with pytest.raises(ValueError, match=r"\$SAL_MASK_BACKEND: expected one of \('litesam', 'classical', 'sam'\)"):
         get_mask_generator()

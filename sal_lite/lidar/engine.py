@@ -40,7 +40,7 @@ STAGE_KEYS = ("masks", "tokens", "unprojection", "ground", "dbscan", "refine", "
 class EngineConfig:
     """All settings of one pseudo-labelling run (stored in every output file)."""
 
-    mask_backend: str = "classical"      # "classical" (hierarchy) | "litesam" (experimental) | "sam"
+    mask_backend: str = "litesam"        # "litesam" (learned stand-in for SAM) | "classical" (hierarchy) | "sam"
     mask_preset: str = "paper"            # mask generator preset (sal_lite.masks; Table A.1)
     sam_checkpoint: str | None = None     # SAM or LiteSAM weights (None: $SAL_SAM_CHECKPOINT / shipped LiteSAM)
     token_backend: str = "liteclip"       # "liteclip" (shipped) | "openclip"

@@ -2,7 +2,7 @@
 App. A.6: "we can pseudo-label datasets in 1-3 days using a compute cluster").
 
 ``python -m sal_lite pseudo-label --data DIR --out DIR [--preset classroom|paper]
-[--backend classical|litesam|sam] [--clip liteclip|openclip] [--refine replace|filter|none]
+[--backend litesam|classical|sam] [--clip liteclip|openclip] [--refine replace|filter|none]
 [--workers N] [--shard K/N]``
 
 * every scan of ``DIR/sequences/*/`` (or of ``DIR`` itself if it is one sequence folder)
@@ -299,7 +299,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="classroom", choices=["classroom", "paper"],
                    help="engine preset (sal_lite.lidar.engine.PRESETS); options below override it")
     p.add_argument("--backend", default=None, choices=["litesam", "classical", "sam", "offline"],
-                   help="mask backend (default classical; litesam is experimental; 'offline' = deprecated alias of classical)")
+                   help="mask backend (default litesam, the learned stand-in for SAM; classical = the colour/edge hierarchy "
+                        "it replaced; 'offline' = deprecated alias of classical)")
     p.add_argument("--sam-checkpoint", default=None,
                    help="SAM weights (--backend sam) or LiteSAM weights (default: the shipped litesam.pt)")
     p.add_argument("--clip", default=None, choices=["liteclip", "openclip"], help="token backend")

@@ -1,14 +1,14 @@
 """Mask stage of the pseudo-label engine (paper §3.2, Alg. 1 L6-L7, App. A.1).
 
 ``get_mask_generator`` returns an object with ``generate(image) -> list[mask record]``:
-the classical colour/edge hierarchy (``backend="classical"``, the default and teaching
-baseline; ``"offline"`` is a deprecated alias of it, kept so old scripts run), LiteSAM, a
-learned offline stand-in with SAM's automatic mask generator (``backend="litesam"``;
-:mod:`.litesam`, :mod:`.amg`, weights shipped; *experimental*: it does not yet beat the
-classical hierarchy by enough to become the default, see ``sal_lite/assets/README.md``), or the
-real SAM (``backend="sam"``, optional extra, local checkpoint). ``flatten_masks`` is the paper's
+LiteSAM, a learned offline stand-in for SAM with SAM's automatic mask generator
+(``backend="litesam"``, the default; :mod:`.litesam`, :mod:`.amg`, weights shipped in
+``sal_lite/assets/litesam.pt``, measured in ``sal_lite/assets/README.md``), the classical
+colour/edge hierarchy (``backend="classical"``, the teaching baseline it replaced;
+``"offline"`` is a deprecated alias of it, kept so old scripts run), or the real SAM
+(``backend="sam"``, optional extra, local checkpoint). ``flatten_masks`` is the paper's
 NMS (sort by area, IoU 0.01) that turns SAM's overlapping hierarchy into disjoint masks;
-``erode_masks`` is the "SAM + erosion" baseline of Table 3. The record format is
+``erode_masks`` is the "SAM + erosion" baseline of paper Table 4. The record format is
 documented in :mod:`sal_lite.masks.records`.
 """
 from __future__ import annotations
@@ -22,7 +22,7 @@ from .records import make_record, mask_bbox, validate_masks
 ENV_BACKEND = "SAL_MASK_BACKEND"
 BACKENDS = ("litesam", "classical", "sam")
 ALIASES = {"offline": "classical"}   # deprecated name of the classical hierarchy (before LiteSAM)
-DEFAULT_BACKEND = "classical"       # LiteSAM becomes the default once it clears its quality bar
+DEFAULT_BACKEND = "litesam"         # since LiteSAM v4 (fresh-street pseudo-labels 45-54 PQ vs 18-35 classical)
 
 __all__ = ["get_mask_generator", "flatten_masks", "erode_masks", "pairwise_iou", "max_overlap",
            "make_record", "mask_bbox", "validate_masks", "BACKENDS", "ALIASES", "DEFAULT_BACKEND", "ENV_BACKEND"]
@@ -34,7 +34,7 @@ def get_mask_generator(backend: str | None = None, checkpoint: str | None = None
 
     ``backend``: ``"classical"`` (:mod:`.offline`; alias ``"offline"``), ``"litesam"``
     (:mod:`.amg`) or ``"sam"`` (:mod:`.sam`); None reads ``$SAL_MASK_BACKEND`` and falls
-    back to ``"classical"``. ``checkpoint``: LiteSAM or SAM weights (else the shipped LiteSAM
+    back to ``"litesam"``. ``checkpoint``: LiteSAM or SAM weights (else the shipped LiteSAM
     / ``$SAL_SAM_CHECKPOINT``); ignored by ``classical``. ``preset``: ``"paper"`` (Table A.1)
     or ``"classroom"``; ``overrides`` replace preset values.
     """

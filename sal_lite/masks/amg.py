@@ -27,6 +27,19 @@ names (``segment_anything/automatic_mask_generator.py``):
    ``bbox``, ``predicted_iou``, ``stability_score``, ``point_coords`` and ``level``
    (0 sub-part, 1 part, 2 whole).
 
+**Decoders** (``decoder``): SAM decodes every click with its prompt decoder (``"click"``
+here: LiteSAM's three masks per click). LiteSAM's click masks are weak (a single interior
+click gives IoU > 0.5 for about one object in five), so the default decoder reads the
+model's other output, its affinities (:mod:`.regions`): ``"regions"`` = per granularity,
+seeded watershed + greedy merging with long-range evidence, the partitions nested (a part
+never crosses its whole, as SAM's hierarchy); a click's mask is the region under it, each
+region once, so the box NMS of step 6, which removes the grid's duplicates, has nothing to
+remove and is skipped (also its second pass in step 7). ``"components"`` = connected
+components of the neighbour links (the v3 decoder, kept for comparison). Measured on the
+tuning streets 45 000–45 005 (never used for training or for `bench masks`), LiteSAM v4,
+recall@0.5 of objects >= 2000 px after the paper's flattening: click 0.21 (single click,
+`bench masks`), components 0.54, regions 0.87 (merge threshold 0.6: 0.83; whole level only: 0.87).
+
 One deliberate difference, for speed on a CPU: steps 3–6 run on LiteSAM's stride-4
 logits (SAM upsamples every mask to full resolution first); only the masks that survive
 the box NMS are decoded again, upsampled (bilinear,
@@ -54,13 +67,18 @@ PRESETS: dict[str, dict] = {
         box_nms_thresh=0.7,            # SAM's default
         mask_threshold=0.0,            # SAM's default (logit 0 = probability 0.5)
         points_per_batch=128,          # SAM: 64; a CPU runs larger batches faster
-        decoder="components",          # LiteSAM's affinity decoder (measured better than "click", see below)
+        decoder="regions",             # LiteSAM's affinity decoder (measured better than "click", see below)
+        seed_thresh=0.1,               # decoder "regions": watershed seeds where boundary prob < 0.1 (ours)
+        seed_min_area=4,               # ... of at least 4 stride-4 pixels (ours)
+        merge_thresh=0.7,              # ... merge adjacent regions while mean boundary prob < 0.7 (ours)
+        merge_stability_offset=0.1,    # ... stability: partitions at merge_thresh ± 0.1 (ours)
+        levels=(0, 1, 2),              # granularities decoded (0 sub-part, 1 part, 2 whole): all, as SAM
     ),
 }
 #: classroom: the same algorithm with LiteSAM's own score scale. Measured on 6 held-out renders
-#: (LiteSAM v2 weights): the paper's 0.84 / 0.86 leave ~2 masks per image (its scores are not
-#: SAM's), so both filters are off; recall@0.5 of objects >= 2000 px 0.46 (components decoder)
-#: vs 0.38 (click decoder, also unfiltered) and 0.12 / 0.19 with thresholds 0.5 / 0.5 and 0.3 / 0.5.
+#: (LiteSAM v2 weights, components decoder): the paper's 0.84 / 0.86 leave ~2 masks per image
+#: (its scores are not SAM's), so both filters are off; recall@0.5 of objects >= 2000 px 0.46
+#: vs 0.12 / 0.19 with thresholds 0.5 / 0.5 and 0.3 / 0.5.
 PRESETS["classroom"] = dict(PRESETS["paper"], pred_iou_thresh=0.0, stability_score_thresh=0.0)
 
 
@@ -177,6 +195,12 @@ def _fill_holes_inside(crop: np.ndarray, area: int) -> tuple[np.ndarray, bool]:
     return crop | np.isin(lab, small), True
 
 
+def _intersect(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(h, w) ids of the pieces of partition ``b`` cut by partition ``a`` (a ∩ b), ids >= 1."""
+    _, inv = np.unique(a.astype(np.int64) * (int(b.max()) + 1) + b, return_inverse=True)
+    return inv.reshape(a.shape) + 1
+
+
 class LiteSamMaskGenerator:
     """``generate((H, W, 3) uint8 RGB) -> list of mask records`` with LiteSAM (module docstring).
 
@@ -202,18 +226,22 @@ class LiteSamMaskGenerator:
         state = self.model.encode(x)
         t.append(time.perf_counter())
         pts = torch.from_numpy(build_point_grid(p["points_per_side"]) * np.array([W, H])).float()
-        if p["decoder"] == "components":
+        if p["decoder"] == "regions":
+            cand = self._candidates_regions(state, pts, (H, W))
+        elif p["decoder"] == "components":
             cand = self._candidates_components(state, pts, (H, W))
         elif p["decoder"] == "click":
             cand = self._candidates(state, pts, (H, W))
         else:
-            raise ValueError(f"decoder: expected 'click' or 'components', got {p['decoder']!r}")
+            raise ValueError(f"decoder: expected 'regions', 'components' or 'click', got {p['decoder']!r}")
         t.append(time.perf_counter())
-        keep = box_nms(cand["box"], cand["iou"], p["box_nms_thresh"])
-        cand = {k: v[keep] for k, v in cand.items()}
+        distinct = p["decoder"] == "regions"    # one candidate per region: no duplicate clicks to remove
+        if not distinct:
+            keep = box_nms(cand["box"], cand["iou"], p["box_nms_thresh"])
+            cand = {k: v[keep] for k, v in cand.items()}
         if "logits" not in cand:
-            cand["logits"] = self._decode_again(state, cand, (H, W)) if len(keep) else torch.zeros(0)
-        records = self._full_resolution(cand, state["stride"], (H, W))
+            cand["logits"] = self._decode_again(state, cand, (H, W)) if len(cand["iou"]) else torch.zeros(0)
+        records = self._full_resolution(cand, state["stride"], (H, W), nms=not distinct)
         t.append(time.perf_counter())
         self.last_timing = dict(zip(("encode", "decode+filter", "nms+upsample+small"), np.diff(t)))
         return records
@@ -263,7 +291,7 @@ class LiteSamMaskGenerator:
         conf = torch.sigmoid(-state["aff"][0, :, :, :h, :w]).numpy()                   # (3, 2, h, w)
         r = np.clip((pts[:, 1].numpy() / stride).astype(int), 0, h - 1)
         c = np.clip((pts[:, 0].numpy() / stride).astype(int), 0, w - 1)
-        out = {k: [] for k in ("iou", "stab", "box", "point", "level", "logits")}
+        out = {k: [] for k in ("iou", "stab", "point", "level", "logits")}
         for l in range(3):
             ids = comp[l][r, c]
             _, first = np.unique(ids, return_index=True)
@@ -275,29 +303,78 @@ class LiteSamMaskGenerator:
                 score = float(vals.mean()) if vals.size else 1.0
                 if score <= p["pred_iou_thresh"] or stab <= p["stability_score_thresh"]:
                     continue
-                mt = torch.from_numpy(m)
                 out["iou"].append(score)
                 out["stab"].append(stab)
-                out["box"].append(mask_to_box(mt).float())
                 out["point"].append(pts[k])
                 out["level"].append(l)
-                out["logits"].append(mt.float() * 8 - 4)                               # indicator as logits
+                out["logits"].append(torch.from_numpy(m).float() * 8 - 4)                # indicator as logits
+        return self._stack_candidates(out, stride)
+
+    @staticmethod
+    def _stack_candidates(out: dict, stride: float) -> dict:
+        """Lists of per-candidate values -> tensors, with full-res XYXY boxes of the stride-4 masks."""
         if not out["iou"]:
-            return {k: torch.zeros(0) for k in out}
+            return {k: torch.zeros(0) for k in ("iou", "stab", "box", "point", "level", "logits")}
         res = {"iou": torch.tensor(out["iou"]), "stab": torch.tensor(out["stab"]), "level": torch.tensor(out["level"]),
                "point": torch.stack(out["point"]), "logits": torch.stack(out["logits"])}
-        box = torch.stack(out["box"])
+        box = mask_to_box(res["logits"] > 0).float()
         res["box"] = torch.stack([box[:, 0] * stride, box[:, 1] * stride, (box[:, 2] + 1) * stride - 1,
                                   (box[:, 3] + 1) * stride - 1], -1)
         return res
+
+    def _candidates_regions(self, state: dict, pts: torch.Tensor, size: tuple[int, int]) -> dict:
+        """Steps 2-5 with the region decoder (:mod:`.regions`): per granularity, seeded watershed
+        of the boundary map and greedy merging up to ``merge_thresh``; a click's mask is the
+        region under it. Stability = |largest piece of the region at ``merge_thresh −
+        merge_stability_offset``| / |its region at ``merge_thresh + offset``| (nested partitions,
+        so an IoU as SAM's); predicted IoU = mean confidence 1 − σ(a) of the neighbour links on
+        the region's boundary (a heuristic score: this decoder has no IoU head)."""
+        from .regions import boundary_probabilities, merge_regions, replay, seeded_watershed
+        p = self.params
+        H, W = size
+        stride = state["stride"]
+        h, w = int(np.ceil(H / stride)), int(np.ceil(W / stride))
+        r = np.clip((pts[:, 1].numpy() / stride).astype(int), 0, h - 1)
+        c = np.clip((pts[:, 0].numpy() / stride).astype(int), 0, w - 1)
+        mt, dt = p["merge_thresh"], p["merge_stability_offset"]
+        out = {k: [] for k in ("iou", "stab", "point", "level", "logits")}
+        coarser = None
+        for l in sorted(p["levels"], reverse=True):                                  # whole first
+            probs = boundary_probabilities(state["aff"][0, l, :, :h, :w].numpy(), state["offsets"])
+            right, down = probs[0][1], probs[0][2]
+            lab = seeded_watershed(right, down, p["seed_thresh"], p["seed_min_area"])
+            seq = merge_regions(lab, probs, mt + dt)
+            part, lo, hi = replay(lab, seq, mt), replay(lab, seq, mt - dt), replay(lab, seq, mt + dt)
+            if coarser is not None:      # nest: a part never crosses its whole (SAM's hierarchy is nested)
+                part, lo, hi = (_intersect(coarser, x) for x in (part, lo, hi))
+            coarser = part
+            ids = part[r, c]
+            _, first = np.unique(ids, return_index=True)
+            for k in np.sort(first):                                                   # first click per region
+                m = part == ids[k]
+                if m.sum() < p["seed_min_area"]:          # a sliver where two partitions disagree
+                    continue
+                stab = float(np.bincount(lo[m]).max() / (hi == hi[r[k], c[k]]).sum())
+                edge_r, edge_d = m[:, :-1] != m[:, 1:], m[:-1, :] != m[1:, :]
+                vals = np.r_[1 - right[edge_r], 1 - down[edge_d]]
+                score = float(vals.mean()) if vals.size else 1.0
+                if score <= p["pred_iou_thresh"] or stab <= p["stability_score_thresh"]:
+                    continue
+                out["iou"].append(score)
+                out["stab"].append(stab)
+                out["point"].append(pts[k])
+                out["level"].append(l)
+                out["logits"].append(torch.from_numpy(m).float() * 8 - 4)                # indicator as logits
+        return self._stack_candidates(out, stride)
 
     def _decode_again(self, state: dict, cand: dict, size: tuple[int, int]) -> torch.Tensor:
         """(K, h, w) low-res logits of the kept candidates (their click, their level)."""
         z, _ = self.model.decode(state, cand["point"][None], size)
         return z[0, torch.arange(len(cand["level"])), cand["level"].long()]
 
-    def _full_resolution(self, cand: dict, stride: float, size: tuple[int, int]) -> list[dict]:
-        """Steps 7-8: upsample, binarise, small-region clean-up, second NMS, records."""
+    def _full_resolution(self, cand: dict, stride: float, size: tuple[int, int], nms: bool = True) -> list[dict]:
+        """Steps 7-8: upsample, binarise, small-region clean-up, second NMS (unless ``nms`` is
+        False), records."""
         p = self.params
         masks, changed = [], []
         for i in range(0, len(cand["iou"]), 32):
@@ -311,7 +388,7 @@ class LiteSamMaskGenerator:
                 changed.append(c)
         if not masks:
             return []
-        if any(changed):   # SAM: prefer unchanged masks, NMS on the recomputed boxes
+        if nms and any(changed):   # SAM: prefer unchanged masks, NMS on the recomputed boxes
             boxes = mask_to_box(torch.from_numpy(np.stack(masks))).float()
             keep = box_nms(boxes, torch.tensor([0.0 if c else 1.0 for c in changed]), p["box_nms_thresh"])
             order = sorted(keep.tolist(), key=lambda k: -float(cand["iou"][k]))

@@ -50,7 +50,8 @@ from torch import nn
 
 from .records import check_image
 
-ARCH = "litesam-v2"
+ARCH = "litesam-v3"
+ARCHS_READ = ("litesam-v2", "litesam-v3")   # v2: short-range affinities only (long_range = ())
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,7 @@ class LiteSAMConfig:
     pe_freqs: int = 16       # random Fourier features of the point position (SAM: 128)
     rel_scale: float = 24.0  # s: relative-position unit, in stride-4 pixels
     input_scale: float = 0.5  # images are reduced to this fraction before the encoder
+    long_range: tuple = (4, 12)  # extra affinity offsets (stride-4 px) beside the neighbour's (1)
 
 
 def _cbr(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
@@ -126,7 +128,9 @@ class LiteSAM(nn.Module):
         self.rel = nn.Linear(cfg.token, 3 * 5)                                   # w_l (4) and b_l per level
         self.iou = nn.Sequential(nn.Linear(cfg.token, cfg.token), nn.ReLU(), nn.Linear(cfg.token, 3))
         self.logit_scale = nn.Parameter(torch.full((3,), 10.0))                  # τ_l: similarity -> logit
-        self.affinity = nn.Sequential(_cbr(cfg.feat, cfg.feat), nn.Conv2d(cfg.feat, 6, 3, 1, 1))  # A_l right/down
+        self.offsets = (1,) + tuple(int(d) for d in cfg.long_range)                # affinity offsets d
+        self.affinity = nn.Sequential(_cbr(cfg.feat, cfg.feat),                  # A_l(d) right / down
+                                      nn.Conv2d(cfg.feat, 3 * 2 * len(self.offsets), 3, 1, 1))
         nn.init.zeros_(self.kernel.weight)
         nn.init.zeros_(self.kernel.bias)
 
@@ -137,8 +141,8 @@ class LiteSAM(nn.Module):
         feat = self.encoder(x)
         B, _, h, w = feat.shape
         emb = F.normalize(self.embed(feat).view(B, 3, self.cfg.embed, h, w), dim=2)
-        aff = self.affinity(feat).view(B, 3, 2, h, w)                             # logits: same region as the
-        return {"feat": feat, "emb": emb, "aff": aff,                              # right / lower neighbour
+        aff = self.affinity(feat).view(B, 3, 2 * len(self.offsets), h, w)         # logits: same region as the
+        return {"feat": feat, "emb": emb, "aff": aff, "offsets": self.offsets,     # pixel d to the right / below
                 "stride": 1.0 / (self.cfg.input_scale * 0.5)}
 
     # --- prompt side ------------------------------------------------------------------------
@@ -274,10 +278,13 @@ def load_litesam(path: str | Path | None = None) -> tuple[LiteSAM, dict]:
         raise FileNotFoundError(f"{path}: LiteSAM checkpoint not found (rebuild it with "
                                 f"`python -m sal_lite train-sam --seed 0`)")
     ck = load_checkpoint(path, "LiteSAM checkpoint")
-    if ck.get("arch") != ARCH:
+    if ck.get("arch") not in ARCHS_READ:
         raise ValueError(f"{path}: expected a LiteSAM checkpoint (arch {ARCH!r}), got arch "
                          f"{ck.get('arch')!r} (is this another model's checkpoint?)")
-    cfg = LiteSAMConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in ck["config"].items()})
+    conf = dict(ck["config"])
+    if ck["arch"] == "litesam-v2":
+        conf.setdefault("long_range", ())
+    cfg = LiteSAMConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in conf.items()})
     model = LiteSAM(cfg)
     try:
         model.load_state_dict(ck["state_dict"])

@@ -41,17 +41,19 @@ PRESETS: dict[str, dict] = {
     "classroom": dict(
         streets=48,          # training streets (seeds TRAIN_SEED0 + i): 2 of 3 KITTI-like, 1 of 3 six-camera
         scans=3,             # scans per street, 40 m apart (96 KITTI-like + 288 six-camera images)
-        steps=1800,          # optimiser steps (≈ 0.7 s each on 2 idle cores)
+        steps=2000,          # optimiser steps (≈ 0.65 s each on 2 idle cores)
         batch=8,             # crops per step
         crop=(128, 256),     # crop size (h, w) at working size (half resolution)
-        prompts=32,          # clicks per crop
+        prompts=16,          # clicks per crop (32 -> 16 in v4: the time goes to more steps)
         lr=2e-3,             # AdamW peak learning rate (cosine decay after 100 warm-up steps)
         weight_decay=1e-4,
         loss="levels",       # "levels" (each output its own granularity) or "best" (SAM's best-of-three)
-        aff_weight=12.0,     # weight of the neighbour-affinity loss (the affinity decoder's only signal; 4 -> 12: recall 0.51 -> 0.57)
+        aff_weight=12.0,     # weight of the affinity loss (the affinity decoder's only signal; 4 -> 12: recall 0.51 -> 0.57)
+        long_range=(4, 12),  # long-range affinity offsets in stride-4 px (v4; none in v3: recall 0.57 -> 0.81)
+        long_weight=0.5,     # weight of each long-range offset's term beside the neighbour term's 1
     ),
     "smoke": dict(streets=2, scans=1, steps=30, batch=2, crop=(64, 128), prompts=8, lr=2e-3,
-                  weight_decay=1e-4, loss="levels", aff_weight=4.0),   # tests: seconds
+                  weight_decay=1e-4, loss="levels", aff_weight=4.0, long_range=(4,), long_weight=0.5),   # tests: seconds
 }
 
 
@@ -148,20 +150,28 @@ def litesam_loss(z: torch.Tensor, iou_pred: torch.Tensor, target: torch.Tensor, 
             "iou_mse": F.mse_loss(iou_pred, iou), "iou": iou.mean()}
 
 
-def affinity_loss(aff: torch.Tensor, ids: torch.Tensor, max_weight: float = 10.0) -> torch.Tensor:
-    """Class-balanced BCE on the neighbour affinities: ``aff`` (B, 3, 2, h, w) logits (right,
-    down), ``ids`` (B, 3, h, w); target 1 where the neighbour lies in the same region of that
-    granularity. Boundary links (target 0) are rare: they are weighted up to balance the two
-    classes per granularity, at most ``max_weight``."""
-    right = (ids[..., :, 1:] == ids[..., :, :-1]).float()                           # (B, 3, h, w-1)
-    down = (ids[..., 1:, :] == ids[..., :-1, :]).float()                            # (B, 3, h-1, w)
-    terms = []
-    for t, z in ((right, aff[:, :, 0, :, :-1]), (down, aff[:, :, 1, :-1, :])):
-        pos = t.mean((0, 2, 3), keepdim=True)
-        wneg = (pos / (1 - pos).clamp(min=1e-3)).clamp(1.0, max_weight)
-        wt = torch.where(t > 0, torch.ones_like(t), wneg.expand_as(t))
-        terms.append(F.binary_cross_entropy_with_logits(z, t, weight=wt))
-    return sum(terms) / 2
+def affinity_loss(aff: torch.Tensor, ids: torch.Tensor, max_weight: float = 10.0,
+                  offsets: tuple = (1,), long_weight: float = 0.5) -> torch.Tensor:
+    """Class-balanced BCE on the affinities: ``aff`` (B, 3, 2·len(offsets), h, w) logits (pixel
+    ``d`` to the right, ``d`` below, for each offset ``d``), ``ids`` (B, 3, h, w); target 1 where
+    that pixel lies in the same region of that granularity. Offset 1 is the neighbour link the
+    decoders cut along; longer offsets ("long-range affinities", Lee et al. 2017, arXiv:1706.00120)
+    make the features say which far-apart pixels belong together, which the region merge of
+    :mod:`.amg` reads. Boundary links (target 0) are rare: per offset and granularity they are
+    weighted up to balance the two classes, at most ``max_weight``. Returned: the neighbour
+    term + ``long_weight`` × each longer offset's term (our choice: the cut stays the main signal)."""
+    total = 0.0
+    for k, d in enumerate(offsets):
+        terms = []
+        right = (ids[..., :, d:] == ids[..., :, :-d]).float()                   # (B, 3, h, w-d)
+        down = (ids[..., d:, :] == ids[..., :-d, :]).float()                    # (B, 3, h-d, w)
+        for t, z in ((right, aff[:, :, 2 * k, :, :-d]), (down, aff[:, :, 2 * k + 1, :-d, :])):
+            pos = t.mean((0, 2, 3), keepdim=True)
+            wneg = (pos / (1 - pos).clamp(min=1e-3)).clamp(1.0, max_weight)
+            wt = torch.where(t > 0, torch.ones_like(t), wneg.expand_as(t))
+            terms.append(F.binary_cross_entropy_with_logits(z, t, weight=wt))
+        total = total + (1.0 if d == 1 else long_weight) * sum(terms) / 2
+    return total
 
 
 def _lr_at(step: int, total: int, warm: int, peak: float) -> float:
@@ -173,7 +183,7 @@ def _lr_at(step: int, total: int, warm: int, peak: float) -> float:
 def train_litesam(data: MaskSet, steps: int, batch: int, crop, prompts: int, lr: float, weight_decay: float,
                   loss: str = "levels", seed: int = 0, cfg: LiteSAMConfig | None = None,
                   progress: bool = False, log_every: int = 50,
-                  aff_weight: float = 1.0) -> tuple[LiteSAM, list[dict]]:
+                  aff_weight: float = 1.0, long_weight: float = 0.5) -> tuple[LiteSAM, list[dict]]:
     """Train a LiteSAM on ``data``; returns (model in eval mode, log rows every ``log_every`` steps)."""
     if len(data) == 0:
         raise ValueError("train_litesam: the training set is empty")
@@ -195,7 +205,7 @@ def train_litesam(data: MaskSet, steps: int, batch: int, crop, prompts: int, lr:
         state = model.encode(x)
         z, iou = model.decode(state, pts, (x.shape[-2] / WORK_SCALE, x.shape[-1] / WORK_SCALE))
         terms = litesam_loss(z, iou, tg, loss, rng)
-        terms["affinity"] = affinity_loss(state["aff"], ids)
+        terms["affinity"] = affinity_loss(state["aff"], ids, offsets=state["offsets"], long_weight=long_weight)
         total = terms["mask"] + terms["iou_mse"] + aff_weight * terms["affinity"]
         opt.zero_grad()
         total.backward()
@@ -220,6 +230,9 @@ def add_arguments(p) -> None:
     p.add_argument("--steps", type=int, default=None, help="override the preset's optimiser steps")
     p.add_argument("--streets", type=int, default=None, help="override the preset's number of training streets")
     p.add_argument("--aff-weight", type=float, default=None, help="override the preset's affinity-loss weight")
+    p.add_argument("--long-range", type=int, nargs="*", default=None,
+                   help="override the preset's long-range affinity offsets (stride-4 px; none: short-range only)")
+    p.add_argument("--long-weight", type=float, default=None, help="override the preset's long-range loss weight")
     p.add_argument("--out", default=str(default_checkpoint()), help="checkpoint to write")
 
 
@@ -232,8 +245,13 @@ def run(args) -> int:
         P["steps"] = args.steps
     if args.streets is not None:
         P["streets"] = args.streets
-    if args.aff_weight is not None:
-        P["aff_weight"] = args.aff_weight
+    for name in ("aff_weight", "long_weight"):
+        if getattr(args, name) is not None:
+            P[name] = getattr(args, name)
+    if args.long_range is not None:
+        if any(d < 2 for d in args.long_range):
+            raise ValueError(f"--long-range: expected offsets >= 2 (1 is the neighbour), got {args.long_range}")
+        P["long_range"] = tuple(args.long_range)
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
     jobs = scan_jobs(P["streets"], P["scans"], TRAIN_SEED0, rigs=RIGS)
@@ -242,7 +260,8 @@ def run(args) -> int:
     print(f"[train-sam] {len(data)} images from {P['streets']} streets (seeds {TRAIN_SEED0}.."
           f"{TRAIN_SEED0 + P['streets'] - 1}) in {t1 - t0:.0f} s; fingerprint {data.fingerprint()}")
     model, log = train_litesam(data, P["steps"], P["batch"], P["crop"], P["prompts"], P["lr"],
-                               P["weight_decay"], P["loss"], args.seed, progress=True, aff_weight=P["aff_weight"])
+                               P["weight_decay"], P["loss"], args.seed, cfg=LiteSAMConfig(long_range=tuple(P["long_range"])),
+                               progress=True, aff_weight=P["aff_weight"], long_weight=P["long_weight"])
     t2 = time.perf_counter()
     meta = {"preset": args.preset, "params": {k: list(v) if isinstance(v, tuple) else v for k, v in P.items()},
             "seed": args.seed, "threads": args.threads, "train_seeds": [TRAIN_SEED0, TRAIN_SEED0 + P["streets"] - 1],
