@@ -356,7 +356,7 @@ class LiteSamMaskGenerator:
                     continue
                 stab = float(np.bincount(lo[m]).max() / (hi == hi[r[k], c[k]]).sum())
                 edge_r, edge_d = m[:, :-1] != m[:, 1:], m[:-1, :] != m[1:, :]
-                vals = np.r_[1 - right[edge_r], 1 - down[edge_d]]
+                vals = np.r_[right[edge_r], down[edge_d]]
                 score = float(vals.mean()) if vals.size else 1.0
                 if score <= p["pred_iou_thresh"] or stab <= p["stability_score_thresh"]:
                     continue
