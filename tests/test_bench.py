@@ -25,3 +25,11 @@ def test_flatten_bench_json_is_one_object_with_the_loop_as_baseline(capsys):
     out = json.loads(capsys.readouterr().out)                     # nothing else printed
     assert out["bench"] == "flatten" and "loop_nms_area_s" in out["baseline"]
     assert out["ratio"] == pytest.approx(out["baseline"]["loop_nms_area_s"] / out["figures"]["nms_area_s"], rel=1e-2)
+
+
+def test_pseudo_bench_mean_std_over_streets():
+    from sal_lite.benchmarks.pseudo import mean_std
+    streets = [{"NMS area": {"pq": 40.0, "pq_things": 30.0}}, {"NMS area": {"pq": 50.0, "pq_things": 34.0}}]
+    s = mean_std(streets)
+    assert s["NMS area"]["pq"] == (45.0, 5.0) and s["NMS area"]["pq_things"] == (32.0, 2.0)
+    assert mean_std(streets[:1])["NMS area"]["pq"] == (40.0, 0.0)

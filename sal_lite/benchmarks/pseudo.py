@@ -1,6 +1,6 @@
 """Pseudo-label quality on a freshly rendered street, one mask backend beside another (paper Table 4 rows).
 
-``python -m sal_lite bench pseudo [--seed 51234] [--backends litesam classical] [--json]``
+``python -m sal_lite bench pseudo [--seed 51234 [61234 ...]] [--backends litesam classical] [--json]``
 
 Renders scans 0, 4, 8, 12 of the KITTI-like street ``--seed`` (``samples`` realism: calibration
 error, rolling shutter, noise; pick a seed nothing was tuned on), runs the classroom engine with
@@ -9,6 +9,8 @@ each backend in every pseudo-label variant of paper Table 4 (NMS area / NMS scor
 scores them class-agnostically with the semantic oracle, stuff merged, inside the camera frustum,
 as the mean over the classes present in the GT (and the 19-class mean beside it). The first
 backend is reported in ``figures``, the last in ``baseline``; ``ratio`` = their +DBS replace PQ ratio.
+With several ``--seed`` values: every street, then the mean ± std over streets (``figures`` = means):
+one street's PQ varies by several points with what the street holds.
 """
 from __future__ import annotations
 
@@ -42,21 +44,38 @@ def street_scores(seed: int, backend: str, scans=SCANS) -> dict[str, dict[str, f
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seed", type=int, default=51234, help="street seed (one nothing was tuned on)")
+    parser.add_argument("--seed", type=int, nargs="+", default=[51234],
+                        help="street seed(s) (ones nothing was tuned on); several: mean ± std over streets")
     parser.add_argument("--backends", nargs="+", default=["litesam", "classical"],
                         help="mask backends; the last one is the baseline")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def mean_std(per_seed: list[dict[str, dict[str, float]]]) -> dict[str, dict[str, tuple[float, float]]]:
+    """{variant: {metric: (mean, std)}} over streets (population std; 0 for one street)."""
+    import numpy as np
+    return {name: {k: (float(np.mean([r[name][k] for r in per_seed])), float(np.std([r[name][k] for r in per_seed])))
+                   for k in per_seed[0][name]} for name in per_seed[0]}
+
+
 def run(args: argparse.Namespace) -> int:
-    scores = {b: street_scores(args.seed, b) for b in args.backends}
+    seeds = list(args.seed)
+    scores = {b: [street_scores(s, b) for s in seeds] for b in args.backends}
+    summary = {b: mean_std(rows) for b, rows in scores.items()}
     if not args.json:
         for b, rows in scores.items():
-            for name, r in rows.items():
-                print(f"seed {args.seed} {b:9s} {name:13s} PQ {r['pq']:5.1f} (things {r['pq_things']:5.1f}, "
-                      f"stuff {r['pq_stuff']:5.1f}) | 19-class mean {r['pq_all19']:5.1f}")
-    first, base = scores[args.backends[0]], scores[args.backends[-1]]
-    flat = lambda rows: {f"{n} pq": r["pq"] for n, r in rows.items()}
-    report("pseudo", flat(first), flat(base), first["+DBS replace"]["pq"] / max(base["+DBS replace"]["pq"], 1e-9),
-           args.json, details={"seed": args.seed, "scans": list(SCANS), "scores": scores})
+            for seed, street in zip(seeds, rows):
+                for name, r in street.items():
+                    print(f"seed {seed} {b:9s} {name:13s} PQ {r['pq']:5.1f} (things {r['pq_things']:5.1f}, "
+                          f"stuff {r['pq_stuff']:5.1f}) | 19-class mean {r['pq_all19']:5.1f}")
+        if len(seeds) > 1:
+            for b, rows in summary.items():
+                for name, r in rows.items():
+                    f = lambda k: f"{r[k][0]:5.1f} ± {r[k][1]:4.1f}"
+                    print(f"{len(seeds)} streets {b:9s} {name:13s} PQ {f('pq')} (things {f('pq_things')}, "
+                          f"stuff {f('pq_stuff')}) | 19-class mean {f('pq_all19')}")
+    first, base = summary[args.backends[0]], summary[args.backends[-1]]
+    flat = lambda rows: {f"{n} pq": r["pq"][0] for n, r in rows.items()}
+    report("pseudo", flat(first), flat(base), first["+DBS replace"]["pq"][0] / max(base["+DBS replace"]["pq"][0], 1e-9),
+           args.json, details={"seeds": seeds, "scans": list(SCANS), "scores": scores, "mean_std": summary})
     return 0
