@@ -298,17 +298,25 @@ class LiteSamMaskGenerator:
             for k in np.sort(first):                                                   # first click per component
                 m = comp[l] == ids[k]
                 stab = float((hi[l] == hi[l][r[k], c[k]]).sum() / (lo[l] == lo[l][r[k], c[k]]).sum())
-                edge_r, edge_d = m[:, :-1] != m[:, 1:], m[:-1, :] != m[1:, :]
-                vals = np.r_[conf[l, 0, :, :-1][edge_r], conf[l, 1, :-1, :][edge_d]]
-                score = float(vals.mean()) if vals.size else 1.0
-                if score <= p["pred_iou_thresh"] or stab <= p["stability_score_thresh"]:
-                    continue
-                out["iou"].append(score)
-                out["stab"].append(stab)
-                out["point"].append(pts[k])
-                out["level"].append(l)
-                out["logits"].append(torch.from_numpy(m).float() * 8 - 4)                # indicator as logits
+                self._add_region(out, m, stab, conf[l, 0, :, :-1], conf[l, 1, :-1, :], pts[k], l)
         return self._stack_candidates(out, stride)
+
+    def _add_region(self, out: dict, m: np.ndarray, stab: float, right: np.ndarray, down: np.ndarray,
+                    point: torch.Tensor, level: int) -> None:
+        """Score a stride-4 region ``m`` by the mean boundary probability of the neighbour links
+        on its border (``right`` / ``down``: σ(−a) of the right and lower links), apply the two
+        filters (steps 3-4) and append it to the candidate lists ``out``."""
+        p = self.params
+        edge_r, edge_d = m[:, :-1] != m[:, 1:], m[:-1, :] != m[1:, :]
+        vals = np.r_[right[edge_r], down[edge_d]]
+        score = float(vals.mean()) if vals.size else 1.0
+        if score <= p["pred_iou_thresh"] or stab <= p["stability_score_thresh"]:
+            return
+        out["iou"].append(score)
+        out["stab"].append(stab)
+        out["point"].append(point)
+        out["level"].append(level)
+        out["logits"].append(torch.from_numpy(m).float() * 8 - 4)                        # indicator as logits
 
     @staticmethod
     def _stack_candidates(out: dict, stride: float) -> dict:
@@ -355,16 +363,7 @@ class LiteSamMaskGenerator:
                 if m.sum() < p["seed_min_area"]:          # a sliver where two partitions disagree
                     continue
                 stab = float(np.bincount(lo[m]).max() / (hi == hi[r[k], c[k]]).sum())
-                edge_r, edge_d = m[:, :-1] != m[:, 1:], m[:-1, :] != m[1:, :]
-                vals = np.r_[right[edge_r], down[edge_d]]
-                score = float(vals.mean()) if vals.size else 1.0
-                if score <= p["pred_iou_thresh"] or stab <= p["stability_score_thresh"]:
-                    continue
-                out["iou"].append(score)
-                out["stab"].append(stab)
-                out["point"].append(pts[k])
-                out["level"].append(l)
-                out["logits"].append(torch.from_numpy(m).float() * 8 - 4)                # indicator as logits
+                self._add_region(out, m, stab, right, down, pts[k], l)
         return self._stack_candidates(out, stride)
 
     def _decode_again(self, state: dict, cand: dict, size: tuple[int, int]) -> torch.Tensor:
