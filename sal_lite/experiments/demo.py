@@ -1,7 +1,7 @@
 """The end-to-end demo on the shipped samples (paper §3, §4.3, Fig. 1); command: :mod:`sal_lite.commands.demo`.
 
 On a few validation scans of ``data_samples/kitti/sequences/00``: pseudo-label each scan
-(paper Alg. 1, offline masks + LiteCLIP), load the shipped SAL checkpoint, predict
+(paper Alg. 1, LiteSAM masks + LiteCLIP), load the shipped SAL checkpoint, predict
 class-agnostic instances + CLIP tokens, prompt them with the SemanticKITTI vocabulary (and
 its super-classes) and with any-text queries for objects outside that vocabulary (each
 against the background prompt "other", App. A.3), evaluate (zero-shot LPS beside the

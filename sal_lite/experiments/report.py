@@ -1,7 +1,7 @@
 """The reproduction report: the paper's orderings checked on our numbers (paper §4).
 
 On synthetic samples the absolute numbers differ from the paper's (other sensor, other
-images, offline masks and LiteCLIP instead of SAM and CLIP), so what a reproduction can
+images, LiteSAM and LiteCLIP instead of SAM and CLIP), so what a reproduction can
 show is whether each **ordering** the paper reports holds (DESIGN.md §3). The orderings and
 the paper's values are :data:`sal_lite.experiments.paper.ORDERINGS`; our numbers are a
 :class:`~sal_lite.experiments.results.Results` (tables ``pseudo_labels``, ``partial_labels``,
@@ -46,23 +46,23 @@ def verdict(o: Ordering, ours: Results, not_run: Collection[str] = ()) -> str:
 #: one sentence on why an ordering is not reproduced on the classroom samples (shown only where it is
 #: not); written from the notebooks' evidence, not measured by the code
 WHY_NOT: dict[str, str] = {
-    "NMS by area > NMS by score": "for the many small, distant objects the offline hierarchy's largest mask is often the "
-                                  "object merged with its surroundings, so area-first swallows them (notebook 01, section 5)",
+    "NMS by area > NMS by score": "on the four val scans area wins on things but loses on stuff: LiteSAM's whole level "
+                                  "often joins two adjacent ground surfaces, which the oracle then gives one class "
+                                  "(notebook 04); on eight fresh streets area beats score (README, bench pseudo)",
     "NMS area > +erosion": "erosion by 5 px removes a larger share of our small, low-resolution masks",
-    "DBS filter: things up": "few of our unprojected masks find a DBSCAN cluster with IoU > 0.5 (notebook 04)",
+    "DBS filter: things up": "the filter keeps only masks some DBSCAN cluster matches at IoU > 0.5, and many correct "
+                             "LiteSAM thing masks have no such cluster, so they go with the wrong ones (notebook 04)",
     "DBS replace > NMS area": "few of our masks are replaced (notebook 04), so replace changes little",
-    "SAL model > its pseudo-labels": "a fragmented teacher: the offline masks split a car into 2.5 pseudo-segments "
-                                     "on average and only 38 % of training cars get one at IoU > 0.5; the model does "
-                                     "not learn clean objects from that in 960 steps on 12 scans (notebook 06, "
-                                     "section 7; paper: ~19k scans, 30 epochs)",
+    "SAL model > its pseudo-labels": "not the teacher: the LiteSAM pseudo-labels find most training cars whole, "
+                                     "the model trained on them for 960 steps on 12 scans does not (notebook 06, "
+                                     "section 7; paper: ~19k scans, 30 epochs); the student's training is the gap",
     "frustum filter > naive": "one seed each on 12 scans; the naive model is the one the paper expects to fail",
-    "+FrankenFrustum > frustum": "same-scan copies repeat each fragmented pseudo-object four times per cloud, and the "
-                                 "100-target cap then drops the rest; +mix (other scans) does beat the frustum filter "
-                                 "(one seed each, 4 val scans, seed spread not measured)",
+    "+FrankenFrustum > frustum": "same-scan copies repeat each pseudo-object four times per cloud and the 100-target "
+                                 "cap then drops the rest (one seed each, 4 val scans, seed spread not measured)",
     "+mix > +FrankenFrustum": "the paper's own gap is 0.3 PQ; ours rests on 4 val scans and one seed",
     "GT-trained > pseudo-trained": "unexpected: GT labels are complete and exact; check the Table 1 file",
-    "SAL > lifted, frustum": "inside the frustum the baseline uses the image tokens directly, while the model's "
-                             "segments there are weaker than its teacher's (10.6 vs 24.3 class-agnostic PQ)",
+    "SAL > lifted, frustum": "inside the frustum the baseline is the teacher itself (its segments and image tokens), "
+                             "and the model's segments there are far weaker than its teacher's (notebook 06, section 5)",
     "SAL > lifted, full cloud": "the model's segments outside the camera rarely reach the 0.5-IoU match, so "
                                 "covering the full cloud does not pay off yet",
     "gap grows on the full cloud": "SAL stays below the baseline in both settings: there is no gap in its favour to grow",
