@@ -193,20 +193,11 @@ class LiteSAM(nn.Module):
         """(3, h, w) int region ids of the first image: per granularity, the connected
         components of the stride-4 grid whose neighbour links have affinity logit > ``threshold``
         (the *affinity decoder*: a click's mask is the component under it)."""
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
-        aff = state["aff"][0].numpy()                                              # (3, 2, h, w)
-        h, w = aff.shape[-2:]
-        idx = np.arange(h * w).reshape(h, w)
-        out = np.zeros((3, h, w), np.int64)
-        for l in range(3):
-            r = aff[l, 0, :, :-1] > threshold
-            d = aff[l, 1, :-1, :] > threshold
-            rows = np.r_[idx[:, :-1][r], idx[:-1, :][d]]
-            cols = np.r_[idx[:, 1:][r], idx[1:, :][d]]
-            g = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(h * w, h * w))
-            out[l] = connected_components(g, directed=False)[1].reshape(h, w)
-        return out
+        from .regions import link_components
+        aff = state["aff"][0].double().numpy()                                     # (3, 2·offsets, h, w)
+        limit = 1.0 / (1.0 + np.exp(threshold))                                   # logit > t <=> σ(−logit) < σ(−t)
+        return np.stack([link_components(1.0 / (1.0 + np.exp(aff[l, 0, :, :-1])),
+                                         1.0 / (1.0 + np.exp(aff[l, 1, :-1, :])), limit) for l in range(3)])
 
     def forward(self, x, points, image_size):
         return self.decode(self.encode(x), points, image_size)

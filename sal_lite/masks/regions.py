@@ -97,7 +97,7 @@ def _pair_evidence(lab: np.ndarray, probs: list) -> tuple[dict, set]:
     """{(i, j): [sum, count]} boundary evidence of every region pair straddled by a pixel pair
     (i < j), and the set of pairs that touch (a differing offset-1 link)."""
     n = int(lab.max()) + 1
-    keys, vals, adjacent = [], [], None
+    keys, vals, adjacent = [], [], []
     for d, right, down in probs:
         for a, b, v in ((lab[:, :-d], lab[:, d:], right), (lab[:-d, :], lab[d:, :], down)):
             m = a != b
@@ -105,15 +105,13 @@ def _pair_evidence(lab: np.ndarray, probs: list) -> tuple[dict, set]:
             keys.append(lo * n + hi)
             vals.append(v[m])
             if d == 1:
-                adjacent = np.r_[adjacent, lo * n + hi] if adjacent is not None else lo * n + hi
-    if not keys:
-        return {}, set()
+                adjacent.append(keys[-1])
     key = np.concatenate(keys)
     uk, inv = np.unique(key, return_inverse=True)
     s = np.bincount(inv, np.concatenate(vals))
     c = np.bincount(inv)
     ev = {(int(k // n), int(k % n)): [float(a), float(b)] for k, a, b in zip(uk, s, c)}
-    adj = {(int(k // n), int(k % n)) for k in np.unique(adjacent)} if adjacent is not None else set()
+    adj = {(int(k // n), int(k % n)) for k in np.unique(np.concatenate(adjacent))}
     return ev, adj
 
 
@@ -147,7 +145,8 @@ def merge_regions(lab: np.ndarray, probs: list, until: float) -> list[tuple[floa
         seq.append((w, i, j))
         alive.discard(j)
         del nbr[i][j], nbr[j][i]
-        for k, (s, c) in nbr.pop(j).items():       # j's evidence moves to i
+        moved = nbr.pop(j)
+        for k, (s, c) in moved.items():            # j's evidence moves to i
             del nbr[k][j]
             if k in nbr[i]:
                 nbr[i][k][0] += s
@@ -162,7 +161,7 @@ def merge_regions(lab: np.ndarray, probs: list, until: float) -> list[tuple[floa
             touching[k].discard(j)
             touching[k].add(i)
         ti |= tj
-        for k in ti:
+        for k in ti & (set(moved) | tj):           # only pairs whose evidence or contact changed
             e = nbr[i].get(k)
             if e is not None:
                 heapq.heappush(heap, (e[0] / e[1], min(i, k), max(i, k)))
