@@ -1,4 +1,4 @@
-"""FrankenFrustum and the partial-label augmentations (paper §3.4, App. A.2.1)."""
+"""FrankenFrustum and the partial-label augmentations (paper §3.4, App. A.4)."""
 from __future__ import annotations
 
 import numpy as np

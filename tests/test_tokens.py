@@ -1,4 +1,4 @@
-"""LiteCLIP, per-mask crops/tokens, prompt vocabularies (paper §3.2, App. A.1, Table A.3)."""
+"""LiteCLIP, per-mask crops/tokens, prompt vocabularies (paper §3.2, App. A.1, Table E.1)."""
 from __future__ import annotations
 
 import warnings
@@ -26,7 +26,7 @@ def test_vocabularies_match_paper_table():
     assert tuple(V.SEMANTIC_KITTI) == CLASS_NAMES
     assert V.SEMANTIC_KITTI["car"] == ("car", "jeep", "SUV", "van")
     assert len(V.NUSCENES) == 16 and V.NUSCENES["manmade"][-1] == "bench"
-    # Table A.3's super-class lists are the union of their SemanticKITTI members' prompts
+    # Table E.1's super-class lists are the union of their SemanticKITTI members' prompts
     # (+ nuScenes'), except "lane" (road), which the table leaves out
     for sup, members in V.SUPER_CLASS_MEMBERS.items():
         union = {p for c in members for p in V.SEMANTIC_KITTI[c]}

@@ -1,4 +1,4 @@
-"""DBSCAN ensemble vs six scikit-learn DBSCAN runs on one scan (paper App. A.1, Table A.5).
+"""DBSCAN ensemble vs six scikit-learn DBSCAN runs on one scan (paper App. A.1, Table B.6).
 
 Loads a scan, removes the ground (Patchwork++ by default, a fresh estimator), then times, in
 this process and on the same non-ground points, ``sklearn.cluster.DBSCAN`` at every radius and

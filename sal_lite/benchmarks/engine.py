@@ -1,10 +1,10 @@
-"""Per-stage seconds of the pseudo-label engine on one sample scan, beside paper App. A.6.
+"""Per-stage seconds of the pseudo-label engine on one sample scan, beside paper App. B (Table B.6).
 
 ``python -m sal_lite bench engine [--data DIR] [--scan 0] [--preset classroom] [--repeat 1]``
 
 Prints the median seconds per stage over ``--repeat`` runs of
 :func:`sal_lite.lidar.engine.pseudo_label_scan` (masks, tokens, unprojection, ground,
-DBSCAN, refine, fusion) next to the paper's per-scan timing table (App. A.6,
+DBSCAN, refine, fusion) next to the paper's per-scan timing table (App. B, Table B.6,
 "Per-scan pseudo-labeling timing analysis", NVIDIA A100, real SAM ViT-H + MaskCLIP),
 then the ratio of the sparse-matrix IoU matching used by ``replace`` against a
 per-pair loop baseline, on the same scan's masks and pool, in this process.
@@ -19,7 +19,7 @@ import numpy as np
 
 from . import add_json_argument, report, text_output
 
-# App. A.6 table: Scan, SAM, CLIP, Unprojection, DBSCAN (seconds per scan, A100)
+# App. B, Table B.6: Scan, SAM, CLIP, Unprojection, DBSCAN (seconds per scan, A100)
 PAPER_A6 = {"SemanticKITTI (1 cam)": (31.9, 6.7, 1.8, 0.9, 22.2),
             "Panoptic nuScenes (6 cams)": (129.2, 56.4, 14.8, 14.34, 41.1)}
 

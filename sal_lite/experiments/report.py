@@ -68,7 +68,7 @@ WHY_NOT: dict[str, str] = {
     "gap grows on the full cloud": "SAL stays below the baseline in both settings: there is no gap in its favour to grow",
     "super-classes > default": "unexpected: coarser classes are easier for any token; check the super-class GT mapping",
     "prompt engineering helps (super)": "LiteCLIP learnt from captions that use the class and super-class names "
-                                        "themselves, so Table A.3's extra prompts add little (notebook 02)",
+                                        "themselves, so Table E.1's extra prompts add little (notebook 02)",
     "token loss helps the linear probe": "one seed each; the probe reads the same 12 training scans for both models",
     "zero-shot beats the probe without token loss": "the probe is fitted on only ~500-800 segments of 12 scans, and "
                                                     "LiteCLIP's tokens are weaker than CLIP's",

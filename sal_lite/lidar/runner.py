@@ -1,5 +1,5 @@
 """Dataset runner and CLI ``python -m sal_lite pseudo-label`` (paper Alg. 1 over a dataset,
-App. A.6: "we can pseudo-label datasets in 1-3 days using a compute cluster").
+App. B, Table B.5 caption: "we can pseudo-label datasets in 1-3 days using a compute cluster").
 
 ``python -m sal_lite pseudo-label --data DIR --out DIR [--preset classroom|paper]
 [--backend litesam|classical|sam] [--clip liteclip|openclip] [--refine replace|filter|none]

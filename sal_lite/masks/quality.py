@@ -1,6 +1,6 @@
 """2D mask quality against ground-truth instance masks (for paper App. A.1, "NMS area vs score").
 
-The paper compares flattening by area and by score through lidar PQ (Table A.4:
+The paper compares flattening by area and by score through lidar PQ (Table 4:
 46.0 vs 28.5); before any lidar step, the same question can be asked in the image:
 does a flattened mask set contain each object as *one whole* mask, or as parts?
 Per GT thing instance g (SemanticKITTI learning ids 1-8, ≥ ``min_px`` pixels):

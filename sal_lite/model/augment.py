@@ -1,5 +1,5 @@
 """Training augmentations for partial labels (paper §3.4 "How to train with partial labels?",
-App. A.2.1 "FrankenFrustum").
+App. A.4 "FrankenFrustum").
 
 * :func:`remove_unlabelled` — drop unlabelled points (otherwise L_obj teaches the model to
   ignore them).
@@ -85,7 +85,7 @@ def concat_samples(parts: list[Sample]) -> Sample:
 
 def frankenfrustum(base: Sample, rng: np.random.Generator, pool: list[Sample] | None = None,
                    mix: bool = False, max_copies: int = 16) -> Sample:
-    """FrankenFrustum (App. A.2.1): tile labelled frusta around z until 360° are covered.
+    """FrankenFrustum (App. A.4): tile labelled frusta around z until 360° are covered.
 
     base: a sample with unlabelled points already removed. pool: candidate samples for "mix"
     (copies drawn uniformly from it, their unlabelled points removed); without ``mix`` every

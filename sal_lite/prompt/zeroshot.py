@@ -2,7 +2,7 @@
 
 Pipeline stage: after class-agnostic segmentation (the SAL model, or the pseudo-labels of
 the lifted baseline), each instance's CLIP token is matched against the text embeddings of
-a class vocabulary (:mod:`sal_lite.tokens.vocab`, paper Table A.3).
+a class vocabulary (:mod:`sal_lite.tokens.vocab`, paper Table E.1).
 
 **Aggregation.** Each prompt is wrapped in every full-sentence template; the template
 embeddings are averaged and re-normalised (CLIP's prompt ensembling, Radford et al. 2021

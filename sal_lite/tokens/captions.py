@@ -4,7 +4,7 @@ web data; paper §3.2 uses CLIP, Radford et al. 2021).
 A training pair is a crop of one ground-truth region of a synthetic photo (a thing
 instance, an out-of-vocabulary object, or a connected component of a stuff class) and a
 caption sampled from caption templates x synonyms (+ a colour word when the world
-records one). Synonyms are the paper's prompt lists (Table A.3) minus the dataset jargon
+records one). Synonyms are the paper's prompt lists (Table E.1) minus the dataset jargon
 ``other-vehicle`` / ``other-ground`` (words no web caption uses, which is exactly why the
 paper calls these class names ambiguous prompts, App. A.3), object names the world gives
 (``bus``, ``tram``, ``trash bin`` ...) and their synonyms. Sometimes the caption names the

@@ -3,7 +3,7 @@
 For the notebook and the training report only — the paper never classifies image
 segments (App. B, "for visualisation purposes only"); it distils tokens to lidar.
 Top-1 accuracy over the 19 SemanticKITTI classes, with and without prompt engineering
-(App. A.3, Table A.4): class name only vs the Table A.3 prompts wrapped in templates.
+(App. A.3, Table A.2): class name only vs the Table E.1 prompts wrapped in templates.
 
 Held-out sets (both disjoint from LiteCLIP's training seeds ``TRAIN_SEED0 + i``):
 ``data_samples/kitti`` (seed 0, the repo's shipped sample: no rendering needed) and
@@ -24,7 +24,7 @@ from .dataset import CropSet, image_cropset, scene_images
 from .zeroshot import classify, top1_accuracy
 
 
-#: prompt settings of the ablation: name -> (use Table A.3 prompts, use templates)
+#: prompt settings of the ablation: name -> (use Table E.1 prompts, use templates)
 SETTINGS: dict[str, tuple[bool, bool]] = {
     "class name only": (False, False),
     "name + templates": (False, True),

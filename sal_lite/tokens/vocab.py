@@ -1,13 +1,13 @@
 """Class vocabularies and prompt templates for zero-shot classification, as data.
 
-Paper App. A.3 ("Text Prompt Engineering") and Table A.3 ("Dataset vocabulary text
+Paper App. A.3 ("Text Prompt Engineering") and Table E.1 ("Dataset vocabulary text
 prompts"): every class is prompted not only by its name but by a list of prompts
 (``car`` -> car, jeep, SUV, van), each wrapped in full-sentence templates following
 CLIP (Radford et al. 2021), "which results in text prompts like *a photo of a car*".
 A class's score is the best over its prompts (DESIGN.md §1). A single-prompt query
 gets the extra background prompt ``"other"`` (App. A.3). The six super-classes
 (vehicle, human, ground, structure, nature, object) are prompted with the union of
-their members' prompts; the lists below are Table A.3's, verbatim (including its
+their members' prompts; the lists below are Table E.1's, verbatim (including its
 spelling ``gras``).
 
 The paper does not list its templates: it says only that it follows CLIP's prompt
@@ -16,7 +16,7 @@ CLIP-style street-scene list chosen by this repo (the first entry is the paper's
 """
 from __future__ import annotations
 
-#: SemanticKITTI's 19 classes (learning-id order) -> prompts, paper Table A.3
+#: SemanticKITTI's 19 classes (learning-id order) -> prompts, paper Table E.1
 SEMANTIC_KITTI: dict[str, tuple[str, ...]] = {
     "car": ("car", "jeep", "SUV", "van"),
     "bicycle": ("bicycle", "bike"),
@@ -39,7 +39,7 @@ SEMANTIC_KITTI: dict[str, tuple[str, ...]] = {
     "traffic-sign": ("traffic-sign", "traffic-sign mounting"),
 }
 
-#: nuScenes' 16 lidarseg classes -> prompts, paper Table A.3
+#: nuScenes' 16 lidarseg classes -> prompts, paper Table E.1
 NUSCENES: dict[str, tuple[str, ...]] = {
     "bicycle": ("bicycle", "bike"),
     "bus": ("bus",),
@@ -59,8 +59,8 @@ NUSCENES: dict[str, tuple[str, ...]] = {
     "vegetation": ("vegetation", "bush", "shrub", "foliage", "treetop"),
 }
 
-#: super-classes -> prompts, paper Table A.3 verbatim (the union of the members' prompts
-#: of both datasets plus the super-class name; Table A.3 writes some nuScenes prompts in
+#: super-classes -> prompts, paper Table E.1 verbatim (the union of the members' prompts
+#: of both datasets plus the super-class name; Table E.1 writes some nuScenes prompts in
 #: the singular, "driveable area", "service lane", "bike lane", and leaves out "lane")
 SUPER_CLASSES: dict[str, tuple[str, ...]] = {
     "vehicle": ("vehicle", "car", "truck", "bicycle", "motorcycle", "other-vehicle", "jeep",
@@ -79,7 +79,7 @@ SUPER_CLASSES: dict[str, tuple[str, ...]] = {
 }
 
 #: SemanticKITTI class -> super-class (the categories of Behley et al., ICCV 2019, as the
-#: paper groups them in Table A.3: fence, pole and traffic-sign are "object")
+#: paper groups them in Table E.1: fence, pole and traffic-sign are "object")
 SUPER_CLASS_MEMBERS: dict[str, tuple[str, ...]] = {
     "vehicle": ("car", "bicycle", "motorcycle", "truck", "other-vehicle"),
     "human": ("person", "bicyclist", "motorcyclist"),
@@ -116,7 +116,7 @@ def get_vocabulary(name: str, engineered: bool = True) -> dict[str, tuple[str, .
     """Class -> prompts of vocabulary ``name`` ("semantic_kitti", "nuscenes", "super").
 
     ``engineered=False`` gives the vanilla vocabulary: each class prompted by its name only
-    (the "without text prompt engineering" rows of paper Table A.4).
+    (the "without text prompt engineering" rows of paper Table A.2).
     """
     if name not in _VOCABULARIES:
         raise ValueError(f"unknown vocabulary {name!r}; expected one of {sorted(_VOCABULARIES)}")
