@@ -282,3 +282,16 @@ def test_flatten_benchmark_command_runs_and_agrees():
     p = argparse.ArgumentParser()
     bench.add_arguments(p)
     assert bench.run(p.parse_args(["--masks", "40", "--width", "200", "--height", "100", "--repeat", "1"])) == 0
+
+
+def test_nested_pairs_pick_the_smallest_container():
+    from sal_lite.masks.flatten import nested_pairs
+    def rec(y0, y1, x0, x1):
+        m = np.zeros((20, 20), bool)
+        m[y0:y1, x0:x1] = True
+        return {"segmentation": m, "area": int(m.sum()), "bbox": [x0, y0, x1 - x0, y1 - y0],
+                "predicted_iou": 0.9, "stability_score": 0.9}
+    whole, part, sub, other = rec(0, 20, 0, 10), rec(0, 10, 0, 10), rec(0, 5, 0, 5), rec(0, 20, 10, 20)
+    pairs = nested_pairs([whole, part, sub, other])
+    assert pairs.tolist() == [[1, 0], [2, 1]]           # sub's parent is the part, not the whole
+    assert nested_pairs([whole]).shape == (0, 2)

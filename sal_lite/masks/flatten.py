@@ -58,6 +58,23 @@ def _as_sparse(masks: Sequence[dict]) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(cols.size, np.int32), cols, indptr), shape=(len(masks), n_pix))
 
 
+def nested_pairs(masks: Sequence[dict], inside: float = 0.9) -> np.ndarray:
+    """(P, 2) int64 (child, parent) index pairs: the parent is the *smallest* larger mask that
+    holds at least ``inside`` of the child's pixels (a part and the whole it lies in)."""
+    validate_masks(masks)
+    if len(masks) < 2:
+        return np.zeros((0, 2), np.int64)
+    a = _as_sparse(masks)
+    inter = (a @ a.T).toarray().astype(np.float64)
+    area = np.diag(inter).copy()
+    holds = (inter >= inside * area[:, None]) & (area[None, :] > area[:, None])   # [child, parent]
+    out = []
+    for c in np.nonzero(holds.any(1))[0]:
+        cand = np.nonzero(holds[c])[0]
+        out.append((int(c), int(cand[np.argmin(area[cand])])))
+    return np.array(out, np.int64).reshape(-1, 2)
+
+
 def pairwise_iou(masks: Sequence[dict]) -> np.ndarray:
     """(M, M) float64 IoU of every pair of masks, all at once.
 

@@ -73,6 +73,31 @@ def compare_flattening(image: np.ndarray, results: dict[str, Sequence[dict]], dp
     return fig
 
 
+def part_vs_whole_scores(masks: Sequence[dict], ax=None, key: str = "predicted_iou"):
+    """Each nested pair (a part and the smallest mask holding ≥ 90 % of it,
+    :func:`sal_lite.masks.flatten.nested_pairs`): the whole's score (x) against the part's (y).
+    Above the diagonal the part wins, so NMS by score keeps the part and drops the whole."""
+    from ..masks.flatten import nested_pairs
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5, 4), dpi=80)
+    pairs = nested_pairs(masks)
+    score = np.array([m[key] for m in masks])
+    if len(pairs) == 0:
+        ax.set_title("no nested pairs")
+        return ax
+    child, parent = score[pairs[:, 0]], score[pairs[:, 1]]
+    wins = child > parent
+    ax.scatter(parent[~wins], child[~wins], s=12, c="tab:blue", label=f"whole scores higher ({(~wins).sum()})")
+    ax.scatter(parent[wins], child[wins], s=12, c="tab:red", label=f"part scores higher ({wins.sum()})")
+    lo, hi = float(min(child.min(), parent.min())), float(max(child.max(), parent.max()))
+    ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
+    ax.set_xlabel(f"{key} of the whole (parent mask)")
+    ax.set_ylabel(f"{key} of the part (child mask)")
+    ax.set_title(f"part vs the whole it lies in: part wins {100 * wins.mean():.0f} % of {len(pairs)} pairs")
+    ax.legend(loc="lower right", fontsize=8)
+    return ax
+
+
 def score_vs_area(masks: Sequence[dict], ax=None, key: str = "predicted_iou"):
     """Scatter of a mask score against log area: why sorting by score prefers parts."""
     if ax is None:
