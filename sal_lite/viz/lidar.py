@@ -40,6 +40,35 @@ def image_points(camera: Camera, xyz: np.ndarray, instance: np.ndarray, ax=None,
     return ax
 
 
+def label_changes(camera: Camera, xyz: np.ndarray, before: np.ndarray, after: np.ndarray, ax=None,
+                  title: str = "what the refinement changed", size: float = 3.0):
+    """The camera image with the lidar points a refinement touched: red = labelled before, unlabelled
+    after (dropped); orange = moved to a segment that is not the one it came from (by the largest
+    overlap of the old segment with the new ids); faint grey = unchanged labelled points."""
+    ax = _axes(ax)
+    before, after = np.asarray(before), np.asarray(after)
+    proj = project_points(xyz, camera)
+    dropped = (before > 0) & (after == 0)
+    follow = np.zeros(int(before.max(initial=0)) + 1, np.int64)          # old id -> the new id most of it went to
+    both = (before > 0) & (after > 0)
+    if both.any():
+        pairs, cnt = np.unique(np.stack([before[both], after[both]]), axis=1, return_counts=True)
+        for (b, a), c in sorted(zip(pairs.T.tolist(), cnt), key=lambda t: t[1]):
+            follow[b] = a
+    moved = both & (after != follow[before])
+    same = (before > 0) & ~dropped & ~moved
+    if camera.image is not None:
+        ax.imshow(camera.image, alpha=0.5)
+    for m, col, lab in ((same, "0.6", "unchanged"), (moved, "tab:orange", "moved to another segment"),
+                        (dropped, "tab:red", "dropped (now unlabelled)")):
+        sel = m & proj.valid
+        ax.scatter(proj.uv[sel, 0], proj.uv[sel, 1], c=col, s=size if m is not same else size / 3, linewidths=0,
+                   label=f"{lab}: {int(sel.sum())} points")
+    ax.set(xlim=(0, camera.width), ylim=(camera.height, 0), xlabel="u (px)", ylabel="v (px)", title=title)
+    ax.legend(loc="lower right", fontsize=8, markerscale=3)
+    return ax
+
+
 def bev(xyz: np.ndarray, instance: np.ndarray | None = None, ax=None, title: str = "",
         extent: float = 40.0, size: float = 1.0):
     """Bird's-eye view (lidar frame: x forward up the page, y left; metres) coloured by instance
@@ -61,7 +90,7 @@ def bev(xyz: np.ndarray, instance: np.ndarray | None = None, ax=None, title: str
 
 def stage_timings(ours: Mapping[str, float], paper: Mapping[str, float] | None = None, ax=None,
                   title: str = "pseudo-label engine: seconds per scan"):
-    """Horizontal bars of seconds per stage, ours beside the paper's (App. A.6) where given."""
+    """Horizontal bars of seconds per stage, ours beside the paper's (App. B, Table B.6) where given."""
     ax = ax if ax is not None else plt.subplots(figsize=(6, 3), dpi=80)[1]
     keys = list(ours)
     y = np.arange(len(keys))
