@@ -71,20 +71,37 @@ def label_changes(camera: Camera, xyz: np.ndarray, before: np.ndarray, after: np
 
 def bev(xyz: np.ndarray, instance: np.ndarray | None = None, ax=None, title: str = "",
         extent: float = 40.0, size: float = 1.0):
-    """Bird's-eye view (lidar frame: x forward up the page, y left; metres) coloured by instance
-    id (grey = unlabelled), or by height z with a colour bar when ``instance`` is None."""
+    """Bird's-eye view (lidar frame, metres; the convention of every BEV in the notebooks: x forward
+    to the right, y left up the page) coloured by instance id (grey = unlabelled), or by height z
+    with a colour bar when ``instance`` is None."""
     ax = ax if ax is not None else plt.subplots(figsize=(5, 5), dpi=80)[1]
     sel = (np.abs(xyz[:, 0]) < extent) & (np.abs(xyz[:, 1]) < extent)
     if instance is None:
         pts = xyz[sel][np.argsort(xyz[sel, 2])]                      # high points on top
-        sc = ax.scatter(-pts[:, 1], pts[:, 0], c=pts[:, 2], s=size, linewidths=0, cmap="viridis")
+        sc = ax.scatter(pts[:, 0], pts[:, 1], c=pts[:, 2], s=size, linewidths=0, cmap="viridis")
         plt.colorbar(sc, ax=ax, fraction=0.04, pad=0.02, label="height z (m)")
     else:
         order = np.argsort(np.asarray(instance)[sel] > 0, kind="stable")   # labelled points on top
         pts, col = xyz[sel][order], instance_colours(instance)[sel][order]
-        ax.scatter(-pts[:, 1], pts[:, 0], c=col, s=size, linewidths=0)
-    ax.set(aspect="equal", xlabel="-y (m, right)", ylabel="x (m, forward)",
+        ax.scatter(pts[:, 0], pts[:, 1], c=col, s=size, linewidths=0)
+    ax.set(aspect="equal", xlim=(-extent, extent), ylim=(-extent, extent), xlabel="x forward (m)", ylabel="y left (m)",
            title=title or ("bird's-eye view by height" if instance is None else "pseudo-labels, bird's-eye view"))
+    return ax
+
+
+def bev_mask(xyz: np.ndarray, mask: np.ndarray, labels: tuple[str, str] = ("yes", "no"), ax=None,
+             title: str = "", extent: float = 40.0, size: float = 1.0):
+    """Bird's-eye view (convention of :func:`bev`) of a boolean point mask: True points in colour,
+    False in grey, with a legend naming both and counting their points."""
+    ax = ax if ax is not None else plt.subplots(figsize=(5, 5), dpi=80)[1]
+    mask = np.asarray(mask, bool)
+    sel = (np.abs(xyz[:, 0]) < extent) & (np.abs(xyz[:, 1]) < extent)
+    for m, col, lab in ((~mask, "0.75", labels[1]), (mask, "tab:purple", labels[0])):
+        k = sel & m
+        ax.scatter(xyz[k, 0], xyz[k, 1], c=col, s=size, linewidths=0, label=f"{lab} ({int(m.sum())} points)")
+    ax.set(aspect="equal", xlim=(-extent, extent), ylim=(-extent, extent), xlabel="x forward (m)", ylabel="y left (m)",
+           title=title)
+    ax.legend(loc="lower left", fontsize=8, markerscale=6)
     return ax
 
 
