@@ -114,3 +114,21 @@ def test_shipped_table1_file_reads_and_orders():
                                and "zero-shot" not in o.name])
     assert [r["reproduced"] for r in rows] != [] and "not measured" not in [r["reproduced"] for r in rows]
     assert set(paper.TABLE1_PQ) == set(TABLE1_ROWS)
+
+
+def test_central_claims_come_first_and_the_80_percent_claim_scales_gt():
+    from sal_lite.experiments.report import text_table
+    eighty = next(o for o in ORDERINGS if o.name.startswith("pseudo-trained >= 80"))
+    assert eighty.central and eighty.paper_b == pytest.approx(0.8 * 69.0)
+    t1 = results(Table("partial_labels", "Table 1", "PQ %",
+                       (Row("mix", {"full/pq_all": 40.0}), Row("gt", {"full/pq_all": 49.0}))))
+    assert value(t1, eighty.b) == pytest.approx(39.2) and verdict(eighty, t1) == "yes"      # 40 >= 0.8 x 49
+    t1b = results(Table("partial_labels", "Table 1", "PQ %",
+                        (Row("mix", {"full/pq_all": 39.0}), Row("gt", {"full/pq_all": 49.0}))))
+    assert verdict(eighty, t1b) == "no"
+    central = Ordering("a beats b", "g", A, B, 50.0, 20.0, central=True)
+    txt = text_table(ordering_rows(ours(a=3.0, b=2.0, c=1.0, d=0.0), [LESS, central, GT]), split=True)
+    assert txt.index("central claims: 1 of 1 reproduced") < txt.index("secondary orderings: 1 of 2 reproduced")
+    assert [o.name for o in ORDERINGS if o.central] == ["SAL model > its pseudo-labels",
+                                                         "pseudo-trained >= 80 % of GT-trained",
+                                                         "SAL > lifted, frustum", "SAL > lifted, full cloud"]

@@ -43,12 +43,14 @@ TABLE_A2_SUPER_PQ: dict[str, float] = {"with": 48.5, "without": 27.4}
 @dataclass(frozen=True)
 class Ref:
     """One measured quantity: ``table`` (a :class:`~sal_lite.experiments.results.Table` name),
-    ``row`` (variant), ``metric``; ``minus`` makes it the difference ``self - minus``."""
+    ``row`` (variant), ``metric``; ``minus`` makes it the difference ``self - minus``; ``scale``
+    multiplies it (e.g. 0.8 × the GT-trained model's PQ)."""
 
     table: str
     row: str
     metric: str
     minus: "Ref | None" = None
+    scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,7 @@ class Ordering:
     paper_b: float
     relation: str = ">"
     positive: bool = False     # also require a > 0 (a gap that "grows" must be a gap in SAL's favour)
+    central: bool = False      # one of the paper's central claims (abstract / §1), not a side ordering
 
     def holds(self, x: float, y: float) -> bool:
         ok = x > y if self.relation == ">" else x < y
@@ -97,15 +100,17 @@ ORDERINGS: tuple[Ordering, ...] = (
     Ordering("DBS replace > NMS area", _PS, _ps("+DBS replace"), _ps("NMS area"), P4["+DBS replace"][0],
              P4["NMS area"][0]),
     Ordering("SAL model > its pseudo-labels", _PS, _ps("SAL model"), _ps("+DBS replace"), P4["SAL model"][0],
-             P4["+DBS replace"][0]),
+             P4["+DBS replace"][0], central=True),
     Ordering("frustum filter > naive", _T1, _t1("filter"), _t1("naive"), P1["filter"], P1["naive"]),
     Ordering("+FrankenFrustum > frustum", _T1, _t1("franken"), _t1("filter"), P1["franken"], P1["filter"]),
     Ordering("+mix > +FrankenFrustum", _T1, _t1("mix"), _t1("franken"), P1["mix"], P1["franken"]),
     Ordering("GT-trained > pseudo-trained", _T1, _t1("gt"), _t1("mix"), P1["gt"], P1["mix"]),
+    Ordering("pseudo-trained >= 80 % of GT-trained", _T1, _t1("mix"), Ref("partial_labels", "gt", "full/pq_all", scale=0.8),
+             P1["mix"], 0.8 * P1["gt"], central=True),
     Ordering("SAL > lifted, frustum", _ZS, _zs("SAL", "frustum"), _zs("lifted", "frustum"),
-             Z["SAL/frustum/semantic_kitti"], Z["lifted/frustum/semantic_kitti"]),
+             Z["SAL/frustum/semantic_kitti"], Z["lifted/frustum/semantic_kitti"], central=True),
     Ordering("SAL > lifted, full cloud", _ZS, _zs("SAL", "full"), _zs("lifted", "full"),
-             Z["SAL/full/semantic_kitti"], Z["lifted/full/semantic_kitti"]),
+             Z["SAL/full/semantic_kitti"], Z["lifted/full/semantic_kitti"], central=True),
     Ordering("gap grows on the full cloud", _ZS,
              Ref("zero_shot", "SAL/full", "semantic_kitti/pq", minus=_zs("lifted", "full")),
              Ref("zero_shot", "SAL/frustum", "semantic_kitti/pq", minus=_zs("lifted", "frustum")),

@@ -28,7 +28,7 @@ def value(ours: Results, ref: Ref, not_run: Collection[str] = ()) -> float:
                         f"(a plain dict of numbers is no longer read: build Tables)")
     if ref.table not in ours or ref.row in not_run:
         return math.nan
-    v = ours[ref.table].value(ref.row, ref.metric)
+    v = ours[ref.table].value(ref.row, ref.metric) * ref.scale
     return v - value(ours, ref.minus, not_run) if ref.minus is not None else v
 
 
@@ -61,6 +61,8 @@ WHY_NOT: dict[str, str] = {
                                  "cap then drops the rest (one seed each, 4 val scans, seed spread not measured)",
     "+mix > +FrankenFrustum": "the paper's own gap is 0.3 PQ; ours rests on 4 val scans and one seed",
     "GT-trained > pseudo-trained": "unexpected: GT labels are complete and exact; check the Table 1 file",
+    "pseudo-trained >= 80 % of GT-trained": "see 'SAL model > its pseudo-labels': the student learns far less from "
+                                            "frustum pseudo-labels than from full GT in the classroom budget",
     "SAL > lifted, frustum": "inside the frustum the baseline is the teacher itself (its segments and image tokens), "
                              "and the model's segments there are far weaker than its teacher's (notebook 06, section 5)",
     "SAL > lifted, full cloud": "the model's segments outside the camera rarely reach the 0.5-IoU match, so "
@@ -82,7 +84,7 @@ def ordering_rows(ours: Results, orderings: Sequence[Ordering] = ORDERINGS,
     notes, rows = (WHY_NOT if notes is None else notes), []
     for o in orderings:
         v = verdict(o, ours, not_run)
-        rows.append({"name": o.name, "group": o.group, "relation": o.relation, "paper_a": o.paper_a,
+        rows.append({"name": o.name, "group": o.group, "central": o.central, "relation": o.relation, "paper_a": o.paper_a,
                      "paper_b": o.paper_b, "ours_a": value(ours, o.a, not_run), "ours_b": value(ours, o.b, not_run),
                      "reproduced": v, "note": "" if v == "yes" else notes.get(o.name, "")})
     return rows
@@ -97,16 +99,29 @@ def markdown_table(rows: Sequence[dict]) -> str:
     lines = ["| group | ordering | paper | ours | reproduced | note |", "|---|---|---|---|---|---|"]
     for r in rows:
         rel = r["relation"]
-        lines.append(f"| {r['group']} | {r['name']} | {r['paper_a']:.1f} {rel} {r['paper_b']:.1f} | "
+        name = f"**{r['name']}** (central claim)" if r.get("central") else r["name"]
+        lines.append(f"| {r['group']} | {name} | {r['paper_a']:.1f} {rel} {r['paper_b']:.1f} | "
                      f"{_f(r['ours_a'])} vs {_f(r['ours_b'])} | {r['reproduced']} | {r['note']} |")
     return "\n".join(lines)
 
 
-def text_table(rows: Sequence[dict]) -> str:
-    """The ordering rows as fixed-width text (for notebooks)."""
-    lines = [f"{'ordering':<36}{'paper':>14}{'ours':>16}  reproduced"]
-    for r in rows:
-        paper = f"{r['paper_a']:.1f} {r['relation']} {r['paper_b']:.1f}"
-        lines.append(f"{r['name']:<36}{paper:>14}{_f(r['ours_a']) + ' vs ' + _f(r['ours_b']):>16}  {r['reproduced']}")
+def text_table(rows: Sequence[dict], split: bool = False) -> str:
+    """The ordering rows as fixed-width text (for notebooks); ``split``: the paper's central claims
+    first, then the secondary orderings, each block with its count of reproduced rows."""
+    def block(rs):
+        lines = [f"{'ordering':<38}{'paper':>14}{'ours':>16}  reproduced"]
+        for r in rs:
+            paper = f"{r['paper_a']:.1f} {r['relation']} {r['paper_b']:.1f}"
+            lines.append(f"{r['name']:<38}{paper:>14}{_f(r['ours_a']) + ' vs ' + _f(r['ours_b']):>16}  {r['reproduced']}")
+        return lines
+    if split:
+        out = []
+        for title, rs in (("central claims", [r for r in rows if r.get("central")]),
+                          ("secondary orderings", [r for r in rows if not r.get("central")])):
+            n = sum(r["reproduced"] == "yes" for r in rs)
+            out += [f"{title}: {n} of {len(rs)} reproduced"] + block(rs) + [""]
+        lines = out[:-1]
+    else:
+        lines = block(rows)
     why = [f"- {r['name']}: {r['note']}" for r in rows if r.get("note")]
     return "\n".join(lines + (["", "why not:"] + why if why else []))
