@@ -52,12 +52,14 @@ def test_table1_variants_equal_their_cli_commands():
     """table1 / reproduce train in-process; the command line they record must train the same preset."""
     from sal_lite.experiments import partial_labels as table1
     for name in table1.VARIANTS:
-        cmd = table1.cli_command(name, "x.pt")
-        p = argparse.ArgumentParser()
-        train.add_arguments(p)
-        args = p.parse_args(cmd[1:])
-        assert train.preset_for_args(args) == table1.variant_preset(name), name
-        assert args.labels == table1.VARIANTS[name][0]
+        for epochs, streets in ((None, ()), (table1.SCALE_EPOCHS, table1.scale_streets())):
+            cmd = table1.cli_command(name, "x.pt", streets=streets, epochs=epochs)
+            p = argparse.ArgumentParser()
+            train.add_arguments(p)
+            args = p.parse_args(cmd[1:])
+            assert train.preset_for_args(args) == table1.variant_preset(name, epochs=epochs), name
+            assert args.labels == table1.VARIANTS[name][0]
+            assert [str(s) for s in args.streets] == [str(s) for s in streets]
     assert table1.variant_preset("mix_notoken").train.loss_weights[3:] == (0.0, 0.0)
     assert table1.variant_preset("naive").train.frustum_filter is False
 

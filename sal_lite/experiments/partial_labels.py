@@ -1,6 +1,6 @@
 """Paper Table 1 on the classroom preset: training with partial (frustum) pseudo-labels.
 
-Variants (paper §3.4, App. A.2.1, Table 1 ``tab:ablation_franken_frustum``), all trained by
+Variants (paper §3.4, App. A.4, Table 1 ``tab:ablation_franken_frustum``), all trained by
 :func:`train_variant` (the library call behind the ``train`` command; :func:`cli_command`
 gives the equivalent command line) with the same preset, steps and seed: ``naive``
 (unlabelled points kept as background), ``filter`` (frustum filter), ``franken``
@@ -37,6 +37,7 @@ from ..lidar.pseudo_io import read_pseudo
 from ..model.sources import checkpoint_source
 from ..utils import atomic_write, load_checkpoint
 from .results import Results, Row, Table, read_results, results, write_results
+from .streets import SCANS_PER_STREET
 
 TRAIN_IDS = len(samples.TRAIN_SCANS)                # the first 12 scans of a sequence train
 SEED = 0
@@ -57,7 +58,8 @@ TABLE1_ROWS = ("naive", "filter", "franken", "mix", "gt")          # the variant
 SHIPPED = {"mix": "sal_classroom_pseudo", "gt": "sal_classroom_gt"}   # variant -> shipped file stem
 METRIC = ("class-agnostic PQ x100, semantic oracle, stuff merged, min 50 points; "
           "pq_all = mean over 19 classes, pq_present = mean over classes present in GT")
-_EVAL_KEYS = ("full", "frustum", "per_scan_full")
+_EVAL_KEYS = ("full", "frustum", "per_scan_full", "sample")
+SCALE_EPOCHS = 10                                   # 10 epochs x 204 scans / batch 2 = 1020 steps (classroom at scale)
 
 
 def variant_preset(name: str, preset: str = "classroom", epochs: int | None = None, seed: int = SEED):
@@ -72,11 +74,14 @@ def variant_preset(name: str, preset: str = "classroom", epochs: int | None = No
 
 
 def cli_command(name: str, out: str | Path, data: str | Path = "data_samples/kitti/sequences/00",
-                labels_root: str | Path = "data_samples/pseudo/kitti", preset: str = "classroom") -> list[str]:
+                labels_root: str | Path = "data_samples/pseudo/kitti", preset: str = "classroom",
+                streets: tuple = (), epochs: int | None = None) -> list[str]:
     """The ``python -m sal_lite train`` arguments that train variant ``name`` (same preset)."""
     labels, over = VARIANTS[name]
     cmd = ["train", "--preset", preset, "--data", str(data), "--limit", str(TRAIN_IDS), "--seed", str(SEED),
            "--threads", "1", "--labels", labels]
+    cmd += ["--streets", *map(str, streets)] if streets else []
+    cmd += ["--epochs", str(epochs), "--lr-drop", str(max(1, 3 * epochs // 4))] if epochs else []
     cmd += ["--labels-root", str(labels_root)] if labels == "pseudo" else []
     cmd += ["--no-frustum-filter"] if over.get("frustum_filter") is False else []
     franken = "off" if over.get("franken_p", 0.5) == 0 else ("same" if over.get("franken_mix_p") == 0 else "mix")
@@ -86,17 +91,29 @@ def cli_command(name: str, out: str | Path, data: str | Path = "data_samples/kit
     return cmd + ["--out", str(out)]
 
 
+def scale_streets(root: str | Path | None = None) -> tuple[Path, ...]:
+    """The folders of the 16 rendered training streets of the classroom recipe (not built here)."""
+    from .streets import DEFAULT_ROOT, TRAIN_STREETS
+    return tuple(Path(root or DEFAULT_ROOT) / f"street{s}" for s in TRAIN_STREETS)
+
+
 def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None, out: str | Path,
-                  preset: str = "classroom", epochs: int | None = None, progress: bool = False) -> dict:
-    """Train one variant on the first 12 scans of ``seq_dir`` (in this process; the one code
-    path of this module and ``reproduce``); returns wall seconds, steps and final loss."""
+                  preset: str = "classroom", epochs: int | None = None, progress: bool = False,
+                  streets: tuple = ()) -> dict:
+    """Train one variant on the first 12 scans of ``seq_dir`` plus every scan of the rendered
+    ``streets`` folders (:mod:`sal_lite.experiments.streets`; in this process; the one code
+    path of this module and ``reproduce``); returns wall seconds, steps, scans and final loss."""
     from ..model.data import load_samples
     from ..model.train import train
+    from .streets import pseudo_root_of, sequence_of
     labels, _ = VARIANTS[name]
     data = load_samples(seq_dir, labels, pseudo_root if labels == "pseudo" else None, limit=TRAIN_IDS)
+    for st in streets:
+        data += load_samples(sequence_of(st), labels, pseudo_root_of(st) if labels == "pseudo" else None)
     t0 = time.perf_counter()
     rows = train(variant_preset(name, preset, epochs), data, out, progress=progress)
-    return {"wall_s": round(time.perf_counter() - t0, 1), "steps": len(rows), "final_loss": rows[-1].get("loss")}
+    return {"wall_s": round(time.perf_counter() - t0, 1), "steps": len(rows), "scans": len(data),
+            "final_loss": rows[-1].get("loss")}
 
 
 def _worker(job: tuple) -> tuple[str, dict]:
@@ -108,14 +125,14 @@ def _worker(job: tuple) -> tuple[str, dict]:
 
 
 def train_variants(names, seq_dir, pseudo_root, out_dir: Path, preset: str = "classroom",
-                   epochs: int | None = None, jobs: int = 2) -> dict[str, dict]:
+                   epochs: int | None = None, jobs: int = 2, streets: tuple = ()) -> dict[str, dict]:
     """Train several variants, ``jobs`` at a time (separate processes, one torch thread each);
     checkpoints ``out_dir/<name>.pt``. Returns {name: train_variant result}."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     todo = [(n, str(seq_dir), str(pseudo_root) if pseudo_root else None, str(Path(out_dir) / f"{n}.pt"),
-             preset, epochs) for n in names]
+             preset, epochs, False, tuple(str(x) for x in streets)) for n in names]
     if jobs <= 1:
         return dict(map(_worker, todo))
     with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as ex:
@@ -166,7 +183,11 @@ def predict_frames(ckpt: str | Path, frames) -> list[np.ndarray]:
 
 def evaluate_ckpt(ckpt: str | Path, frames) -> dict:
     """Full-cloud and frustum PQ of a checkpoint on ``frames``, plus per-scan full-cloud PQ."""
-    preds = predict_frames(ckpt, frames)
+    return evaluate_preds(predict_frames(ckpt, frames), frames)
+
+
+def evaluate_preds(preds: list[np.ndarray], frames) -> dict:
+    """Full-cloud and frustum PQ of per-frame instance ids, plus per-scan full-cloud PQ."""
     fr = [frustum_mask(f) for f in frames]
     per = {f.scan_id: pq_dict([p], [f]) for p, f in zip(preds, frames)}
     return {"full": pq_dict(preds, frames), "frustum": pq_dict(preds, frames, fr), "per_scan_full": per}
@@ -176,6 +197,21 @@ def evaluate_pseudo(frames, pseudo: str | Path | None = None) -> dict:
     """The shipped pseudo-labels themselves: frustum only (their coverage) and full cloud."""
     base = Path(pseudo) if pseudo else samples.pseudo_dir()
     preds = [read_pseudo(base / f"{f.scan_id}.npz", len(f.points))[0] for f in frames]
+    return {"frustum": pq_dict(preds, frames, [frustum_mask(f) for f in frames]), "full": pq_dict(preds, frames)}
+
+
+def evaluate_pseudo_frames(frames, streets_root: str | Path) -> dict:
+    """The pseudo-labels of ``frames``: the sample's from the shipped folder, a street's
+    (scan id ``<seed>_<scan>``) from ``<streets_root>/street<seed>/pseudo``; frustum and full cloud."""
+    from .streets import pseudo_root_of
+    preds = []
+    for f in frames:
+        if "_" in f.scan_id:
+            seed, sid = f.scan_id.split("_")
+            path = pseudo_root_of(Path(streets_root) / f"street{seed}") / "sequences" / "00" / "pseudo" / f"{sid}.npz"
+        else:
+            path = samples.pseudo_dir() / f"{f.scan_id}.npz"
+        preds.append(read_pseudo(path, len(f.points))[0])
     return {"frustum": pq_dict(preds, frames, [frustum_mask(f) for f in frames]), "full": pq_dict(preds, frames)}
 
 
@@ -220,36 +256,56 @@ def ship(out_dir: Path) -> dict:
 
 
 def run_table1(out_dir: Path, names=tuple(VARIANTS), jobs: int = 2, evaluate_only: bool = False,
-               ship_assets: bool = False) -> Results:
-    """Train (unless ``evaluate_only``) and evaluate the variants on the shipped sample; probe
-    ``mix`` / ``mix_notoken`` (Table 3); write ``out_dir/table1.json`` (and ship if asked)."""
+               ship_assets: bool = False, scale: bool = True, streets_root: str | Path | None = None) -> Results:
+    """Train (unless ``evaluate_only``) and evaluate the variants; probe ``mix`` / ``mix_notoken``
+    (Table 3); write ``out_dir/table1.json`` (and ship if asked).
+
+    ``scale`` (the classroom recipe): train on the sample's 12 scans plus the 192 scans of the 16
+    rendered training streets for :data:`SCALE_EPOCHS` epochs, and validate on the sample's 4
+    validation scans plus 4 scans of each of 2 validation streets (:mod:`.streets`, built under
+    ``streets_root``, default ``out/streets``). ``scale=False``: the sample alone (12 / 4 scans)."""
     from .linear_probe import probe_pair, probe_table
     from .paper import TABLE3
+    from .streets import DEFAULT_ROOT, TRAIN_STREETS, VAL_STREETS, streets, val_street_frames
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    root = Path(streets_root or DEFAULT_ROOT)
+    train_st = tuple(streets(TRAIN_STREETS, root)) if scale and not evaluate_only else ()
+    epochs = SCALE_EPOCHS if scale else None
     runs_path = out_dir / "runs.json"
     new = {} if evaluate_only else train_variants(names, samples.kitti_sequence(), samples.pseudo_root(), out_dir,
-                                                  jobs=jobs)
+                                                  epochs=epochs, jobs=jobs, streets=train_st)
     runs = (json.loads(runs_path.read_text()) if runs_path.is_file() else {}) | new   # read after training: another run may have written
     if new:
         atomic_write(runs_path, json.dumps(runs, indent=1).encode())
     torch.set_num_threads(1)
-    frames = val_frames()
-    rows = [Row("pseudo_labels", flat(evaluate_pseudo(frames)))]
+    sample_val = val_frames()
+    frames = sample_val + (val_street_frames(root) if scale else [])
+    rows = [Row("pseudo_labels", flat(evaluate_pseudo_frames(frames, root) | {"sample": evaluate_pseudo(sample_val)}))]
+    st_cmd = scale_streets(root) if scale else ()
     for name in VARIANTS:
         if (out_dir / f"{name}.pt").is_file():
-            cmd = "python -m sal_lite " + " ".join(cli_command(name, out_dir / f"{name}.pt"))
-            rows.append(variant_row(name, {"command": cmd, **runs.get(name, {}),
-                                           **evaluate_ckpt(out_dir / f"{name}.pt", frames)}))
-            print(f"{name:12s} full PQ {rows[-1]['full/pq_all']:.1f} frustum {rows[-1]['frustum/pq_all']:.1f}")
+            cmd = "python -m sal_lite " + " ".join(cli_command(name, out_dir / f"{name}.pt", streets=st_cmd,
+                                                               epochs=epochs))
+            preds = predict_frames(out_dir / f"{name}.pt", frames)
+            ev = evaluate_preds(preds, frames)
+            sample_ev = {k: v for k, v in evaluate_preds(preds[:len(sample_val)], sample_val).items()
+                         if k != "per_scan_full"}
+            rows.append(variant_row(name, {"command": cmd, **runs.get(name, {}), **ev, "sample": sample_ev}))
+            print(f"{name:12s} full PQ {rows[-1]['full/pq_all']:.1f} frustum {rows[-1]['frustum/pq_all']:.1f} "
+                  f"(sample val: {rows[-1]['sample/full/pq_all']:.1f} / {rows[-1]['sample/frustum/pq_all']:.1f})")
     t1 = table(rows)
-    meta = {"preset": "classroom", "seed": SEED, "train_scans": TRAIN_IDS, "val_scans": list(samples.VAL_SCANS)}
+    meta = {"preset": "classroom", "seed": SEED, "train_scans": TRAIN_IDS + (len(TRAIN_STREETS) * SCANS_PER_STREET
+                                                                             if scale else 0),
+            "val_scans": [f.scan_id for f in frames], "epochs": epochs,
+            "train_streets": list(TRAIN_STREETS) if scale else [], "val_streets": list(VAL_STREETS) if scale else [],
+            "sample_val_scans": list(samples.VAL_SCANS)}
     tables = [t1]
     if all(k in t1 for k in TABLE1_ROWS):
         meta["orderings"] = orderings(t1)
         meta["pseudo_over_gt"] = round(t1.value("mix", "full/pq_all") / max(t1.value("gt", "full/pq_all"), 1e-9), 3)
     if "mix" in t1 and "mix_notoken" in t1:
-        probe = probe_pair(out_dir, train_frames(), frames)
+        probe = probe_pair(out_dir, train_frames(), sample_val)
         tables.append(probe)
         meta["probe_command"] = f"python -m sal_lite probe --ckpt {out_dir}/mix.pt {out_dir}/mix_notoken.pt"
         print(probe_table(probe, TABLE3))
@@ -284,3 +340,26 @@ def convert_legacy_file(path: str | Path, out: str | Path | None = None) -> Path
     """Convert a pre-schema Table 1 JSON file (in place unless ``out``); returns the path written."""
     res = convert_legacy(json.loads(Path(path).read_text()))
     return write_results(out or path, res)
+
+
+def evaluate_on_street(seed: int, root: str | Path = "out/fresh", ckpts: dict | None = None) -> dict:
+    """Both shipped checkpoints (or ``ckpts`` {name: path}) and the street's own pseudo-labels on every
+    scan of a freshly rendered street (:func:`sal_lite.experiments.streets.street`): full-cloud and
+    frustum PQ (the issue's check "on a street nobody tuned on")::
+
+        python -c "from sal_lite.experiments.partial_labels import evaluate_on_street as e; print(e(77001))"
+    """
+    from ..data import load_sequence
+    from .streets import pseudo_root_of, sequence_of, street
+    d = street(seed, root)
+    seq = load_sequence(sequence_of(d))
+    frames = [seq.frame(s, images=False, labels=True) for s in seq.scan_ids]
+    ckpts = ckpts or {"pseudo-trained": samples.checkpoint("pseudo"), "GT-trained": samples.checkpoint("gt")}
+    out = {}
+    for name, ck in ckpts.items():
+        ev = evaluate_preds(predict_frames(ck, frames), frames)
+        out[name] = {"full": ev["full"]["pq_all"], "frustum": ev["frustum"]["pq_all"]}
+    labels = [read_pseudo(pseudo_root_of(d) / "sequences" / "00" / "pseudo" / f"{f.scan_id}.npz", len(f.points))[0]
+              for f in frames]
+    out["pseudo-labels"] = {"frustum": pq_dict(labels, frames, [frustum_mask(f) for f in frames])["pq_all"]}
+    return out

@@ -9,7 +9,9 @@ A chain of the repo's own library functions, each stage timed, all output in ``-
 4. Table 4, class-agnostic rows - pseudo-label variants, semantic oracle, frustum, val scans
    (:mod:`sal_lite.experiments.zero_shot`);
 5. Table 1 - the SAL model trained on pseudo-labels (naive, frustum filter, +FrankenFrustum,
-   +mix) and on GT, by :mod:`sal_lite.experiments.partial_labels` (two at a time);
+   +mix) and on GT, by :mod:`sal_lite.experiments.partial_labels` (two at a time), on the
+   sample's 12 training scans plus 16 rendered streets pseudo-labelled with this run's LiteCLIP
+   (:mod:`sal_lite.experiments.streets`, ``<out>/streets``; skipped by ``--quick``);
    class-agnostic PQ on the full cloud of the val scans. Table 3 - linear probe of +mix trained
    with and without the token loss (:mod:`sal_lite.experiments.linear_probe`);
 6. Table 4, zero-shot rows - the +mix model vs the lifted baseline (frustum / full, default /
@@ -18,13 +20,13 @@ A chain of the repo's own library functions, each stage timed, all output in ``-
 Writes ``tables.json`` (all tables, :mod:`sal_lite.experiments.results` layout, percent; the
 orderings of :mod:`sal_lite.experiments.report` and the wall time of each stage in ``meta``) and
 ``report.md``.
-``--quick`` skips 1-2 (uses the shipped samples and LiteCLIP) and trains ``--epochs 4``: a
+``--quick`` skips 1-2 and the streets (uses the shipped samples and LiteCLIP) and trains ``--epochs 4``: a
 check of the chain (1675 s measured with ``--jobs 1`` while two other trainings shared the 2-core
 machine); 24 steps are too few for the model to predict any segment (measured: every model row
 0.0), so only its pseudo-label rows are meaningful. Stage 1 alone reproduces the shipped sample
 byte for byte (16 s measured).
 
-    python -m sal_lite reproduce --preset classroom            # full chain (not timed; ~1 h expected: six 960-step trainings, two at a time)
+    python -m sal_lite reproduce --preset classroom            # full chain (not timed; ~1.5 h expected: six 1020-step trainings, two at a time)
     python -m sal_lite reproduce --preset classroom --quick    # chain check
 """
 from __future__ import annotations
@@ -36,8 +38,7 @@ from pathlib import Path
 
 from ..data import samples
 
-#: realism knobs of data_samples/kitti (its README), over the synth "samples" preset
-SYNTH_KNOBS = dict(calib_rot_deg=0.3, calib_trans_m=0.02, ego_speed_mps=10.0, range_noise_m=0.02, dropout=0.05)
+from .streets import street_knobs
 
 
 class Chain:
@@ -57,13 +58,10 @@ class Chain:
 
 def make_data(quick: bool, out: Path) -> Path:
     """The sequence folder: regenerated (16 scans, seed 0) unless --quick (the shipped sample)."""
-    from ..data.synth.render import PRESETS
     from ..data.synth.sequence import generate_sequence
     if quick:
         return samples.kitti_sequence()
-    knobs = dict(PRESETS["samples"], **SYNTH_KNOBS, azimuth_steps=None, scan_interval_s=0.5, image_scale=1.0,
-                 shadows=True)
-    return generate_sequence(out / "data", rig="kitti", n_scans=16, seed=0, progress=True, **knobs)
+    return generate_sequence(out / "data", rig="kitti", n_scans=16, seed=0, progress=True, **street_knobs())
 
 
 def make_clip(quick: bool, out: Path) -> Path | None:
@@ -144,8 +142,12 @@ def reproduce(preset: str = "classroom", out: str | Path = "out/reproduce", quic
     scans = [s for s in samples.VAL_SCANS if s in seq.scan_ids]
     frames = [seq.frame(s, images=True, labels=True) for s in scans]
     t4 = c.stage("table 4 (pseudo-labels)", pseudo_label_rows, frames, preset, clip)
+    from .partial_labels import SCALE_EPOCHS
+    from .streets import TRAIN_STREETS, streets
+    train_st = () if quick else tuple(c.stage("streets (16 x 12 training scans)", streets, TRAIN_STREETS,
+                                              out / "streets", clip=clip))
     c.stage("train (Table 1, 3)", train_variants, list(TABLE1_ROWS) + ["mix_notoken"], seq_dir, pseudo_root,
-            out / "models", preset, run_epochs, jobs)
+            out / "models", preset, run_epochs or (SCALE_EPOCHS if train_st else None), jobs, train_st)
     ckpts = {n: out / "models" / f"{n}.pt" for n in TABLE1_ROWS}
     t1 = c.stage("table 1", model_table, frames, ckpts)
     probe = c.stage("table 3", linear_probe, seq, frames, out / "models")

@@ -20,6 +20,23 @@ from .sparse import SparseTensor, voxel_mean, voxelize
 IN_CHANNELS = 7   # per voxel: mean offset in voxel (3, voxel units), mean xyz / coord_scale (3), remission (1)
 
 
+class FourierFeatures(nn.Module):
+    """xyz / coord_scale (V, 3) -> (V, 6F) sin / cos at F geometric wavelengths per axis, from
+    2·coord_scale down to ``pos_min_wavelength`` metres (Tancik et al. 2020, arXiv:2006.10739):
+    the mask head's dot product can then select a bounded region of space, not only a half-space."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        lo = cfg.pos_min_wavelength / cfg.coord_scale                         # shortest wavelength, scaled units
+        wl = torch.logspace(0, 1, cfg.pos_freqs, base=lo / 2.0) * 2.0         # 2 ... lo (geometric)
+        self.register_buffer("omega", 2 * torch.pi / wl, persistent=False)
+        self.dim = 6 * cfg.pos_freqs
+
+    def forward(self, xyz: torch.Tensor) -> torch.Tensor:
+        a = (xyz[:, :, None] * self.omega).flatten(1)                        # (V, 3F)
+        return torch.cat([a.sin(), a.cos()], 1)
+
+
 class SALModel(nn.Module):
     """Sparse-voxel U-Net + Transformer decoder + objectness / mask / token heads.
 
@@ -34,8 +51,10 @@ class SALModel(nn.Module):
         c0, d = self.backbone.out_channels, cfg.d_model
         self.mem_proj = nn.Linear(c0, d)
         self.mask_proj = nn.Linear(c0, d)
-        self.pos = mlp(3, d, d, 2)                 # positional encoding of voxel centres (keys)
-        self.mask_pos = mlp(3, d, d, 2)            # ... added to the mask features: separates look-alike instances
+        self.fourier = FourierFeatures(cfg) if cfg.pos_freqs > 0 else None
+        din = self.fourier.dim if self.fourier is not None else 3
+        self.pos = mlp(din, d, d, 2)               # positional encoding of voxel centres (keys)
+        self.mask_pos = mlp(din, d, d, 2)          # ... added to the mask features: separates look-alike instances
         self.decoder = QueryDecoder(d, cfg.heads, cfg.num_queries, cfg.num_layers, cfg.ffn_dim, self.token_dim)
         self.aux_token = mlp(c0, c0, self.token_dim, 2) if self.token_dim > 0 else None
 
@@ -62,8 +81,9 @@ class SALModel(nn.Module):
         x, p2v, starts = self.voxel_input(points)
         f = self.backbone(x).feats                                           # (V_total, c0)
         centres = (x.coords[:, 1:].to(f.dtype) + 0.5) * self.cfg.voxel_size / self.cfg.coord_scale
-        mem, mpos = self.mem_proj(f), self.pos(centres)
-        mfeat = self.mask_proj(f) + self.mask_pos(centres)                   # (V_total, d)
+        enc = self.fourier(centres) if self.fourier is not None else centres
+        mem, mpos = self.mem_proj(f), self.pos(enc)
+        mfeat = self.mask_proj(f) + self.mask_pos(enc)                       # (V_total, d)
         outs = []
         for i in range(len(points)):
             a, b = int(starts[i]), int(starts[i + 1])

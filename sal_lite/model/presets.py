@@ -22,6 +22,9 @@ class ModelConfig:
     num_layers: int          # L decoder layers (masked cross-attn -> self-attn -> FFN)
     ffn_dim: int             # decoder FFN hidden size
     coord_scale: float = 50.0  # metres; xyz / coord_scale feeds the voxel features and positions
+    pos_freqs: int = 0       # 0: positions enter the MLP encodings as xyz; F > 0: as F Fourier frequencies per axis
+                             # (sin, cos; wavelengths from 2·coord_scale down to pos_min_wavelength, geometric)
+    pos_min_wavelength: float = 2.0  # metres, shortest Fourier wavelength (used when pos_freqs > 0)
 
 
 @dataclass(frozen=True)
@@ -102,6 +105,8 @@ CLASSROOM = Preset(
                                     # queries gave +mix PQ 6.1, 300 gave 8.5 (960 steps; sal_lite/assets/README.md)
         num_layers=2,               # two decoder layers (+ the initial prediction)
         ffn_dim=128,                # 2 x d_model
+        pos_freqs=10,               # Fourier positions (10 wavelengths, 100 m .. 1 m): measured on the frustum-filter
+        pos_min_wavelength=1.0,     # variant, 960 steps, 12 scans: val frustum PQ 11.3 -> 19.5 (sal_lite/assets/README.md)
     ),
     train=TrainConfig(
         lr=3e-3,                    # 10x the paper's 3e-4: few steps, small batch (measured: 1e-3 for 240 steps

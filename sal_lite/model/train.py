@@ -244,6 +244,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=None, help="override the preset's seed")
     p.add_argument("--lr", type=float, default=None, help="override the preset's learning rate")
     p.add_argument("--queries", type=int, default=None, help="override the preset's number of queries Q")
+    p.add_argument("--pos-freqs", type=int, default=None,
+                   help="override the preset's Fourier position frequencies (0 = positions as xyz, the pre-2026-12 model)")
     p.add_argument("--lr-drop", type=int, default=None, help="override the preset's lr-drop epoch")
     p.add_argument("--loss-weights", type=float, nargs=5, default=None, metavar="W",
                    help="override the loss weights: obj mask dice token token_aux")
@@ -253,6 +255,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="keep unlabelled points as background (paper Table 1 'naive')")
     p.add_argument("--max-targets", type=int, default=None,
                    help="at most this many (largest) targets per cloud, 0 = all (paper: 100 with FrankenFrustum)")
+    p.add_argument("--streets", nargs="+", default=(), metavar="DIR",
+                   help="also train on every scan of these rendered streets (folders with data/sequences/00 and "
+                        "pseudo/, built by sal_lite.experiments.streets; table1 builds them under out/streets)")
     p.add_argument("--franken", choices=tuple(FRANKEN), default=None,
                    help="FrankenFrustum: off | same (copies of the scan) | mix (p=0.5 other scans); default: preset")
 
@@ -276,6 +281,8 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
     over.update(FRANKEN.get(getattr(args, "franken", None) or "", {}))
     if getattr(args, "queries", None):
         preset = replace(preset, model=replace(preset.model, num_queries=args.queries))
+    if getattr(args, "pos_freqs", None) is not None:
+        preset = replace(preset, model=replace(preset.model, pos_freqs=args.pos_freqs))
     return replace(preset, train=replace(preset.train, **over)) if over else preset
 
 
@@ -288,6 +295,10 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         check_resume(out, preset, args.force)
     samples = load_samples(args.data, args.labels, args.labels_root, args.limit)
+    for st in getattr(args, "streets", ()) or ():
+        st = Path(st)
+        samples += load_samples(st / "data" / "sequences" / "00", args.labels,
+                                st / "pseudo" if args.labels == "pseudo" else None)
     print(f"{len(samples)} scans, labels={args.labels}, token_dim={token_dim_of(samples)}, preset={preset.name}")
     rows = train(preset, samples, out, args.resume, args.device, force=args.force)
     if rows:
