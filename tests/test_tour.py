@@ -127,7 +127,7 @@ def test_bev_unlabelled_has_colourbar_not_legend():
     ax2 = viz.data.bev(f)
     assert ax2.get_legend() is not None                                  # labelled: legend of classes
     ax3 = viz.lidar.bev(g.xyz)
-    assert ax3.get_ylabel() == "x (m, forward)" and len(ax3.figure.axes) == 2
+    assert ax3.get_xlabel() == ax.get_xlabel() == "x forward (m)" and len(ax3.figure.axes) == 2   # one BEV convention
     with pytest.raises(ValueError, match="has no labels: panoptic_overlay needs labels"):
         viz.data.panoptic_overlay(g)
     plt.close("all")
