@@ -53,25 +53,29 @@ WHY_NOT: dict[str, str] = {
     "DBS filter: things up": "the filter keeps only masks some DBSCAN cluster matches at IoU > 0.5, and many correct "
                              "LiteSAM thing masks have no such cluster, so they go with the wrong ones (notebook 04)",
     "DBS replace > NMS area": "few of our masks are replaced (notebook 04), so replace changes little",
-    "SAL model > its pseudo-labels": "not the teacher: the LiteSAM pseudo-labels find most training cars whole, "
-                                     "the model trained on them for 960 steps on 12 scans does not (notebook 06, "
-                                     "section 7; paper: ~19k scans, 30 epochs); the student's training is the gap",
+    "SAL model > its pseudo-labels": "the student underfits: on 204 scans and 1020 steps it reaches 20 PQ in the "
+                                     "frustum where its LiteSAM teacher has 43 (it fitted 9 on 12 scans; notebook 06, "
+                                     "section 7; paper: ~19k scans, 30 epochs)",
     "frustum filter > naive": "one seed each on 12 scans; the naive model is the one the paper expects to fail",
-    "+FrankenFrustum > frustum": "same-scan copies repeat each pseudo-object four times per cloud and the 100-target "
-                                 "cap then drops the rest (one seed each, 4 val scans, seed spread not measured)",
+    "+FrankenFrustum > frustum": "same-scan copies repeat each pseudo-object four times per cloud under the same "
+                                 "loss-point and step budget (notebook 05, section 6); +mix, with copies from "
+                                 "other scans, does beat the filter",
     "+mix > +FrankenFrustum": "the paper's own gap is 0.3 PQ; ours rests on 4 val scans and one seed",
     "GT-trained > pseudo-trained": "unexpected: GT labels are complete and exact; check the Table 1 file",
-    "pseudo-trained >= 80 % of GT-trained": "see 'SAL model > its pseudo-labels': the student learns far less from "
-                                            "frustum pseudo-labels than from full GT in the classroom budget",
-    "SAL > lifted, frustum": "inside the frustum the baseline is the teacher itself (its segments and image tokens), "
-                             "and the model's segments there are far weaker than its teacher's (notebook 06, section 5)",
+    "pseudo-trained >= 80 % of GT-trained": "50 % (18 % before the streets and Fourier positions): the student "
+                                            "still learns far less from frustum pseudo-labels than from full GT in "
+                                            "the classroom budget (see 'SAL model > its pseudo-labels')",
+    "SAL > lifted, frustum": "inside the frustum the baseline is the teacher itself (its segments and image tokens); "
+                             "the model's segments there are weaker than its teacher's and its tokens share an "
+                             "offset that biases every class score (notebook 07, section 7)",
     "SAL > lifted, full cloud": "the model's segments outside the camera rarely reach the 0.5-IoU match, so "
                                 "covering the full cloud does not pay off yet",
     "gap grows on the full cloud": "SAL stays below the baseline in both settings: there is no gap in its favour to grow",
     "super-classes > default": "unexpected: coarser classes are easier for any token; check the super-class GT mapping",
     "prompt engineering helps (super)": "LiteCLIP learnt from captions that use the class and super-class names "
                                         "themselves, so Table E.1's extra prompts add little (notebook 02)",
-    "token loss helps the linear probe": "one seed each; the probe reads the same 12 training scans for both models",
+    "token loss helps the linear probe": "a tie (9.8 vs 9.8): one seed each, and the probe is fitted on the segments "
+                                         "of only the sample's 12 training scans for both models",
     "zero-shot beats the probe without token loss": "the probe is fitted on only ~500-800 segments of 12 scans, and "
                                                     "LiteCLIP's tokens are weaker than CLIP's",
 }
@@ -84,7 +88,7 @@ def ordering_rows(ours: Results, orderings: Sequence[Ordering] = ORDERINGS,
     notes, rows = (WHY_NOT if notes is None else notes), []
     for o in orderings:
         v = verdict(o, ours, not_run)
-        rows.append({"name": o.name, "group": o.group, "central": o.central, "relation": o.relation, "paper_a": o.paper_a,
+        rows.append({"name": o.name, "group": o.group, "central": o.central, "positive": o.positive, "relation": o.relation, "paper_a": o.paper_a,
                      "paper_b": o.paper_b, "ours_a": value(ours, o.a, not_run), "ours_b": value(ours, o.b, not_run),
                      "reproduced": v, "note": "" if v == "yes" else notes.get(o.name, "")})
     return rows

@@ -2,7 +2,7 @@
 
 * :func:`zero_shot_bars` - zero-shot PQ per source and setting, the paper's Table 4 beside;
 * :func:`class_maps` - GT classes and each source's zero-shot classes of one scan (BEV);
-* :func:`paper_vs_ours` - every ordering's two quantities, paper (x) against ours (y).
+* :func:`paper_vs_ours` - every ordering's margin, paper beside ours (central claims first).
 
 BEV panels are in the lidar frame (x forward, y left, metres).
 """
@@ -60,20 +60,29 @@ def class_maps(frame, sources: Mapping[str, object], encoder, extent: float = 40
 
 
 def paper_vs_ours(rows: Sequence[dict], ax=None):
-    """Scatter of each ordering's two quantities: paper value (x) vs ours (y), percent; a line
-    joins the pair, green if the ordering is reproduced, red if not."""
+    """One row per ordering: the margin by which it holds (a − b for ">", b − a for "<", PQ points),
+    the paper's (grey) beside ours (green if reproduced, red if not). Right of zero = the ordering
+    holds. Central claims are listed first and in bold; unmeasured orderings are left out."""
+    rows = [r for r in rows if r["reproduced"] in ("yes", "no")]
+    rows = sorted(rows, key=lambda r: not r.get("central"))          # stable: central claims first
     fig = None
     if ax is None:
-        fig, ax = plt.subplots(figsize=(5, 5), dpi=80)
-    colour = {"yes": "tab:green", "no": "tab:red"}
-    for r in rows:
-        if r["reproduced"] not in colour:
-            continue
-        ax.plot([r["paper_a"], r["paper_b"]], [r["ours_a"], r["ours_b"]], "-o", c=colour[r["reproduced"]],
-                ms=4, lw=1)
-    ax.plot([0, 100], [0, 100], ":", c="grey", lw=1)
-    ax.plot([], [], "-o", c="tab:green", label="ordering reproduced")
-    ax.plot([], [], "-o", c="tab:red", label="not reproduced")
-    ax.set(xlabel="paper [%]", ylabel="ours [%]", title="each ordering: paper vs ours", xlim=(0, 100), ylim=(0, 100))
-    ax.legend(fontsize=8)
+        fig, ax = plt.subplots(figsize=(8, 0.32 * len(rows) + 1.2), dpi=80)
+
+    def margin(r, a, b):                       # "positive" orderings also need a > 0: the margin is at most a
+        m = (r[a] - r[b]) if r["relation"] == ">" else (r[b] - r[a])
+        return min(m, r[a]) if r.get("positive") else m
+    y = np.arange(len(rows))[::-1]
+    paper = [margin(r, "paper_a", "paper_b") for r in rows]
+    ours = [margin(r, "ours_a", "ours_b") for r in rows]
+    ax.barh(y + 0.2, paper, 0.4, color="0.7", label="paper")
+    ax.barh(y - 0.2, ours, 0.4, color=["tab:green" if r["reproduced"] == "yes" else "tab:red" for r in rows],
+            label="ours (green: reproduced, red: not)")
+    ax.axvline(0, c="k", lw=0.8)
+    ax.set_yticks(y, [r["name"] for r in rows], fontsize=8)
+    for t, r in zip(ax.get_yticklabels(), rows):
+        t.set_fontweight("bold" if r.get("central") else "normal")
+    ax.set(xlabel="margin by which the ordering holds (PQ points; < 0: it does not)",
+           title="each ordering: paper vs ours (bold: the paper's central claims)")
+    ax.legend(fontsize=8, loc="lower right")
     return fig or ax.figure
