@@ -101,3 +101,10 @@ def test_gt_frustum_labels_are_the_gt_inside_the_camera_only(samples_dir):
 def test_queries_flag_overrides_the_model_preset():
     assert train.preset_for_args(_args("--queries", "100")).model.num_queries == 100
     assert train.preset_for_args(_args()).model.num_queries == 300
+
+
+def test_model_and_loss_overrides_reach_the_preset():
+    p = train.preset_for_args(_args("--loss-points", "16384", "--pos-freqs", "0"))
+    assert p.train.loss_points == 16384 and p.model.pos_freqs == 0
+    q = train.preset_for_args(_args())
+    assert q.train.loss_points == 4096 and q.model.pos_freqs == 10          # the classroom defaults

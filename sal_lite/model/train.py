@@ -253,6 +253,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
     p.add_argument("--no-frustum-filter", action="store_true",
                    help="keep unlabelled points as background (paper Table 1 'naive')")
+    p.add_argument("--loss-points", type=int, default=None,
+                   help="override the preset's points sampled per cloud for the mask losses (classroom: 4096)")
     p.add_argument("--max-targets", type=int, default=None,
                    help="at most this many (largest) targets per cloud, 0 = all (paper: 100 with FrankenFrustum)")
     p.add_argument("--streets", nargs="+", default=(), metavar="DIR",
@@ -273,7 +275,8 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
     over = {k: v for k, v in (("epochs", args.epochs), ("seed", args.seed),
                                             ("lr_drop", getattr(args, "lr_drop", None)),
                                             ("lr", getattr(args, "lr", None)),
-                                            ("max_targets", getattr(args, "max_targets", None))) if v is not None}
+                                            ("max_targets", getattr(args, "max_targets", None)),
+                                            ("loss_points", getattr(args, "loss_points", None))) if v is not None}
     if getattr(args, "loss_weights", None):
         over["loss_weights"] = tuple(args.loss_weights)
     if getattr(args, "no_frustum_filter", False):
