@@ -44,16 +44,13 @@ def _unit(t: np.ndarray) -> np.ndarray:
 def match_segments(pred: np.ndarray, teacher: np.ndarray, min_points: int = 50) -> list[tuple[int, int]]:
     """(predicted id, teacher id) pairs with IoU > 0.5 (ids ≥ 1; teacher segments with fewer
     than ``min_points`` points are skipped). pred, teacher: (N,) int ids, 0 = none."""
+    from .panoptic import match_segments as overlaps
     pred, teacher = np.asarray(pred, np.int64), np.asarray(teacher, np.int64)
-    both = (pred > 0) & (teacher > 0)
-    pairs, counts = np.unique(np.stack([pred[both], teacher[both]]), axis=1, return_counts=True)
-    p_area = np.bincount(pred, minlength=int(pred.max(initial=0)) + 1)
-    t_area = np.bincount(teacher, minlength=int(teacher.max(initial=0)) + 1)
-    out = []
-    for (p, t), inter in zip(pairs.T, counts):
-        if t_area[t] >= min_points and inter / (p_area[p] + t_area[t] - inter) > 0.5:
-            out.append((int(p), int(t)))
-    return out
+    p_area = np.bincount(pred, minlength=int(pred.max(initial=0)) + 1)[1:]     # index = id - 1
+    t_area = np.bincount(teacher, minlength=int(teacher.max(initial=0)) + 1)[1:]
+    p, t, iou = overlaps(pred - 1, p_area, teacher - 1, t_area, np.ones(len(pred), bool))
+    keep = (iou > 0.5) & (t_area[t] >= min_points)
+    return [(int(a) + 1, int(b) + 1) for a, b in zip(p[keep], t[keep])]
 
 
 def _mean_pairwise(t: np.ndarray) -> float:
@@ -81,12 +78,12 @@ def token_agreement(preds: Sequence[tuple[np.ndarray, np.ndarray]],
         if m is not None:
             pi, ti = np.where(m, pi, 0), np.where(m, ti, 0)
         pt, tt = _unit(pt), _unit(tt)
-        big_p = [i for i in np.unique(pi[pi > 0]) if (pi == i).sum() >= min_points]
-        big_t = [i for i in np.unique(ti[ti > 0]) if (ti == i).sum() >= min_points]
+        big_p = np.nonzero(np.bincount(pi)[1:] >= min_points)[0] + 1                # ids with enough points
+        big_t = np.nonzero(np.bincount(ti)[1:] >= min_points)[0] + 1
         n_t += len(big_t)
         for ids, tok, acc in ((big_p, pt, sp), (big_t, tt, st)):
             if len(ids) >= 2:
-                acc.append((_mean_pairwise(tok[np.asarray(ids) - 1]), len(ids) * (len(ids) - 1)))
+                acc.append((_mean_pairwise(tok[ids - 1]), len(ids) * (len(ids) - 1)))
         for p, t in match_segments(pi, ti, min_points):
             matched_p.append(pt[p - 1])
             matched_t.append(tt[t - 1])

@@ -103,13 +103,12 @@ def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None
     """Train one variant on the first 12 scans of ``seq_dir`` plus every scan of the rendered
     ``streets`` folders (:mod:`sal_lite.experiments.streets`; in this process; the one code
     path of this module and ``reproduce``); returns wall seconds, steps, scans and final loss."""
-    from ..model.data import load_samples
+    from ..model.data import load_samples, load_street
     from ..model.train import train
-    from .streets import pseudo_root_of, sequence_of
     labels, _ = VARIANTS[name]
     data = load_samples(seq_dir, labels, pseudo_root if labels == "pseudo" else None, limit=TRAIN_IDS)
     for st in streets:
-        data += load_samples(sequence_of(st), labels, pseudo_root_of(st) if labels == "pseudo" else None)
+        data += load_street(st, labels)
     t0 = time.perf_counter()
     rows = train(variant_preset(name, preset, epochs), data, out, progress=progress)
     return {"wall_s": round(time.perf_counter() - t0, 1), "steps": len(rows), "scans": len(data),
@@ -193,25 +192,19 @@ def evaluate_preds(preds: list[np.ndarray], frames) -> dict:
     return {"full": pq_dict(preds, frames), "frustum": pq_dict(preds, frames, fr), "per_scan_full": per}
 
 
-def evaluate_pseudo(frames, pseudo: str | Path | None = None) -> dict:
-    """The shipped pseudo-labels themselves: frustum only (their coverage) and full cloud."""
+def evaluate_pseudo(frames, pseudo: str | Path | None = None, streets_root: str | Path | None = None) -> dict:
+    """The pseudo-labels themselves, frustum (their coverage) and full cloud: a sample frame's from
+    ``pseudo`` (default: the shipped folder), a validation street's (scan id ``<seed>_<scan>``,
+    :func:`.streets.val_street_frames`) from that street under ``streets_root``."""
+    from .streets import DEFAULT_ROOT, pseudo_dir_of
     base = Path(pseudo) if pseudo else samples.pseudo_dir()
-    preds = [read_pseudo(base / f"{f.scan_id}.npz", len(f.points))[0] for f in frames]
-    return {"frustum": pq_dict(preds, frames, [frustum_mask(f) for f in frames]), "full": pq_dict(preds, frames)}
 
-
-def evaluate_pseudo_frames(frames, streets_root: str | Path) -> dict:
-    """The pseudo-labels of ``frames``: the sample's from the shipped folder, a street's
-    (scan id ``<seed>_<scan>``) from ``<streets_root>/street<seed>/pseudo``; frustum and full cloud."""
-    from .streets import pseudo_root_of
-    preds = []
-    for f in frames:
-        if "_" in f.scan_id:
-            seed, sid = f.scan_id.split("_")
-            path = pseudo_root_of(Path(streets_root) / f"street{seed}") / "sequences" / "00" / "pseudo" / f"{sid}.npz"
-        else:
-            path = samples.pseudo_dir() / f"{f.scan_id}.npz"
-        preds.append(read_pseudo(path, len(f.points))[0])
+    def path(f):
+        if "_" not in f.scan_id:
+            return base / f"{f.scan_id}.npz"
+        seed, sid = f.scan_id.split("_")
+        return pseudo_dir_of(Path(streets_root or DEFAULT_ROOT) / f"street{seed}") / f"{sid}.npz"
+    preds = [read_pseudo(path(f), len(f.points))[0] for f in frames]
     return {"frustum": pq_dict(preds, frames, [frustum_mask(f) for f in frames]), "full": pq_dict(preds, frames)}
 
 
@@ -281,7 +274,7 @@ def run_table1(out_dir: Path, names=tuple(VARIANTS), jobs: int = 2, evaluate_onl
     torch.set_num_threads(1)
     sample_val = val_frames()
     frames = sample_val + (val_street_frames(root) if scale else [])
-    rows = [Row("pseudo_labels", flat(evaluate_pseudo_frames(frames, root) | {"sample": evaluate_pseudo(sample_val)}))]
+    rows = [Row("pseudo_labels", flat(evaluate_pseudo(frames, streets_root=root) | {"sample": evaluate_pseudo(sample_val)}))]
     st_cmd = scale_streets(root) if scale else ()
     for name in VARIANTS:
         if (out_dir / f"{name}.pt").is_file():
@@ -350,7 +343,7 @@ def evaluate_on_street(seed: int, root: str | Path = "out/fresh", ckpts: dict | 
         python -c "from sal_lite.experiments.partial_labels import evaluate_on_street as e; print(e(77001))"
     """
     from ..data import load_sequence
-    from .streets import pseudo_root_of, sequence_of, street
+    from .streets import pseudo_dir_of, sequence_of, street
     d = street(seed, root)
     seq = load_sequence(sequence_of(d))
     frames = [seq.frame(s, images=False, labels=True) for s in seq.scan_ids]
@@ -359,7 +352,6 @@ def evaluate_on_street(seed: int, root: str | Path = "out/fresh", ckpts: dict | 
     for name, ck in ckpts.items():
         ev = evaluate_preds(predict_frames(ck, frames), frames)
         out[name] = {"full": ev["full"]["pq_all"], "frustum": ev["frustum"]["pq_all"]}
-    labels = [read_pseudo(pseudo_root_of(d) / "sequences" / "00" / "pseudo" / f"{f.scan_id}.npz", len(f.points))[0]
-              for f in frames]
+    labels = [read_pseudo(pseudo_dir_of(d) / f"{f.scan_id}.npz", len(f.points))[0] for f in frames]
     out["pseudo-labels"] = {"frustum": pq_dict(labels, frames, [frustum_mask(f) for f in frames])["pq_all"]}
     return out

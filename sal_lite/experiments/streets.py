@@ -85,6 +85,11 @@ def pseudo_root_of(street_dir: Path) -> Path:
     return Path(street_dir) / "pseudo"
 
 
+def pseudo_dir_of(street_dir: Path) -> Path:
+    """The folder of the street's ``NNNNNN.npz`` pseudo-label files."""
+    return pseudo_root_of(street_dir) / "sequences" / "00" / "pseudo"
+
+
 def val_street_frames(root: str | Path = DEFAULT_ROOT, seeds=VAL_STREETS, build: bool = True):
     """Frames (GT, no images) of :data:`VAL_SCAN_IDS` of each validation street, named
     ``<seed>_<scan>`` (label sources cache by scan id; per-scan tables stay unambiguous)."""

@@ -58,15 +58,22 @@ def _as_sparse(masks: Sequence[dict]) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(cols.size, np.int32), cols, indptr), shape=(len(masks), n_pix))
 
 
+def _intersections(masks: Sequence[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """(M, M) pixel counts of every pair's intersection (the sparse product ``A @ A.T`` of the
+    (M, pixels) indicator matrix) and (M,) areas."""
+    validate_masks(masks)
+    a = _as_sparse(masks)
+    inter = (a @ a.T).toarray().astype(np.float64)
+    return inter, np.diag(inter).copy()
+
+
 def nested_pairs(masks: Sequence[dict], inside: float = 0.9) -> np.ndarray:
     """(P, 2) int64 (child, parent) index pairs: the parent is the *smallest* larger mask that
     holds at least ``inside`` of the child's pixels (a part and the whole it lies in)."""
-    validate_masks(masks)
     if len(masks) < 2:
+        validate_masks(masks)
         return np.zeros((0, 2), np.int64)
-    a = _as_sparse(masks)
-    inter = (a @ a.T).toarray().astype(np.float64)
-    area = np.diag(inter).copy()
+    inter, area = _intersections(masks)
     holds = (inter >= inside * area[:, None]) & (area[None, :] > area[:, None])   # [child, parent]
     out = []
     for c in np.nonzero(holds.any(1))[0]:
@@ -81,10 +88,7 @@ def pairwise_iou(masks: Sequence[dict]) -> np.ndarray:
     Intersections are the sparse product ``A @ A.T`` of the (M, pixels) indicator
     matrix, so the cost grows with the overlap actually present, not with M² · H·W.
     """
-    validate_masks(masks)
-    a = _as_sparse(masks)
-    inter = (a @ a.T).toarray().astype(np.float64)  # (M, M) pixel counts
-    area = np.diag(inter).copy()
+    inter, area = _intersections(masks)
     union = area[:, None] + area[None, :] - inter
     return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
 

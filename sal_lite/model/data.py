@@ -62,6 +62,13 @@ def gt_instances(labels: np.ndarray, source: str = "labels") -> np.ndarray:
     return compact_ids(key, None)[0]
 
 
+def load_street(street: str | Path, labels: str = "gt") -> list[Sample]:
+    """Every scan of a rendered street folder (``data/sequences/00`` + ``pseudo/``, the layout
+    :mod:`sal_lite.experiments.streets` builds) as Samples."""
+    street = Path(street)
+    return load_samples(street / "data", labels, street / "pseudo" if labels == "pseudo" else None)
+
+
 def sequence_dirs(data: str | Path) -> list[Path]:
     """``data`` is a sequence folder (has velodyne/) or a root with ``sequences/XX``."""
     data = Path(data)

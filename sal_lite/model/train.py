@@ -28,7 +28,7 @@ import torch
 from ..errors import UserError
 from ..utils import atomic_write, ensure_writable_file, positive_int, seed_everything
 from .augment import frankenfrustum, remove_unlabelled, standard_augment
-from .data import LABELS, Sample, load_samples
+from .data import LABELS, Sample, load_samples, load_street
 from .infer import load_checkpoint
 from .losses import NAMES, scan_loss
 from .network import SALModel
@@ -299,9 +299,7 @@ def run(args: argparse.Namespace) -> int:
         check_resume(out, preset, args.force)
     samples = load_samples(args.data, args.labels, args.labels_root, args.limit)
     for st in getattr(args, "streets", ()) or ():
-        st = Path(st)
-        samples += load_samples(st / "data" / "sequences" / "00", args.labels,
-                                st / "pseudo" if args.labels == "pseudo" else None)
+        samples += load_street(st, args.labels)
     print(f"{len(samples)} scans, labels={args.labels}, token_dim={token_dim_of(samples)}, preset={preset.name}")
     rows = train(preset, samples, out, args.resume, args.device, force=args.force)
     if rows:
