@@ -82,6 +82,31 @@ def test_training_is_deterministic_and_resumes(tmp_path):
     assert load_checkpoint(tmp_path / "a.pt")["epoch"] == 3
 
 
+def test_weight_average_is_what_inference_loads_and_resume_continues_the_last_weights(tmp_path):
+    """--ema: the checkpoint's "model" is the running average, "model_last" the trained weights;
+    training itself is unchanged (same losses as without), and a resume continues both."""
+    import torch
+    plain = train.train(TINY, [_sample(3)] * 4, tmp_path / "plain.pt", progress=False)
+    p = replace(TINY, train=replace(TINY.train, ema=0.9))
+    rows = train.train(p, [_sample(3)] * 4, tmp_path / "ema.pt", progress=False)
+    assert [r["loss"] for r in rows] == [r["loss"] for r in plain]
+    ck, ref = load_checkpoint(tmp_path / "ema.pt"), load_checkpoint(tmp_path / "plain.pt")
+    assert ck["ema_updates"] == len(rows) == 8
+    w = "decoder.query_feat.weight" if "decoder.query_feat.weight" in ck["model"] else next(
+        k for k, v in ck["model"].items() if v.dtype.is_floating_point and v.ndim == 2)
+    assert torch.equal(ck["model_last"][w], ref["model"][w])       # the trained weights, as without --ema
+    assert not torch.equal(ck["model"][w], ref["model"][w])        # inference gets the average
+    p3 = replace(p, train=replace(p.train, epochs=3))
+    more = train.train(p3, [_sample(3)] * 4, tmp_path / "ema.pt", resume=True, progress=False)
+    full = train.train(p3, [_sample(3)] * 4, tmp_path / "ema3.pt", progress=False)
+    assert [r["loss"] for r in more] == [r["loss"] for r in full]
+    a, b = load_checkpoint(tmp_path / "ema.pt"), load_checkpoint(tmp_path / "ema3.pt")
+    assert a["ema_updates"] == b["ema_updates"] == 12
+    assert all(torch.allclose(a["model"][k].float(), b["model"][k].float()) for k in a["model"])
+    model, _ = load_model(tmp_path / "ema.pt")                     # loads the average
+    assert torch.equal(model.state_dict()[w], a["model"][w])
+
+
 def test_checkpoint_from_other_preset_or_token_size_is_refused(tmp_path):
     train.train(replace(TINY, train=replace(TINY.train, epochs=1)), [_sample(2)], tmp_path / "ck.pt", progress=False)
     with pytest.raises(ValueError, match=r"preset 'tiny' with token_dim 8.*'classroom'"):

@@ -48,6 +48,8 @@ class TrainConfig:
     weight_decay: float = 1e-4   # AdamW decay (assumed; not in Table A.1)
     grad_clip: float = 1.0       # max gradient norm (assumed; not in Table A.1)
     seed: int = 0                # model init, augmentation and sampling seed
+    ema: float = 0.0             # decay of an exponential moving average of the weights, which the checkpoint's
+                                 # "model" holds (Polyak averaging; 0 = off, the last weights; not in the paper)
 
 
 @dataclass(frozen=True)

@@ -89,10 +89,40 @@ def log_paths(out: Path) -> tuple[Path, Path]:
     return out.with_suffix(".log.csv"), out.with_suffix(".log.json")
 
 
-def _save(out: Path, model, opt, sched, preset: Preset, token_dim: int, epoch: int, rows: list[dict]) -> None:
-    core = model.module if hasattr(model, "module") else model
+def _core(model):
+    return model.module if hasattr(model, "module") else model
+
+
+class WeightAverage:
+    """Exponential moving average of a model's weights and buffers (Polyak & Juditsky 1992;
+    decay ramped as min(decay, (1 + n) / (10 + n)) after n updates, so early weights fade fast).
+    Integer buffers (BatchNorm's step counter) are copied."""
+
+    def __init__(self, model, decay: float, state: dict | None = None, updates: int = 0):
+        self.decay, self.updates = decay, updates
+        src = state if state is not None else _core(model).state_dict()
+        self.state = {k: v.detach().clone() for k, v in src.items()}
+
+    @torch.no_grad()
+    def update(self, model) -> None:
+        self.updates += 1
+        d = min(self.decay, (1 + self.updates) / (10 + self.updates))
+        for k, v in _core(model).state_dict().items():
+            if v.dtype.is_floating_point:
+                self.state[k].mul_(d).add_(v.detach(), alpha=1 - d)
+            else:
+                self.state[k].copy_(v)
+
+
+def _save(out: Path, model, opt, sched, preset: Preset, token_dim: int, epoch: int, rows: list[dict],
+          ema: WeightAverage | None = None) -> None:
+    """Checkpoint: ``model`` = the weights inference uses (the average when ``ema``), with
+    ``model_last`` = the last weights (what ``--resume`` continues) and ``ema_updates``."""
+    core = _core(model)
     ck = {"model": core.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
           "preset": preset.to_dict(), "token_dim": token_dim, "epoch": epoch}
+    if ema is not None:
+        ck.update(model=ema.state, model_last=core.state_dict(), ema_updates=ema.updates)
     atomic_write(out, lambda tmp: torch.save(ck, tmp))
     csv_path, json_path = log_paths(out)
     atomic_write(json_path, json.dumps(rows, indent=0).encode())
@@ -122,7 +152,8 @@ def _flat(d: dict, prefix: str = "") -> dict:
 def resume_differences(saved: dict, preset: Preset) -> list[str]:
     """``"key: saved -> requested"`` for each hyper-parameter of ``preset`` that differs from
     the checkpoint's ``saved`` preset dict (except :data:`RESUME_MAY_CHANGE`)."""
-    a, b = _flat(saved), _flat(preset.to_dict())
+    from .presets import preset_from_dict
+    a, b = _flat(preset_from_dict(saved).to_dict()), _flat(preset.to_dict())   # fields added since: defaults
     return [f"{k}: {a.get(k)} -> {b.get(k)}" for k in sorted(set(a) | set(b))
             if a.get(k) != b.get(k) and k not in RESUME_MAY_CHANGE]
 
@@ -198,12 +229,16 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
     if resume and out.is_file():
         check_resume(out, preset, force)
         ck = load_checkpoint(out, preset.name, token_dim)
-        model.load_state_dict(ck["model"])
+        model.load_state_dict(ck.get("model_last", ck["model"]))
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])
         apply_train_config(opt, sched, t, ck["preset"]["train"], spe)
         start = int(ck["epoch"])
         rows = json.loads(log_paths(out)[1].read_text()) if log_paths(out)[1].is_file() else []
+    ema = None
+    if t.ema > 0:
+        saved = ck if resume and out.is_file() and "model_last" in ck else None
+        ema = WeightAverage(model, t.ema, saved["model"] if saved else None, int(saved["ema_updates"]) if saved else 0)
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(model)
     model.train()
@@ -218,12 +253,14 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
             batch = [prepare(local[j], rng, samples, t) for j in picks]
             logs = train_step(model, opt, batch, t, gen, device)
             sched.step()
+            if ema is not None:
+                ema.update(model)
             rows.append({"epoch": epoch, "step": len(rows), "lr": opt.param_groups[0]["lr"],
                          **{k: round(v, 6) for k, v in logs.items()}, "seconds": round(time.perf_counter() - t0, 4)})
             bar.update(1)
             bar.set_postfix(loss=f"{logs.get('loss', float('nan')):.3f}")
         if rank == 0:
-            _save(out, model, opt, sched, preset, token_dim, epoch + 1, rows)
+            _save(out, model, opt, sched, preset, token_dim, epoch + 1, rows, ema)
     bar.close()
     return rows
 
@@ -255,6 +292,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="keep unlabelled points as background (paper Table 1 'naive')")
     p.add_argument("--loss-points", type=int, default=None,
                    help="override the preset's points sampled per cloud for the mask losses (classroom: 4096)")
+    p.add_argument("--ema", type=float, default=None,
+                   help="override the preset's weight-average decay (e.g. 0.995; 0 = off, keep the last weights)")
     p.add_argument("--max-targets", type=int, default=None,
                    help="at most this many (largest) targets per cloud, 0 = all (paper: 100 with FrankenFrustum)")
     p.add_argument("--streets", nargs="+", default=(), metavar="DIR",
@@ -276,7 +315,8 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
                                             ("lr_drop", getattr(args, "lr_drop", None)),
                                             ("lr", getattr(args, "lr", None)),
                                             ("max_targets", getattr(args, "max_targets", None)),
-                                            ("loss_points", getattr(args, "loss_points", None))) if v is not None}
+                                            ("loss_points", getattr(args, "loss_points", None)),
+                                            ("ema", getattr(args, "ema", None))) if v is not None}
     if getattr(args, "loss_weights", None):
         over["loss_weights"] = tuple(args.loss_weights)
     if getattr(args, "no_frustum_filter", False):
