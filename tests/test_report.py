@@ -36,23 +36,23 @@ def test_a_missing_row_is_an_error_not_nan():
     with pytest.raises(ResultError, match=r"table 'x'.*no row 'b' \(rows: a\)"):
         verdict(GT, ours(a=3.0))
     t1 = results(Table("partial_labels", "Table 1", "PQ %",
-                       tuple(Row(k, {"full/pq_all": 10.0}) for k in ("naive", "filter", "franken", "mix"))))
+                       tuple(Row(k, {"full/pq_present": 10.0}) for k in ("naive", "filter", "franken", "mix"))))
     with pytest.raises(ResultError, match="no row 'gt'"):               # Table 1 without its GT row
         ordering_rows(t1, [o for o in ORDERINGS if o.group.startswith("partial")])
-    with pytest.raises(ResultError, match="no metric 'full/pq_all'"):
+    with pytest.raises(ResultError, match="no metric 'full/pq_present'"):
         value(results(Table("partial_labels", "Table 1", "PQ %", (Row("gt", {"full/pq": 1.0}),))),
-              Ref("partial_labels", "gt", "full/pq_all"))
+              Ref("partial_labels", "gt", "full/pq_present"))
 
 
 def test_fractions_and_unknown_layouts_are_refused(tmp_path):
     with pytest.raises(ResultError, match="percent only"):
-        Table("partial_labels", "Table 1", "PQ", (Row("naive", {"full/pq_all": 0.4}),), unit="fraction")
+        Table("partial_labels", "Table 1", "PQ", (Row("naive", {"full/pq_present": 0.4}),), unit="fraction")
     old = {"naive": 0.4, "frustum": 0.9, "GT": 1.0}                     # the layout once read as 40 / 90 / 100
     (tmp_path / "t.json").write_text(json.dumps(old))
     with pytest.raises(ResultError, match="expected a 'sal_lite.table/1' result layout"):
         read_results(tmp_path / "t.json")
     with pytest.raises(TypeError, match="Results"):
-        value(old, Ref("partial_labels", "naive", "full/pq_all"))
+        value(old, Ref("partial_labels", "naive", "full/pq_present"))
     with pytest.raises(FileNotFoundError, match="absent.json"):
         read_results(tmp_path / "absent.json")
 
@@ -102,14 +102,48 @@ def test_zero_shot_rows_become_a_percent_table():
     t = zero_shot_result([r])
     assert t.value("SAL/full", "super/pq") == pytest.approx(48.5)
     o = next(o for o in ORDERINGS if o.name == "super-classes > default")
-    assert verdict(o, results(t)) == "yes"
+    assert verdict(o, results(t)) == "one seed"          # SAL rows depend on a training seed run once
+
+
+def _seeds(**rows):
+    """A ``seeds`` table: row -> {metric: (mean, std)}."""
+    return Table("seeds", "x", "mean / std", tuple(Row(k, {m: v for mm, (a, sd) in ms.items()
+                                                         for m, v in ((mm, a), (f"{mm} std", sd))})
+                                              for k, ms in rows.items()))
+
+
+def test_an_ordering_is_reproduced_only_beyond_the_seed_spread():
+    from sal_lite.experiments.report import estimate
+    gt_beats_mix = next(o for o in ORDERINGS if o.name == "GT-trained > pseudo-trained")
+    t1 = Table("partial_labels", "Table 1", "PQ %", (Row("mix", {"full/pq_present": 20.0}), Row("gt", {"full/pq_present": 40.0})))
+    assert verdict(gt_beats_mix, results(t1)) == "one seed"
+    # the seed means replace the single runs; a gap of 10 equal to hypot(6, 8) = 10 is not beyond it
+    sd = _seeds(**{"partial_labels:mix": {"full/pq_present": (20.0, 6.0)}, "partial_labels:gt": {"full/pq_present": (30.0, 8.0)}})
+    assert estimate(results(t1, sd), gt_beats_mix.a) == (30.0, 8.0)
+    assert verdict(gt_beats_mix, results(t1, sd)) == "within spread"
+    sd2 = _seeds(**{"partial_labels:mix": {"full/pq_present": (20.0, 3.0)}, "partial_labels:gt": {"full/pq_present": (30.0, 4.0)}})
+    assert verdict(gt_beats_mix, results(t1, sd2)) == "yes"                          # 10 > 5
+    eighty = next(o for o in ORDERINGS if o.name.startswith("pseudo-trained >= 80"))
+    assert estimate(results(t1, sd2), eighty.b) == (pytest.approx(24.0), pytest.approx(3.2))   # 0.8 x (30 ± 4)
+    # the lifted baseline has no training seed: spread 0, so SAL's own spread decides
+    o = next(o for o in ORDERINGS if o.name == "SAL > lifted, frustum")
+    zs = Table("zero_shot", "Table 4", "PQ %", (Row("SAL/frustum", {"semantic_kitti/pq": 30.0}),
+                                                Row("lifted/frustum", {"semantic_kitti/pq": 27.0})))
+    assert estimate(results(zs), o.b) == (27.0, 0.0)
+    for std, want in ((2.0, "yes"), (4.0, "within spread")):
+        s = _seeds(**{"zero_shot:SAL/frustum": {"semantic_kitti/pq": (30.0, std)}})
+        assert verdict(o, results(zs, s)) == want
+    # the pseudo-label engine is deterministic: a plain yes
+    area = next(o for o in ORDERINGS if o.name == "NMS by area > NMS by score")
+    ps = Table("pseudo_labels", "Table 4", "PQ %", (Row("NMS area", {"pq": 40.0}), Row("NMS score", {"pq": 39.9})))
+    assert verdict(area, results(ps)) == "yes"
 
 
 def test_shipped_table1_file_reads_and_orders():
     from sal_lite.experiments.partial_labels import TABLE1_ROWS, load_result
     res = load_result()
     assert res["partial_labels"].variants[1:] == [*TABLE1_ROWS, "mix_notoken"]
-    assert res["partial_labels"].value("mix", "full/pq_all") == pytest.approx(20.86)   # the shipped pseudo-trained model (notebook 06 recomputes it live)
+    assert res["partial_labels"].value("mix", "full/pq_present") == pytest.approx(20.86)   # the shipped pseudo-trained model (notebook 06 recomputes it live)
     rows = ordering_rows(res, [o for o in ORDERINGS if o.group.startswith(("partial", "linear probe (Tab. 3)"))
                                and "zero-shot" not in o.name])
     assert [r["reproduced"] for r in rows] != [] and "not measured" not in [r["reproduced"] for r in rows]
@@ -121,10 +155,10 @@ def test_central_claims_come_first_and_the_80_percent_claim_scales_gt():
     eighty = next(o for o in ORDERINGS if o.name.startswith("pseudo-trained >= 80"))
     assert eighty.central and eighty.paper_b == pytest.approx(0.8 * 69.0)
     t1 = results(Table("partial_labels", "Table 1", "PQ %",
-                       (Row("mix", {"full/pq_all": 40.0}), Row("gt", {"full/pq_all": 49.0}))))
-    assert value(t1, eighty.b) == pytest.approx(39.2) and verdict(eighty, t1) == "yes"      # 40 >= 0.8 x 49
+                       (Row("mix", {"full/pq_present": 40.0}), Row("gt", {"full/pq_present": 49.0}))))
+    assert value(t1, eighty.b) == pytest.approx(39.2) and verdict(eighty, t1) == "one seed"   # 40 >= 0.8 x 49, one seed
     t1b = results(Table("partial_labels", "Table 1", "PQ %",
-                        (Row("mix", {"full/pq_all": 39.0}), Row("gt", {"full/pq_all": 49.0}))))
+                        (Row("mix", {"full/pq_present": 39.0}), Row("gt", {"full/pq_present": 49.0}))))
     assert verdict(eighty, t1b) == "no"
     central = Ordering("a beats b", "g", A, B, 50.0, 20.0, central=True)
     txt = text_table(ordering_rows(ours(a=3.0, b=2.0, c=1.0, d=0.0), [LESS, central, GT]), split=True)

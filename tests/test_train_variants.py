@@ -62,6 +62,17 @@ def test_table1_variants_equal_their_cli_commands():
             assert [str(s) for s in args.streets] == [str(s) for s in streets]
     assert table1.variant_preset("mix_notoken").train.loss_weights[3:] == (0.0, 0.0)
     assert table1.variant_preset("naive").train.frustum_filter is False
+    # the seed runs of table1 --seeds: their recorded commands train the same preset with that seed
+    for name in table1.SEEDED:
+        cmd = table1.cli_command(name, table1.seed_checkpoint("runs/table1", name, 2), streets=table1.scale_streets(),
+                                 epochs=table1.SCALE_EPOCHS, seed=2)
+        p = argparse.ArgumentParser()
+        train.add_arguments(p)
+        args = p.parse_args(cmd[1:])
+        assert train.preset_for_args(args) == table1.variant_preset(name, epochs=table1.SCALE_EPOCHS, seed=2)
+        assert args.out == f"runs/table1/seeds/{name}_s2.pt" and table1.run_key(name, 2) == f"{name}@2"
+    assert str(table1.seed_checkpoint("d", "mix")) == "d/mix.pt" and table1.run_key("mix") == "mix"
+    assert table1._mean_std([20.9, 10.1, 15.9]) == (15.63, 5.4)                 # ddof 1: 5.405
 
 
 def test_max_targets_keeps_the_largest_segments():

@@ -25,6 +25,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="train on the sample's 12 scans only (preset epochs), validate on its 4 (no rendered streets)")
     p.add_argument("--streets-root", type=Path, default=Path("out/streets"),
                    help="where the rendered training / validation streets are built and reused")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], metavar="SEED",
+                   help="training seeds of the headline rows (mix, gt): seed 0 is the shipped one; e.g. "
+                        "--seeds 0 1 2 trains mix and gt twice more and adds table 'seeds' (mean ± std)")
     p.add_argument("--ship", action="store_true",
                    help="also copy mix / gt (weights only) and table1.json into sal_lite/assets")
 
@@ -32,5 +35,5 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..experiments.partial_labels import run_table1
     run_table1(args.out_dir, args.variants, args.jobs, args.evaluate_only, args.ship,
-               scale=not args.sample_only, streets_root=args.streets_root)
+               scale=not args.sample_only, streets_root=args.streets_root, seeds=args.seeds)
     return 0

@@ -161,16 +161,16 @@ def evaluate_all(seq, scans, frames, sources: dict, encoder, queries, bar) -> di
     ``tables``: a :class:`~sal_lite.experiments.results.Results` (zero_shot, zero_shot_noeng,
     class_agnostic; percent)."""
     from . import prompt_engineering, zero_shot
-    from .results import Row, Table, percent, results
+    from .results import Row, Table, results
     from ..prompt.lps import evaluate_queries
     bar.set_description("zero-shot LPS")
     zs, text = zero_shot.zero_shot(seq, sources, encoder, scans)
     zs_ne, _ = prompt_engineering.without_prompt_engineering(seq, sources, encoder, scans)
     bar.update(1)
     bar.set_description("queries + class-agnostic PQ")
-    agn = Table("class_agnostic", "Table 4", "class-agnostic PQ %, semantic oracle, frustum points, 19-class means",
-                tuple(Row(n, percent(zero_shot.model_scores(frames, src), ("pq", "pq_things", "pq_stuff")))
-                      for n, src in sources.items()))
+    agn = Table("class_agnostic", "Table 4", "class-agnostic PQ %, semantic oracle, frustum points; means over the "
+                "classes present in GT (pq_19: over all 19)",
+                tuple(Row(n, zero_shot.agnostic_values(zero_shot.model_scores(frames, src))) for n, src in sources.items()))
     q = {name: {t: vars(r) | {"precision": _num(r.precision), "recall": _num(r.recall)}
                 for t, r in evaluate_queries(seq, src, queries, encoder, scans=scans).items()}
          for name, src in sources.items()}
@@ -254,8 +254,8 @@ def write_report(results: dict, figures: list[str], out: Path, msg: str) -> Path
           "## Zero-shot lidar panoptic segmentation (paper Table 4)", "",
           "Means over the classes present in the GT, percent.", "", "```", results["zero_shot_text"], "```", "",
           "Paper Table 4 (PQ, SemanticKITTI val): " + ", ".join(f"{k} {v}" for k, v in TABLE4_ZERO_SHOT.items()), "",
-          "## Class-agnostic PQ (semantic oracle, frustum, all 19 classes)", ""]
-    md += [f"- {r.variant}: PQ {r['pq']:.1f}" for r in agn.rows]
+          "## Class-agnostic PQ (semantic oracle, frustum; classes present in GT, all 19 in brackets)", ""]
+    md += [f"- {r.variant}: PQ {r['pq']:.1f} ({r['pq_19']:.1f})" for r in agn.rows]
     md += ["", "## Any-text queries (against 'other'; instance P/R vs synthetic names)", ""] + query_lines(results["queries"])
     md += ["", "## The paper's zero-shot orderings", "", markdown_table(ordering_rows(tables, zs, not_run=not_run)), "", "## Figures", ""]
     md += [f"![{f}]({f})" for f in figures]

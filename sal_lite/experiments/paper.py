@@ -83,7 +83,7 @@ def _zs(method: str, where: str, vocab: str = "semantic_kitti", table: str = "ze
 
 
 def _t1(name: str) -> Ref:
-    return Ref("partial_labels", name, "full/pq_all")
+    return Ref("partial_labels", name, "full/pq_present")   # headline: classes present in GT (all 19 on the full cloud of 12 scans)
 
 
 _PS, _T1, _ZS, _LP = "pseudo-labels (Tab. 4)", "partial labels (Tab. 1)", "zero-shot (Tab. 4)", "linear probe (Tab. 3)"
@@ -105,7 +105,7 @@ ORDERINGS: tuple[Ordering, ...] = (
     Ordering("+FrankenFrustum > frustum", _T1, _t1("franken"), _t1("filter"), P1["franken"], P1["filter"]),
     Ordering("+mix > +FrankenFrustum", _T1, _t1("mix"), _t1("franken"), P1["mix"], P1["franken"]),
     Ordering("GT-trained > pseudo-trained", _T1, _t1("gt"), _t1("mix"), P1["gt"], P1["mix"]),
-    Ordering("pseudo-trained >= 80 % of GT-trained", _T1, _t1("mix"), Ref("partial_labels", "gt", "full/pq_all", scale=0.8),
+    Ordering("pseudo-trained >= 80 % of GT-trained", _T1, _t1("mix"), Ref("partial_labels", "gt", "full/pq_present", scale=0.8),
              P1["mix"], 0.8 * P1["gt"], central=True),
     Ordering("SAL > lifted, frustum", _ZS, _zs("SAL", "frustum"), _zs("lifted", "frustum"),
              Z["SAL/frustum/semantic_kitti"], Z["lifted/frustum/semantic_kitti"], central=True),

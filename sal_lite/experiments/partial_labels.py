@@ -26,6 +26,7 @@ import json
 import shutil
 import time
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -75,10 +76,10 @@ def variant_preset(name: str, preset: str = "classroom", epochs: int | None = No
 
 def cli_command(name: str, out: str | Path, data: str | Path = "data_samples/kitti/sequences/00",
                 labels_root: str | Path = "data_samples/pseudo/kitti", preset: str = "classroom",
-                streets: tuple = (), epochs: int | None = None) -> list[str]:
+                streets: tuple = (), epochs: int | None = None, seed: int = SEED) -> list[str]:
     """The ``python -m sal_lite train`` arguments that train variant ``name`` (same preset)."""
     labels, over = VARIANTS[name]
-    cmd = ["train", "--preset", preset, "--data", str(data), "--limit", str(TRAIN_IDS), "--seed", str(SEED),
+    cmd = ["train", "--preset", preset, "--data", str(data), "--limit", str(TRAIN_IDS), "--seed", str(seed),
            "--threads", "1", "--labels", labels]
     cmd += ["--streets", *map(str, streets)] if streets else []
     cmd += ["--epochs", str(epochs), "--lr-drop", str(max(1, 3 * epochs // 4))] if epochs else []
@@ -99,10 +100,11 @@ def scale_streets(root: str | Path | None = None) -> tuple[Path, ...]:
 
 def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None, out: str | Path,
                   preset: str = "classroom", epochs: int | None = None, progress: bool = False,
-                  streets: tuple = ()) -> dict:
+                  streets: tuple = (), seed: int = SEED) -> dict:
     """Train one variant on the first 12 scans of ``seq_dir`` plus every scan of the rendered
     ``streets`` folders (:mod:`sal_lite.experiments.streets`; in this process; the one code
-    path of this module and ``reproduce``); returns wall seconds, steps, scans and final loss."""
+    path of this module and ``reproduce``) with training ``seed``; returns wall seconds,
+    steps, scans and final loss."""
     from ..model.data import load_samples, load_street
     from ..model.train import train
     labels, _ = VARIANTS[name]
@@ -110,7 +112,7 @@ def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None
     for st in streets:
         data += load_street(st, labels)
     t0 = time.perf_counter()
-    rows = train(variant_preset(name, preset, epochs), data, out, progress=progress)
+    rows = train(variant_preset(name, preset, epochs, seed), data, out, progress=progress)
     return {"wall_s": round(time.perf_counter() - t0, 1), "steps": len(rows), "scans": len(data),
             "final_loss": rows[-1].get("loss")}
 
@@ -119,19 +121,39 @@ def _worker(job: tuple) -> tuple[str, dict]:
     torch.set_num_threads(1)
     name, *rest = job
     r = train_variant(name, *rest)
-    print(f"trained {name}: {r['steps']} steps in {r['wall_s']:.0f} s", flush=True)
-    return name, r
+    key = run_key(name, rest[-1])
+    print(f"trained {key}: {r['steps']} steps in {r['wall_s']:.0f} s", flush=True)
+    return key, r
+
+
+#: the Table 1 rows trained with more than one seed when asked (``table1 --seeds``): the headline rows
+SEEDED = ("mix", "gt")
+
+
+def run_key(name: str, seed: int = SEED) -> str:
+    """``runs.json`` key of a training: the variant, with ``@<seed>`` unless it is the shipped seed."""
+    return name if seed == SEED else f"{name}@{seed}"
+
+
+def seed_checkpoint(out_dir: str | Path, name: str, seed: int = SEED) -> Path:
+    """Where :func:`train_variants` writes variant ``name`` trained with ``seed``: ``out_dir/<name>.pt``
+    for the shipped seed, ``out_dir/seeds/<name>_s<seed>.pt`` for the others."""
+    return Path(out_dir) / (f"{name}.pt" if seed == SEED else f"seeds/{name}_s{seed}.pt")
 
 
 def train_variants(names, seq_dir, pseudo_root, out_dir: Path, preset: str = "classroom",
-                   epochs: int | None = None, jobs: int = 2, streets: tuple = ()) -> dict[str, dict]:
+                   epochs: int | None = None, jobs: int = 2, streets: tuple = (),
+                   extra_seeds: Sequence[int] = ()) -> dict[str, dict]:
     """Train several variants, ``jobs`` at a time (separate processes, one torch thread each);
-    checkpoints ``out_dir/<name>.pt``. Returns {name: train_variant result}."""
+    checkpoints ``out_dir/<name>.pt``, and for each of ``extra_seeds`` the :data:`SEEDED` variants
+    among ``names`` again with that seed (:func:`seed_checkpoint`). Returns {:func:`run_key`:
+    train_variant result}."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
-    Path(out_dir).mkdir(parents=True, exist_ok=True)
-    todo = [(n, str(seq_dir), str(pseudo_root) if pseudo_root else None, str(Path(out_dir) / f"{n}.pt"),
-             preset, epochs, False, tuple(str(x) for x in streets)) for n in names]
+    (Path(out_dir) / "seeds").mkdir(parents=True, exist_ok=True)
+    runs = [(n, SEED) for n in names] + [(n, k) for k in extra_seeds if k != SEED for n in names if n in SEEDED]
+    todo = [(n, str(seq_dir), str(pseudo_root) if pseudo_root else None, str(seed_checkpoint(out_dir, n, k)),
+             preset, epochs, False, tuple(str(x) for x in streets), k) for n, k in runs]
     if jobs <= 1:
         return dict(map(_worker, todo))
     with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as ex:
@@ -227,8 +249,8 @@ def table(rows: list[Row]) -> Table:
 
 
 def orderings(t: Table) -> list[dict]:
-    """The paper's Table 1 orderings, each checked on our full-cloud all-class PQ."""
-    pq = {k: t.value(k, "full/pq_all") for k in TABLE1_ROWS}
+    """The paper's Table 1 orderings, each checked on our full-cloud PQ (classes present in GT)."""
+    pq = {k: t.value(k, "full/pq_present") for k in TABLE1_ROWS}
     checks = [("naive < filter", pq["naive"] < pq["filter"]), ("filter < franken", pq["filter"] < pq["franken"]),
               ("franken <= mix", pq["franken"] <= pq["mix"]), ("mix < gt", pq["mix"] < pq["gt"]),
               ("mix >= 80% of gt", pq["mix"] >= 0.8 * pq["gt"])]
@@ -248,10 +270,68 @@ def ship(out_dir: Path) -> dict:
     return sizes
 
 
+def _mean_std(xs: Sequence[float]) -> tuple[float, float]:
+    """Mean and sample standard deviation (ddof 1), rounded to 0.01."""
+    a = np.asarray(xs, dtype=np.float64)
+    return round(float(a.mean()), 2), round(float(a.std(ddof=1)), 2) if len(a) > 1 else float("nan")
+
+
+def seed_rows(out_dir: str | Path, seeds: Sequence[int], frames, sample_val, streets: tuple = (),
+              epochs: int | None = None) -> list[Row]:
+    """Rows of the ``seeds`` table: for each :data:`SEEDED` variant whose checkpoints exist for all
+    ``seeds`` (:func:`seed_checkpoint`), the mean and standard deviation over the seeds of its
+    Table 1 metrics (``full/pq_all``, ``frustum/pq_all`` … on ``frames``; row
+    ``partial_labels:<variant>``, std under ``"<metric> std"``), and for ``mix`` also of its
+    zero-shot PQ on the sample's validation scans (rows ``zero_shot:SAL/frustum``,
+    ``zero_shot:SAL/full``, metrics ``semantic_kitti/pq``, ``super/pq``; the lifted baseline
+    has no training seed). ``info``: the seeds, each seed's value and training command."""
+    from ..tokens import get_encoder
+    from . import zero_shot
+    out_dir, rows = Path(out_dir), []
+    per_seed: dict[str, dict[str, list[float]]] = {}
+    commands: dict[str, list[str]] = {}
+    for name in SEEDED:
+        ckpts = [seed_checkpoint(out_dir, name, k) for k in seeds]
+        if not all(c.is_file() for c in ckpts):
+            continue
+        commands[f"partial_labels:{name}"] = [
+            "python -m sal_lite " + " ".join(cli_command(name, c, streets=streets, epochs=epochs, seed=k))
+            for c, k in zip(ckpts, seeds)]
+        vals = per_seed.setdefault(f"partial_labels:{name}", {})
+        for c in ckpts:
+            ev = evaluate_preds(predict_frames(c, frames), frames)
+            for where in ("full", "frustum"):
+                for m in ("pq_all", "pq_present"):
+                    vals.setdefault(f"{where}/{m}", []).append(ev[where][m])
+        if name == "mix":
+            enc = get_encoder()
+            for c in ckpts:
+                zs, _ = zero_shot.zero_shot(samples.kitti_sequence(), {"SAL": str(c)}, enc, [f.scan_id for f in sample_val])
+                for where in ("frustum", "full"):
+                    key = f"zero_shot:SAL/{where}"
+                    commands[key] = commands[f"partial_labels:{name}"]
+                    for m in ("semantic_kitti/pq", "super/pq"):
+                        per_seed.setdefault(key, {}).setdefault(m, []).append(round(zs.value(f"SAL/{where}", m), 2))
+    for key, vals in per_seed.items():
+        values = {}
+        for m, xs in vals.items():
+            values[m], values[f"{m} std"] = _mean_std(xs)
+        rows.append(Row(key, values, {"seeds": list(seeds), "per_seed": vals, "commands": commands[key]}))
+    return rows
+
+
+def seed_table(rows: Sequence[Row]) -> Table:
+    return Table("seeds", "Table 1 / Table 4 rows over seeds", "mean and standard deviation (ddof 1) over training "
+                 "seeds of the named table's metric, percent", tuple(rows))
+
+
 def run_table1(out_dir: Path, names=tuple(VARIANTS), jobs: int = 2, evaluate_only: bool = False,
-               ship_assets: bool = False, scale: bool = True, streets_root: str | Path | None = None) -> Results:
+               ship_assets: bool = False, scale: bool = True, streets_root: str | Path | None = None,
+               seeds: Sequence[int] = (SEED,)) -> Results:
     """Train (unless ``evaluate_only``) and evaluate the variants; probe ``mix`` / ``mix_notoken``
-    (Table 3); write ``out_dir/table1.json`` (and ship if asked).
+    (Table 3); write ``out_dir/table1.json`` (and ship if asked). ``seeds`` beyond the shipped
+    :data:`SEED`: also train the :data:`SEEDED` variants with them and add table ``seeds``
+    (:func:`seed_rows`: mean ± std of Table 1's and zero-shot's headline rows).
 
     ``scale`` (the classroom recipe): train on the sample's 12 scans plus the 192 scans of the 16
     rendered training streets for :data:`SCALE_EPOCHS` epochs, and validate on the sample's 4
@@ -267,7 +347,7 @@ def run_table1(out_dir: Path, names=tuple(VARIANTS), jobs: int = 2, evaluate_onl
     epochs = SCALE_EPOCHS if scale else None
     runs_path = out_dir / "runs.json"
     new = {} if evaluate_only else train_variants(names, samples.kitti_sequence(), samples.pseudo_root(), out_dir,
-                                                  epochs=epochs, jobs=jobs, streets=train_st)
+                                                  epochs=epochs, jobs=jobs, streets=train_st, extra_seeds=seeds)
     runs = (json.loads(runs_path.read_text()) if runs_path.is_file() else {}) | new   # read after training: another run may have written
     if new:
         atomic_write(runs_path, json.dumps(runs, indent=1).encode())
@@ -296,12 +376,20 @@ def run_table1(out_dir: Path, names=tuple(VARIANTS), jobs: int = 2, evaluate_onl
     tables = [t1]
     if all(k in t1 for k in TABLE1_ROWS):
         meta["orderings"] = orderings(t1)
-        meta["pseudo_over_gt"] = round(t1.value("mix", "full/pq_all") / max(t1.value("gt", "full/pq_all"), 1e-9), 3)
+        meta["pseudo_over_gt"] = round(t1.value("mix", "full/pq_present") / max(t1.value("gt", "full/pq_present"), 1e-9), 3)
     if "mix" in t1 and "mix_notoken" in t1:
         probe = probe_pair(out_dir, train_frames(), sample_val)
         tables.append(probe)
         meta["probe_command"] = f"python -m sal_lite probe --ckpt {out_dir}/mix.pt {out_dir}/mix_notoken.pt"
         print(probe_table(probe, TABLE3))
+    if len(set(seeds)) > 1:
+        srows = seed_rows(out_dir, sorted(set(seeds)), frames, sample_val, st_cmd, epochs)
+        if srows:
+            tables.append(seed_table(srows))
+            meta["seeds"] = sorted(set(seeds))
+            for r in srows:
+                print(f"{r.variant:24s} " + "  ".join(f"{m} {r.values[m]:.1f} ± {r.values[m + ' std']:.1f}"
+                                                      for m in r.values if not m.endswith(" std") and "pq_all" not in m))
     path = out_dir / "table1.json"
     if ship_assets and all(k in t1 for k in SHIPPED):
         meta["shipped"] = ship(out_dir)

@@ -6,8 +6,9 @@ show is whether each **ordering** the paper reports holds (DESIGN.md §3). The o
 the paper's values are :data:`sal_lite.experiments.paper.ORDERINGS`; our numbers are a
 :class:`~sal_lite.experiments.results.Results` (tables ``pseudo_labels``, ``partial_labels``,
 ``linear_probe``, ``zero_shot``, ``zero_shot_noeng``). :func:`verdict` says "yes" / "no" for
-our numbers, and "not measured" only where a whole table is absent (or holds NaN: a run
-with nothing to measure); a table that is present but lacks the row or metric raises
+our numbers — "yes" only beyond the seed spread where a side depends on a training seed
+(table ``seeds``; "within spread" / "one seed" otherwise) — and "not measured" only where a
+whole table is absent (or holds NaN: a run with nothing to measure); a table that is present but lacks the row or metric raises
 :class:`~sal_lite.experiments.results.ResultError`.
 """
 from __future__ import annotations
@@ -32,15 +33,66 @@ def value(ours: Results, ref: Ref, not_run: Collection[str] = ()) -> float:
     return v - value(ours, ref.minus, not_run) if ref.minus is not None else v
 
 
+#: verdicts; only :data:`YES` counts as reproduced
+YES, NO, WITHIN, ONE_SEED, NOT_MEASURED = "yes", "no", "within spread", "one seed", "not measured"
+
+
+def seeded(ref: Ref) -> bool:
+    """Whether ``ref``'s quantity depends on a model's training seed: Table 1, the probe, the SAL
+    model's row of the pseudo-label table and the SAL rows of the zero-shot tables do; the
+    pseudo-label engine and the lifted baseline
+    (fixed LiteSAM / LiteCLIP weights, no training here) do not."""
+    if ref.minus is not None and seeded(ref.minus):
+        return True
+    return (ref.table in ("partial_labels", "linear_probe") or (ref.table == "pseudo_labels" and ref.row == "SAL model")
+            or (ref.table.startswith("zero_shot") and ref.row.startswith("SAL/")))
+
+
+def estimate(ours: Results, ref: Ref, not_run: Collection[str] = ()) -> tuple[float, float | None]:
+    """(value, spread) of ``ref``: the mean and standard deviation over training seeds where table
+    ``seeds`` holds them (row ``<table>:<row>``, metric and ``"<metric> std"``), else the single
+    run's value with spread 0.0 if the quantity has no training seed (:func:`seeded`) and None if it
+    has one that was run once. Differences (``minus``) add the spreads in quadrature; ``scale``
+    scales both."""
+    v, sd = value(ours, Ref(ref.table, ref.row, ref.metric), not_run), (None if seeded(Ref(ref.table, ref.row, ref.metric)) else 0.0)
+    key = f"{ref.table}:{ref.row}"
+    if "seeds" in ours and key in ours["seeds"] and ref.row not in not_run:
+        row = ours["seeds"].row(key)
+        if ref.metric in row.values and f"{ref.metric} std" in row.values:
+            v, sd = row[ref.metric], row[f"{ref.metric} std"]
+    v, sd = v * ref.scale, (None if sd is None else sd * ref.scale)
+    if ref.minus is not None:
+        w, sw = estimate(ours, ref.minus, not_run)
+        v, sd = v - w, (None if sd is None or sw is None else math.hypot(sd, sw))
+    return v, sd
+
+
+def pair(o: Ordering, ours: Results, not_run: Collection[str] = ()) -> tuple[tuple, tuple]:
+    """The two sides of ``o`` as (value, spread) (:func:`estimate`), compared like with like: when
+    one side depends on a seed that was run once (spread None), both sides are the single runs
+    (the shipped seed), not a mean over seeds against one run."""
+    ea, eb = estimate(ours, o.a, not_run), estimate(ours, o.b, not_run)
+    if ea[1] is None or eb[1] is None:
+        return (value(ours, o.a, not_run), None), (value(ours, o.b, not_run), None)
+    return ea, eb
+
+
 def verdict(o: Ordering, ours: Results, not_run: Collection[str] = ()) -> str:
-    """"yes" if our numbers show the paper's relation, "no" if not, "not measured" if either is NaN."""
+    """"yes" if our numbers show the paper's relation by more than their seed spread (the two
+    standard deviations in quadrature; no spread where neither side has a training seed), "within
+    spread" if they show it by less, "one seed" if they show it but a seeded side was run once
+    (no spread known: not counted as reproduced), "no" if they do not, "not measured" if either is NaN."""
     if not o.holds(o.paper_a, o.paper_b):
         raise ValueError(f"ordering {o.name!r}: the paper's own values {o.paper_a} {o.relation} "
                          f"{o.paper_b} do not satisfy it; fix sal_lite/experiments/paper.py")
-    x, y = value(ours, o.a, not_run), value(ours, o.b, not_run)
+    (x, sx), (y, sy) = pair(o, ours, not_run)
     if math.isnan(x) or math.isnan(y):
-        return "not measured"
-    return "yes" if o.holds(x, y) else "no"
+        return NOT_MEASURED
+    if not o.holds(x, y):
+        return NO
+    if sx is None or sy is None:
+        return ONE_SEED
+    return YES if abs(x - y) > math.hypot(sx, sy) else WITHIN
 
 
 #: one sentence on why an ordering is not reproduced on the classroom samples (shown only where it is
@@ -53,18 +105,20 @@ WHY_NOT: dict[str, str] = {
     "DBS filter: things up": "the filter keeps only masks some DBSCAN cluster matches at IoU > 0.5, and many correct "
                              "LiteSAM thing masks have no such cluster, so they go with the wrong ones (notebook 04)",
     "DBS replace > NMS area": "few of our masks are replaced (notebook 04), so replace changes little",
-    "SAL model > its pseudo-labels": "the student underfits: on 204 scans and 1020 steps it reaches 20 PQ in the "
-                                     "frustum where its LiteSAM teacher has 43 (it fitted 9 on 12 scans; notebook 06, "
+    "SAL model > its pseudo-labels": "the student underfits: on 204 scans and 1020 steps it reaches 21 PQ in the "
+                                     "frustum where its LiteSAM teacher has 45 (it fitted 9 on 12 scans; notebook 06, "
                                      "section 7; paper: ~19k scans, 30 epochs)",
     "frustum filter > naive": "one seed each on 12 scans; the naive model is the one the paper expects to fail",
     "+FrankenFrustum > frustum": "same-scan copies repeat each pseudo-object four times per cloud under the same "
                                  "loss-point and step budget (notebook 05, section 6); +mix, with copies from "
                                  "other scans, does beat the filter",
-    "+mix > +FrankenFrustum": "the paper's own gap is 0.3 PQ; ours rests on 4 val scans and one seed",
+    "+mix > +FrankenFrustum": "the paper's own gap is 0.3 PQ; ours rests on one seed of +FrankenFrustum",
     "GT-trained > pseudo-trained": "unexpected: GT labels are complete and exact; check the Table 1 file",
-    "pseudo-trained >= 80 % of GT-trained": "50 % (18 % before the streets and Fourier positions): the student "
-                                            "still learns far less from frustum pseudo-labels than from full GT in "
-                                            "the classroom budget (see 'SAL model > its pseudo-labels')",
+    "pseudo-trained >= 80 % of GT-trained": "30 % on the means over three seeds (15.6 vs 51.8; the shipped seed-0 "
+                                            "pair 50 %): the student still learns far less from frustum "
+                                            "pseudo-labels than from full GT in the classroom budget, and both "
+                                            "trainings vary by 10-18 PQ with the seed (see 'SAL model > its "
+                                            "pseudo-labels')",
     "SAL > lifted, frustum": "inside the frustum the baseline is the teacher itself (its segments and image tokens); "
                              "the model's segments there are weaker than its teacher's and its tokens share an "
                              "offset that biases every class score (notebook 07, section 7)",
@@ -74,7 +128,7 @@ WHY_NOT: dict[str, str] = {
     "super-classes > default": "unexpected: coarser classes are easier for any token; check the super-class GT mapping",
     "prompt engineering helps (super)": "LiteCLIP learnt from captions that use the class and super-class names "
                                         "themselves, so Table E.1's extra prompts add little (notebook 02)",
-    "token loss helps the linear probe": "a tie (9.8 vs 9.8): one seed each, and the probe is fitted on the segments "
+    "token loss helps the linear probe": "a tie (9.8 vs 9.8) on one seed each; the probe is fitted on the segments "
                                          "of only the sample's 12 training scans for both models",
     "zero-shot beats the probe without token loss": "the probe is fitted on only ~500-800 segments of 12 scans, and "
                                                     "LiteCLIP's tokens are weaker than CLIP's",
@@ -88,14 +142,21 @@ def ordering_rows(ours: Results, orderings: Sequence[Ordering] = ORDERINGS,
     notes, rows = (WHY_NOT if notes is None else notes), []
     for o in orderings:
         v = verdict(o, ours, not_run)
+        (a, sa), (b, sb) = pair(o, ours, not_run)
+        note = notes.get(o.name, "") if v == NO else SPREAD_NOTE.get(v, "")
         rows.append({"name": o.name, "group": o.group, "central": o.central, "positive": o.positive, "relation": o.relation, "paper_a": o.paper_a,
-                     "paper_b": o.paper_b, "ours_a": value(ours, o.a, not_run), "ours_b": value(ours, o.b, not_run),
-                     "reproduced": v, "note": "" if v == "yes" else notes.get(o.name, "")})
+                     "paper_b": o.paper_b, "ours_a": a, "ours_b": b, "std_a": sa, "std_b": sb,
+                     "reproduced": v, "note": note})
     return rows
 
 
-def _f(v: float) -> str:
-    return "n/a" if v != v else f"{v:.1f}"
+#: the note of an ordering that holds but is not counted as reproduced
+SPREAD_NOTE = {WITHIN: "holds, but by less than the seed spread (table 'seeds')",
+               ONE_SEED: "holds on one training seed; no spread measured for this row"}
+
+
+def _f(v: float, sd: float | None = None) -> str:
+    return "n/a" if v != v else (f"{v:.1f}±{sd:.1f}" if sd else f"{v:.1f}")
 
 
 def markdown_table(rows: Sequence[dict]) -> str:
@@ -105,7 +166,7 @@ def markdown_table(rows: Sequence[dict]) -> str:
         rel = r["relation"]
         name = f"**{r['name']}** (central claim)" if r.get("central") else r["name"]
         lines.append(f"| {r['group']} | {name} | {r['paper_a']:.1f} {rel} {r['paper_b']:.1f} | "
-                     f"{_f(r['ours_a'])} vs {_f(r['ours_b'])} | {r['reproduced']} | {r['note']} |")
+                     f"{_f(r['ours_a'], r.get('std_a'))} vs {_f(r['ours_b'], r.get('std_b'))} | {r['reproduced']} | {r['note']} |")
     return "\n".join(lines)
 
 
@@ -113,10 +174,11 @@ def text_table(rows: Sequence[dict], split: bool = False) -> str:
     """The ordering rows as fixed-width text (for notebooks); ``split``: the paper's central claims
     first, then the secondary orderings, each block with its count of reproduced rows."""
     def block(rs):
-        lines = [f"{'ordering':<38}{'paper':>14}{'ours':>16}  reproduced"]
+        lines = [f"{'ordering':<38}{'paper':>14}{'ours':>22}  reproduced"]
         for r in rs:
             paper = f"{r['paper_a']:.1f} {r['relation']} {r['paper_b']:.1f}"
-            lines.append(f"{r['name']:<38}{paper:>14}{_f(r['ours_a']) + ' vs ' + _f(r['ours_b']):>16}  {r['reproduced']}")
+            ours = _f(r['ours_a'], r.get('std_a')) + ' vs ' + _f(r['ours_b'], r.get('std_b'))
+            lines.append(f"{r['name']:<38}{paper:>14}{ours:>22}  {r['reproduced']}")
         return lines
     if split:
         out = []
@@ -127,5 +189,5 @@ def text_table(rows: Sequence[dict], split: bool = False) -> str:
         lines = out[:-1]
     else:
         lines = block(rows)
-    why = [f"- {r['name']}: {r['note']}" for r in rows if r.get("note")]
+    why = [f"- {r['name']}: {r['note']}" for r in rows if r.get("note") and r["reproduced"] == NO]
     return "\n".join(lines + (["", "why not:"] + why if why else []))

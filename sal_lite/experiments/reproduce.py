@@ -88,13 +88,15 @@ def pseudo_label_rows(frames, preset: str, clip: Path | None) -> dict:
 
 
 def model_table(frames, ckpts: dict[str, Path]):
-    """Table 1: class-agnostic PQ (semantic oracle, full cloud, all classes) of each checkpoint, percent."""
+    """Table 1: class-agnostic PQ (semantic oracle, full cloud; means over the classes present in GT and
+    over all 19) of each checkpoint, percent."""
     from .partial_labels import table
     from .results import Row
     from .zero_shot import model_scores
     from ..model.sources import checkpoint_source
-    return table([Row(name, {"full/pq_all": 100 * model_scores(frames, checkpoint_source(ck), frustum=False).pq})
-                  for name, ck in ckpts.items()])
+    scores = {name: model_scores(frames, checkpoint_source(ck), frustum=False) for name, ck in ckpts.items()}
+    return table([Row(name, {"full/pq_present": 100 * r.pq_present, "full/pq_all": 100 * r.pq})
+                  for name, r in scores.items()])
 
 
 def linear_probe(seq, val_frames, models: Path):

@@ -9,7 +9,8 @@ frustum and full cloud, default and super-classes. Table A.2 (prompt engineering
 :mod:`sal_lite.experiments.prompt_engineering`.
 
 Result tables (:mod:`sal_lite.experiments.results`): ``pseudo_labels`` (rows = the variants
-below + ``SAL model``; metrics pq, pq_things, pq_stuff, sq) and ``zero_shot`` (rows
+below + ``SAL model``; metrics pq, pq_things, pq_stuff, sq = means over the classes present in
+the GT, the repository's headline convention, and pq_19 = the 19-class mean) and ``zero_shot`` (rows
 ``<method>/<frustum|full>``; metrics ``<semantic_kitti|super>/<pq|sq|pq_things|pq_stuff|miou>``).
 """
 from __future__ import annotations
@@ -30,13 +31,13 @@ PSEUDO_LABEL_VARIANTS: dict[str, dict[str, Any]] = {
     "+DBS filter": dict(refine="filter"),
     "+DBS replace": dict(refine="replace"),
 }
-AGNOSTIC_METRICS = ("pq", "pq_things", "pq_stuff", "sq")
+AGNOSTIC_METRICS = ("pq", "pq_things", "pq_stuff", "sq")   # means over the classes present in GT
 ZS_METRICS = ("pq", "sq", "pq_things", "pq_stuff", "miou")
 
 
 def pseudo_label_scores(frames: Sequence, stages, preset: str = "classroom") -> dict[str, object]:
-    """Per :data:`PSEUDO_LABEL_VARIANTS` entry, class-agnostic PQ (semantic oracle, frustum
-    points, means over all 19 classes) of the pseudo-labels of ``frames`` (with images)."""
+    """Per :data:`PSEUDO_LABEL_VARIANTS` entry, the class-agnostic evaluation (semantic oracle,
+    frustum points; a PanopticResult: both means) of the pseudo-labels of ``frames`` (with images)."""
     from ..data import frustum_mask
     from ..evaluate import evaluate_class_agnostic
     from ..lidar.engine import get_config, pseudo_label_scan
@@ -58,18 +59,30 @@ def model_scores(frames: Sequence, predict, frustum: bool = True) -> object:
     return evaluate_class_agnostic(inst, [f.labels for f in frames], masks=masks)
 
 
+def agnostic_values(r) -> dict[str, float]:
+    """A class-agnostic PanopticResult -> percent: :data:`AGNOSTIC_METRICS` over the classes present
+    in the GT, and ``pq_19`` = PQ over all 19 classes (absent ones count 0, the SemanticKITTI
+    evaluator's mean; equal to ``pq`` when every class is present)."""
+    present = percent(r, [f"{m}_present" for m in AGNOSTIC_METRICS])
+    return {m: present[f"{m}_present"] for m in AGNOSTIC_METRICS} | {"pq_19": percent(r, ["pq"])["pq"]}
+
+
 def pseudo_label_table(scores: Mapping[str, object]) -> Table:
-    """{variant: PanopticResult} -> the ``pseudo_labels`` table (percent)."""
-    return Table("pseudo_labels", "Table 4", "class-agnostic PQ %, semantic oracle, frustum points, 19-class means",
-                 tuple(Row(name, percent(r, AGNOSTIC_METRICS)) for name, r in scores.items()))
+    """{variant: PanopticResult} -> the ``pseudo_labels`` table (percent, :func:`agnostic_values`)."""
+    return Table("pseudo_labels", "Table 4", "class-agnostic PQ %, semantic oracle, frustum points; means over the "
+                 "classes present in GT (pq_19: over all 19)",
+                 tuple(Row(name, agnostic_values(r)) for name, r in scores.items()))
 
 
 def pseudo_label_text(scores: Mapping[str, object]) -> str:
-    """Ours beside the paper's Table 4 class-agnostic rows (percent), as in notebook 04."""
-    lines = [f"{'variant':<14}{'PQ':>6}{'PQth':>6}{'PQst':>6}{'SQ':>6}   paper: {'PQ':>5}{'PQth':>6}{'PQst':>6}{'SQ':>6}"]
+    """Ours beside the paper's Table 4 class-agnostic rows (percent), as in notebooks 04 and 08:
+    means over the classes present in the GT, the 19-class PQ beside."""
+    head = f"{'variant':<14}{'PQ':>6}{'PQth':>6}{'PQst':>6}{'SQ':>6}{'PQ19':>6}   paper: {'PQ':>5}{'PQth':>6}{'PQst':>6}{'SQ':>6}"
+    lines = [head]
     for name, r in scores.items():
-        ours = "".join(f"{100 * getattr(r, m):6.1f}" for m in AGNOSTIC_METRICS)
-        lines.append(f"{name:<14}{ours}          " + "".join(f"{v:6.1f}" for v in TABLE4_PSEUDO.get(name, ())))
+        v = agnostic_values(r)
+        ours = "".join(f"{v[m]:6.1f}" for m in (*AGNOSTIC_METRICS, "pq_19"))
+        lines.append(f"{name:<14}{ours}          " + "".join(f"{x:6.1f}" for x in TABLE4_PSEUDO.get(name, ())))
     return "\n".join(lines)
 
 

@@ -61,13 +61,17 @@ def class_maps(frame, sources: Mapping[str, object], encoder, extent: float = 40
 
 def paper_vs_ours(rows: Sequence[dict], ax=None):
     """One row per ordering: the margin by which it holds (a − b for ">", b − a for "<", PQ points),
-    the paper's (grey) beside ours (green if reproduced, red if not). Right of zero = the ordering
+    the paper's (grey) beside ours, coloured by the verdict (green: reproduced, beyond the seed
+    spread; orange: holds, but within the spread or on one seed; red: does not hold), with the
+    seed spread of our margin as an error bar where it was measured. Right of zero = the ordering
     holds. Central claims are listed first and in bold; unmeasured orderings are left out."""
-    rows = [r for r in rows if r["reproduced"] in ("yes", "no")]
+    import math
+    colour = {"yes": "tab:green", "no": "tab:red", "within spread": "tab:orange", "one seed": "tab:orange"}
+    rows = [r for r in rows if r["reproduced"] in colour]
     rows = sorted(rows, key=lambda r: not r.get("central"))          # stable: central claims first
     fig = None
     if ax is None:
-        fig, ax = plt.subplots(figsize=(8, 0.32 * len(rows) + 1.2), dpi=80)
+        fig, ax = plt.subplots(figsize=(8, 0.32 * len(rows) + 1.4), dpi=80)
 
     def margin(r, a, b):                       # "positive" orderings also need a > 0: the margin is at most a
         m = (r[a] - r[b]) if r["relation"] == ">" else (r[b] - r[a])
@@ -75,14 +79,18 @@ def paper_vs_ours(rows: Sequence[dict], ax=None):
     y = np.arange(len(rows))[::-1]
     paper = [margin(r, "paper_a", "paper_b") for r in rows]
     ours = [margin(r, "ours_a", "ours_b") for r in rows]
+    err = [math.hypot(r.get("std_a") or 0.0, r.get("std_b") or 0.0) for r in rows]
     ax.barh(y + 0.2, paper, 0.4, color="0.7", label="paper")
-    ax.barh(y - 0.2, ours, 0.4, color=["tab:green" if r["reproduced"] == "yes" else "tab:red" for r in rows],
-            label="ours (green: reproduced, red: not)")
+    ax.barh(y - 0.2, ours, 0.4, xerr=err, error_kw={"lw": 0.8, "capsize": 2},
+            color=[colour[r["reproduced"]] for r in rows], label="ours")
     ax.axvline(0, c="k", lw=0.8)
     ax.set_yticks(y, [r["name"] for r in rows], fontsize=8)
     for t, r in zip(ax.get_yticklabels(), rows):
         t.set_fontweight("bold" if r.get("central") else "normal")
-    ax.set(xlabel="margin by which the ordering holds (PQ points; < 0: it does not)",
+    ax.set(xlabel="margin by which the ordering holds (PQ points; < 0: it does not; bar: ± seed spread)",
            title="each ordering: paper vs ours (bold: the paper's central claims)")
-    ax.legend(fontsize=8, loc="lower right")
+    from matplotlib.patches import Patch
+    ax.legend(handles=[Patch(color="0.7", label="paper"), Patch(color="tab:green", label="ours: reproduced"),
+                       Patch(color="tab:orange", label="ours: holds within spread / one seed"),
+                       Patch(color="tab:red", label="ours: does not hold")], fontsize=7, loc="lower right")
     return fig or ax.figure
