@@ -35,7 +35,8 @@ TABLE4_PSEUDO: dict[str, tuple[float, ...]] = {
 #: Table 4, zero-shot rows: "<method>/<frustum|full>/<vocab>" -> PQ (lifted = SAM+DBS+CLIP)
 TABLE4_ZERO_SHOT: dict[str, float] = {"SAL/frustum/semantic_kitti": 33.1, "lifted/frustum/semantic_kitti": 27.5,
                                       "SAL/full/semantic_kitti": 24.8, "lifted/full/semantic_kitti": 8.2,
-                                      "SAL/full/super": 48.5}
+                                      "SAL/frustum/super": 63.9, "lifted/frustum/super": 51.1,
+                                      "SAL/full/super": 48.5, "lifted/full/super": 11.5}
 #: Table A.2: super-class PQ of SAL with / without prompt engineering
 TABLE_A2_SUPER_PQ: dict[str, float] = {"with": 48.5, "without": 27.4}
 

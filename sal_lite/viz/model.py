@@ -83,24 +83,33 @@ def samples_bev(points_list: list, instance_list: list, titles: list, extent: fl
     return fig
 
 
-def table1_bars(table, paper: Mapping[str, float], labels: Mapping[str, str], ax=None, dpi: int = 80):
+def table1_bars(table, paper: Mapping[str, float], labels: Mapping[str, str], ax=None, dpi: int = 80,
+                seeds=None):
     """Paper Table 1 (PQ, ``paper``: variant -> PQ, in row order) beside ours (full-cloud
-    class-agnostic PQ, all-class and present-class means) from a ``partial_labels`` table
+    class-agnostic PQ, mean over the classes present in GT) from a ``partial_labels`` table
     (:mod:`sal_lite.experiments.results`, e.g. ``sal_lite/assets/table1_classroom.json``);
-    ``labels``: variant -> tick label."""
+    ``labels``: variant -> tick label. ``seeds``: the file's ``seeds`` table, whose rows
+    (``partial_labels:<variant>``) add the mean ± std over training seeds as black error bars."""
     if ax is None:
-        _, ax = plt.subplots(figsize=(8, 3.5), dpi=dpi)
+        _, ax = plt.subplots(figsize=(8.5, 3.8), dpi=dpi)
     rows = list(paper)
     x = np.arange(len(rows))
-    ours = [table.value(k, "full/pq_all") for k in rows]
-    present = [table.value(k, "full/pq_present") for k in rows]
+    ours = [table.value(k, "full/pq_present") for k in rows]
     paper = [paper[k] for k in rows]
-    ax.bar(x - 0.27, paper, 0.27, label="paper (real KITTI, 300 queries)", color="0.6")
-    ax.bar(x, ours, 0.27, label="ours, mean over 19 classes", color="tab:blue")
-    ax.bar(x + 0.27, present, 0.27, label="ours, mean over present classes", color="tab:orange")
-    ax.set_xticks(x, [labels[k] for k in rows])
-    ax.set_ylabel("class-agnostic PQ (%)")
+    ax.bar(x - 0.2, paper, 0.4, label="paper (real KITTI, 300 queries)", color="0.6")
+    ax.bar(x + 0.2, ours, 0.4, label="ours, seed 0 (the shipped models)", color="tab:orange")
+    if seeds is not None:
+        have = [i for i, k in enumerate(rows) if f"partial_labels:{k}" in seeds]
+        if have:
+            m = [seeds.value(f"partial_labels:{rows[i]}", "full/pq_present") for i in have]
+            sd = [seeds.value(f"partial_labels:{rows[i]}", "full/pq_present std") for i in have]
+            n = len(seeds.row(f"partial_labels:{rows[have[0]]}").info.get("seeds", ()))
+            ax.errorbar(x[have] + 0.2, m, yerr=sd, fmt="o", c="k", ms=4, capsize=3,
+                        label=f"ours, mean ± std over {n} seeds")
+    ax.set_xticks(x, [labels[k] for k in rows], fontsize=8)
+    ax.set_ylabel("class-agnostic PQ (%)\n(classes present in GT)")
+    ax.set_ylim(0, 100)
     ax.set_title("Table 1: training with partial labels (val, full cloud)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="upper left")
     ax.figure.tight_layout()
     return ax
