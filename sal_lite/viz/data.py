@@ -33,7 +33,7 @@ def label_colors(sem: np.ndarray) -> np.ndarray:
 def _legend(ax, ids, loc="upper right", ncol=1) -> None:
     ids = [int(i) for i in ids]
     handles = [Patch(color=label_colors(np.array([i]))[0], label=f"{i} {LABEL_NAMES.get(i, '?')}") for i in ids]
-    ax.legend(handles=handles, loc=loc, fontsize=7, ncol=ncol, framealpha=0.8)
+    ax.legend(handles=handles, loc=loc, fontsize=8, ncol=ncol, framealpha=0.8)
 
 
 def _ax(ax, figsize):

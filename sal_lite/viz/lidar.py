@@ -65,7 +65,7 @@ def label_changes(camera: Camera, xyz: np.ndarray, before: np.ndarray, after: np
         ax.scatter(proj.uv[sel, 0], proj.uv[sel, 1], c=col, s=size if m is not same else size / 3, linewidths=0,
                    label=f"{lab}: {int(sel.sum())} points")
     ax.set(xlim=(0, camera.width), ylim=(camera.height, 0), xlabel="u (px)", ylabel="v (px)", title=title)
-    ax.legend(loc="lower right", fontsize=8, markerscale=3)
+    ax.legend(loc="upper right", fontsize=8, markerscale=3)
     return ax
 
 

@@ -94,7 +94,7 @@ def part_vs_whole_scores(masks: Sequence[dict], ax=None, key: str = "predicted_i
     ax.set_xlabel(f"{key} of the whole (parent mask)")
     ax.set_ylabel(f"{key} of the part (child mask)")
     ax.set_title(f"part vs the whole it lies in: part wins {100 * wins.mean():.0f} % of {len(pairs)} pairs")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="upper left", fontsize=8)
     return ax
 
 

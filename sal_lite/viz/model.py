@@ -41,7 +41,8 @@ def loss_curves(log: str | Path | list[dict], ax=None, smooth: int = 5, dpi: int
     ax.set_xlabel("training step")
     ax.set_ylabel("loss")
     ax.set_title("SAL model training losses")
-    ax.legend(fontsize=8, ncol=3)
+    ax.legend(fontsize=7, ncol=6, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False,
+              handlelength=1.2, columnspacing=0.8)          # below the x label: it hides no curve
     ax.figure.tight_layout()
     return ax
 
@@ -66,7 +67,8 @@ def instances_bev(points: np.ndarray, instance: np.ndarray, ax=None, title: str 
     ax.set_xlabel("x (m, forward)")
     ax.set_ylabel("y (m, left)")
     ax.set_title(f"{title} ({k} segments)")
-    ax.legend(loc="upper right", fontsize=7, markerscale=20)
+    if bg.any():                                   # a legend only where grey points exist
+        ax.legend(loc="upper right", fontsize=7, markerscale=20)
     return ax
 
 

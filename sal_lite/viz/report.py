@@ -81,8 +81,9 @@ def paper_vs_ours(rows: Sequence[dict], ax=None):
     ours = [margin(r, "ours_a", "ours_b") for r in rows]
     err = [math.hypot(r.get("std_a") or 0.0, r.get("std_b") or 0.0) for r in rows]
     ax.barh(y + 0.2, paper, 0.4, color="0.7", label="paper")
-    ax.barh(y - 0.2, ours, 0.4, xerr=err, error_kw={"lw": 0.8, "capsize": 2},
-            color=[colour[r["reproduced"]] for r in rows], label="ours")
+    bars = ax.barh(y - 0.2, ours, 0.4, xerr=err, error_kw={"lw": 0.8, "capsize": 2},
+                   color=[colour[r["reproduced"]] for r in rows], label="ours")
+    ax.bar_label(bars, labels=[f"{m:+.1f}" for m in ours], fontsize=6, padding=2)   # a near-zero bar stays visible
     ax.axvline(0, c="k", lw=0.8)
     ax.set_yticks(y, [r["name"] for r in rows], fontsize=8)
     for t, r in zip(ax.get_yticklabels(), rows):
