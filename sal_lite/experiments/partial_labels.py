@@ -284,12 +284,20 @@ def seed_rows(out_dir: str | Path, seeds: Sequence[int], frames, sample_val, str
     ``partial_labels:<variant>``, std under ``"<metric> std"``), and for ``mix`` also of its
     zero-shot PQ on the sample's validation scans (rows ``zero_shot:SAL/frustum``,
     ``zero_shot:SAL/full``, metrics ``semantic_kitti/pq``, ``super/pq``; the lifted baseline
-    has no training seed). ``info``: the seeds, each seed's value and training command."""
+    has no training seed). ``info``: the seeds, each seed's value and training command, and (Table 1
+    rows) each run's training Dice loss over its last 100 steps, from the log beside the checkpoint."""
+    from ..model.train import log_paths
     from ..tokens import get_encoder
     from . import zero_shot
     out_dir, rows = Path(out_dir), []
     per_seed: dict[str, dict[str, list[float]]] = {}
     commands: dict[str, list[str]] = {}
+    fit: dict[str, list[float | None]] = {}
+
+    def last_dice(ckpt: Path) -> float | None:     # how well the run fitted: its Dice loss over the last 100 steps
+        path = log_paths(ckpt)[1]
+        rows_ = json.loads(path.read_text()) if path.is_file() else []
+        return round(float(np.mean([r["dice"] for r in rows_[-100:]])), 3) if rows_ else None
     for name in SEEDED:
         ckpts = [seed_checkpoint(out_dir, name, k) for k in seeds]
         if not all(c.is_file() for c in ckpts):
@@ -297,6 +305,7 @@ def seed_rows(out_dir: str | Path, seeds: Sequence[int], frames, sample_val, str
         commands[f"partial_labels:{name}"] = [
             "python -m sal_lite " + " ".join(cli_command(name, c, streets=streets, epochs=epochs, seed=k))
             for c, k in zip(ckpts, seeds)]
+        fit[f"partial_labels:{name}"] = [last_dice(c) for c in ckpts]
         vals = per_seed.setdefault(f"partial_labels:{name}", {})
         for c in ckpts:
             ev = evaluate_preds(predict_frames(c, frames), frames)
@@ -316,7 +325,10 @@ def seed_rows(out_dir: str | Path, seeds: Sequence[int], frames, sample_val, str
         values = {}
         for m, xs in vals.items():
             values[m], values[f"{m} std"] = _mean_std(xs)
-        rows.append(Row(key, values, {"seeds": list(seeds), "per_seed": vals, "commands": commands[key]}))
+        info = {"seeds": list(seeds), "per_seed": vals, "commands": commands[key]}
+        if key in fit:
+            info["train_dice_loss_last100"] = fit[key]
+        rows.append(Row(key, values, info))
     return rows
 
 
