@@ -13,15 +13,15 @@ def crop_grid(crops: Sequence[np.ndarray], titles: Sequence[str] | None = None, 
     """Grid of (h, w, 3) uint8 crops with a small title each (``colours``: title colours)."""
     n = len(crops)
     nrows = max(1, -(-n // ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(1.5 * ncols, 1.7 * nrows), dpi=dpi, squeeze=False)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(1.5 * ncols, 1.9 * nrows), dpi=dpi, squeeze=False)
     for i, ax in enumerate(axes.ravel()):
         ax.axis("off")
         if i < n:
             ax.imshow(crops[i])
             if titles is not None:
-                ax.set_title(titles[i], fontsize=7, color=(colours[i] if colours else "black"))
+                ax.set_title(titles[i], fontsize=8, color=(colours[i] if colours else "black"))
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(h_pad=1.2)
     return fig
 
 
@@ -46,21 +46,22 @@ def accuracy_bars(acc: Mapping[str, float], title: str = "zero-shot top-1 accura
 
 def query_map(image: np.ndarray, masks: Sequence[dict], scores: np.ndarray, query: str,
               dpi: int = 70):
-    """The image beside a map of each mask's score for a text query (colour bar; unmasked
-    pixels are not coloured). ``scores`` (M,) e.g. softmax(query vs "other")."""
+    """The image above a map of each mask's score for a text query (colour bar; unmasked pixels
+    and scores below 0.05 are not coloured). ``scores`` (M,) e.g. softmax(query vs "other")."""
     heat = np.full(image.shape[:2], np.nan)
     for m, s in zip(masks, scores):
         heat[np.asarray(m["segmentation"], bool)] = s
-    fig, axes = plt.subplots(1, 2, figsize=(12, 2.6), dpi=dpi)
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6.4), dpi=dpi)       # stacked: a KITTI image is 3.3 : 1
     axes[0].imshow(image)
     axes[0].set_title("camera image")
-    axes[1].imshow(image, alpha=0.35)
-    im = axes[1].imshow(heat, cmap="magma", vmin=0, vmax=1)
+    axes[1].imshow(image)
+    low = np.where(heat < 0.05, np.nan, heat)      # p < 0.05 left clear, so the scene shows through
+    im = axes[1].imshow(low, cmap="magma", vmin=0, vmax=1, alpha=0.8)
     axes[1].set_title(f"P('{query}' | mask) vs 'other'")
     for ax in axes:
         ax.set_xlabel("u (px)")
         ax.set_ylabel("v (px)")
-    fig.colorbar(im, ax=axes[1], fraction=0.02, label="probability")
+    fig.colorbar(im, ax=axes[1], fraction=0.02, label="probability (clear: < 0.05)")
     fig.tight_layout()
     return fig
 
