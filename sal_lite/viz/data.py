@@ -5,7 +5,7 @@ projection goes through :func:`sal_lite.data.project_points`. Every scan is in t
 lidar frame, x forward, y left, z up (converted nuScenes scans are rotated into it by
 :mod:`sal_lite.data.convert`), so the bird's-eye axes are labelled that way. Unlabelled scans
 are drawn by height (or remission) with a colour bar instead of a legend of classes. Colours follow the
-SemanticKITTI colour map (``labels.CLASS_COLORS_RGB``); the two original ids that the
+SemanticKITTI colour map (``labels.CLASS_COLORS_RGB``; bicyclist teal, :data:`CLASS_COLORS`); the two original ids that the
 19-class map folds away get their own colours: 99 other-object (cyan, ignored in
 evaluation) and 16 on-rails (blue, evaluated as other-vehicle).
 """
@@ -19,12 +19,16 @@ from ..data.frame import Camera, Frame, project_points
 from ..data.labels import CLASS_COLORS_RGB, LABEL_NAMES, to_learning
 
 _EXTRA = {99: (50, 255, 255), 16: (0, 0, 255), 0: (0, 0, 0)}
+#: the class colours of every figure: SemanticKITTI's, except bicyclist (learning id 7), whose official
+#: (255, 40, 200) cannot be told from road's (255, 0, 255) at point size; teal instead
+CLASS_COLORS = CLASS_COLORS_RGB.copy()
+CLASS_COLORS[7] = (0, 130, 130)
 
 
 def label_colors(sem: np.ndarray) -> np.ndarray:
     """(N, 3) float RGB in [0, 1] for original SemanticKITTI ids (N,)."""
     sem = np.asarray(sem).astype(np.int64)
-    out = CLASS_COLORS_RGB[to_learning(sem)].astype(float) / 255
+    out = CLASS_COLORS[to_learning(sem)].astype(float) / 255
     for k, rgb in _EXTRA.items():
         out[sem == k] = np.array(rgb) / 255
     return out

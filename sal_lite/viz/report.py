@@ -13,7 +13,8 @@ from typing import Mapping, Sequence
 import matplotlib.pyplot as plt
 import numpy as np
 
-from ..data.labels import CLASS_COLORS_RGB, CLASS_NAMES, to_learning
+from ..data.labels import CLASS_NAMES, to_learning
+from .data import CLASS_COLORS
 
 SETTINGS = (("frustum", "semantic_kitti"), ("full", "semantic_kitti"), ("frustum", "super"), ("full", "super"))
 
@@ -53,7 +54,7 @@ def class_maps(frame, sources: Mapping[str, object], encoder, extent: float = 40
         panels.append((f"{name}: zero-shot", zero_shot_segment(inst, tok, encoder)[0]))
     fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 5), dpi=80)
     for ax, (title, sem) in zip(np.atleast_1d(axes), panels):
-        plot_bev_classes(frame.xyz, sem, CLASS_NAMES, CLASS_COLORS_RGB, ax=ax, extent=extent,
+        plot_bev_classes(frame.xyz, sem, CLASS_NAMES, CLASS_COLORS, ax=ax, extent=extent,
                          title=f"scan {frame.scan_id}, {title}")
     fig.tight_layout()
     return fig
