@@ -99,7 +99,7 @@ def _fov(ax, cam: Camera, r: float) -> None:
 
 
 def depth_overlay(frame: Frame, camera: str | Camera | None = None, ax=None, max_depth: float = 50.0,
-                  title: str | None = None, s: float = 1.5):
+                  title: str | None = None, s: float = 3.0):
     """Lidar points drawn over the image, coloured by depth (m) with a colour bar."""
     cam = _camera(frame, camera)
     ax = show_image(cam.image, ax=ax)
@@ -192,13 +192,14 @@ def camera_ring(frame: Frame, overlay: bool = True, max_depth: float = 50.0):
     n = len(frame.cameras)
     cols = min(n, 3)
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 2.7 * rows), dpi=80, squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 2.9 * rows), dpi=80, squeeze=False)
+    sc = None
     for ax, cam in zip(axes.ravel(), frame.cameras):
         if overlay:
             pr = project_points(frame.xyz, cam)
             ax.imshow(cam.image)
-            ax.scatter(pr.uv[pr.valid, 0], pr.uv[pr.valid, 1], c=pr.depth[pr.valid], s=0.8, lw=0, cmap="turbo",
-                       vmin=0, vmax=max_depth)
+            sc = ax.scatter(pr.uv[pr.valid, 0], pr.uv[pr.valid, 1], c=pr.depth[pr.valid], s=0.8, lw=0, cmap="turbo",
+                            vmin=0, vmax=max_depth)
             ax.set(xlim=(0, cam.width), ylim=(cam.height, 0))
         else:
             ax.imshow(cam.image)
@@ -206,5 +207,7 @@ def camera_ring(frame: Frame, overlay: bool = True, max_depth: float = 50.0):
         ax.axis("off")
     for ax in axes.ravel()[n:]:
         ax.axis("off")
-    fig.tight_layout()
+    fig.tight_layout(h_pad=1.0)
+    if sc is not None:                                   # one depth scale for all panels
+        fig.colorbar(sc, ax=axes.ravel().tolist(), fraction=0.015, pad=0.01, label="depth (m)")
     return fig
