@@ -48,7 +48,7 @@ def show_masks(image: np.ndarray, masks: Sequence[dict], ax=None, title: str | N
     return ax
 
 
-def show_hierarchy(image: np.ndarray, masks: Sequence[dict], key: str = "level", dpi: int = 60,
+def show_hierarchy(image: np.ndarray, masks: Sequence[dict], key: str = "level", dpi: int = 80,
                    names: dict | None = None, label: str = ""):
     """One panel per value of ``masks[i][key]``: the classical hierarchy's cuts (``level`` 0 =
     finest) or LiteSAM's three outputs (pass ``names={0: "sub-part", 1: "part", 2: "whole"}``).
