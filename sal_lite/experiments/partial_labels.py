@@ -248,15 +248,6 @@ def table(rows: list[Row]) -> Table:
     return Table("partial_labels", "Table 1", METRIC, tuple(rows))
 
 
-def orderings(t: Table) -> list[dict]:
-    """The paper's Table 1 orderings, each checked on our full-cloud PQ (classes present in GT)."""
-    pq = {k: t.value(k, "full/pq_present") for k in TABLE1_ROWS}
-    checks = [("naive < filter", pq["naive"] < pq["filter"]), ("filter < franken", pq["filter"] < pq["franken"]),
-              ("franken <= mix", pq["franken"] <= pq["mix"]), ("mix < gt", pq["mix"] < pq["gt"]),
-              ("mix >= 80% of gt", pq["mix"] >= 0.8 * pq["gt"])]
-    return [{"ordering": n, "reproduced": bool(ok)} for n, ok in checks]
-
-
 def ship(out_dir: Path) -> dict:
     """Copy the shipped variants (``mix`` / ``gt``, model weights only) with their logs into
     sal_lite/assets; returns {stem: {"variant", "mb"}}."""
@@ -350,7 +341,8 @@ def run_table1(out_dir: Path, names=tuple(VARIANTS), jobs: int = 2, evaluate_onl
     validation scans plus 4 scans of each of 2 validation streets (:mod:`.streets`, built under
     ``streets_root``, default ``out/streets``). ``scale=False``: the sample alone (12 / 4 scans)."""
     from .linear_probe import probe_pair, probe_table
-    from .paper import TABLE3
+    from .paper import ORDERINGS, TABLE3
+    from .report import ordering_rows, text_table
     from .streets import DEFAULT_ROOT, TRAIN_STREETS, VAL_STREETS, streets, val_street_frames
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -387,7 +379,6 @@ def run_table1(out_dir: Path, names=tuple(VARIANTS), jobs: int = 2, evaluate_onl
             "sample_val_scans": list(samples.VAL_SCANS)}
     tables = [t1]
     if all(k in t1 for k in TABLE1_ROWS):
-        meta["orderings"] = orderings(t1)
         meta["pseudo_over_gt"] = round(t1.value("mix", "full/pq_present") / max(t1.value("gt", "full/pq_present"), 1e-9), 3)
     if "mix" in t1 and "mix_notoken" in t1:
         probe = probe_pair(out_dir, train_frames(), sample_val)
@@ -409,7 +400,9 @@ def run_table1(out_dir: Path, names=tuple(VARIANTS), jobs: int = 2, evaluate_onl
     write_results(path, res)
     if ship_assets:
         shutil.copyfile(path, samples.assets_dir() / samples.TABLE1_FILE)
-    print(json.dumps({k: meta[k] for k in ("orderings", "pseudo_over_gt", "shipped") if k in meta}, indent=1))
+    print(json.dumps({k: meta[k] for k in ("pseudo_over_gt", "shipped") if k in meta}, indent=1))
+    print("orderings (seed spread where measured; notebook 08):\n" + text_table(ordering_rows(
+        res, [o for o in ORDERINGS if o.group.startswith("partial labels")])))
     return res
 
 

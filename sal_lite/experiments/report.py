@@ -77,22 +77,27 @@ def pair(o: Ordering, ours: Results, not_run: Collection[str] = ()) -> tuple[tup
     return ea, eb
 
 
+def judge(o: Ordering, ours: Results, not_run: Collection[str] = ()) -> tuple[str, tuple, tuple]:
+    """(:func:`verdict`, side a, side b), the sides as (value, spread) from :func:`pair`."""
+    if not o.holds(o.paper_a, o.paper_b):
+        raise ValueError(f"ordering {o.name!r}: the paper's own values {o.paper_a} {o.relation} "
+                         f"{o.paper_b} do not satisfy it; fix sal_lite/experiments/paper.py")
+    (x, sx), (y, sy) = sides = pair(o, ours, not_run)
+    if math.isnan(x) or math.isnan(y):
+        return (NOT_MEASURED, *sides)
+    if not o.holds(x, y):
+        return (NO, *sides)
+    if sx is None or sy is None:
+        return (ONE_SEED, *sides)
+    return (YES if abs(x - y) > math.hypot(sx, sy) else WITHIN, *sides)
+
+
 def verdict(o: Ordering, ours: Results, not_run: Collection[str] = ()) -> str:
     """"yes" if our numbers show the paper's relation by more than their seed spread (the two
     standard deviations in quadrature; no spread where neither side has a training seed), "within
     spread" if they show it by less, "one seed" if they show it but a seeded side was run once
     (no spread known: not counted as reproduced), "no" if they do not, "not measured" if either is NaN."""
-    if not o.holds(o.paper_a, o.paper_b):
-        raise ValueError(f"ordering {o.name!r}: the paper's own values {o.paper_a} {o.relation} "
-                         f"{o.paper_b} do not satisfy it; fix sal_lite/experiments/paper.py")
-    (x, sx), (y, sy) = pair(o, ours, not_run)
-    if math.isnan(x) or math.isnan(y):
-        return NOT_MEASURED
-    if not o.holds(x, y):
-        return NO
-    if sx is None or sy is None:
-        return ONE_SEED
-    return YES if abs(x - y) > math.hypot(sx, sy) else WITHIN
+    return judge(o, ours, not_run)[0]
 
 
 #: one sentence on why an ordering is not reproduced on the classroom samples (shown only where it is
@@ -141,8 +146,7 @@ def ordering_rows(ours: Results, orderings: Sequence[Ordering] = ORDERINGS,
     (``notes[name]``, default :data:`WHY_NOT`, kept only where the ordering is not reproduced)."""
     notes, rows = (WHY_NOT if notes is None else notes), []
     for o in orderings:
-        v = verdict(o, ours, not_run)
-        (a, sa), (b, sb) = pair(o, ours, not_run)
+        v, (a, sa), (b, sb) = judge(o, ours, not_run)
         note = notes.get(o.name, "") if v == NO else SPREAD_NOTE.get(v, "")
         rows.append({"name": o.name, "group": o.group, "central": o.central, "positive": o.positive, "relation": o.relation, "paper_a": o.paper_a,
                      "paper_b": o.paper_b, "ours_a": a, "ours_b": b, "std_a": sa, "std_b": sb,
