@@ -96,6 +96,40 @@ def test_max_targets_keeps_the_largest_segments():
     assert scan_loss(out, inst, None, w, 600, torch.Generator().manual_seed(0))[1]["dice"] > 0.2
 
 
+def test_non_targets_leave_the_cloud_when_asked():
+    """drop_non_targets: segments the loss would not target (< min_target_points, beyond the
+    max_targets largest) are removed with the unlabelled points, their tokens with them."""
+    from dataclasses import replace
+
+    from sal_lite.model.augment import unlabel_non_targets
+    rng = np.random.default_rng(0)
+    sizes = [80, 30, 120, 60, 10]                              # ids 1..5; 2 and 5 are below 50 points
+    inst = np.concatenate([np.full(n, i + 1) for i, n in enumerate(sizes)] + [np.zeros(40, int)])
+    tok = np.eye(5, dtype=np.float32)                          # token row i marks segment i + 1
+    s = Sample(rng.normal(size=(len(inst), 4)).astype(np.float32), inst, tok, "s", False)
+    small = unlabel_non_targets(s, min_points=50)
+    assert sorted(np.bincount(small.instance)[1:]) == [60, 80, 120] and (small.instance == 0).sum() == 80
+    assert (small.tokens.argmax(1) == [0, 2, 3]).all()           # segments 1, 3, 4 keep their tokens, in order
+    capped = unlabel_non_targets(s, min_points=50, max_targets=2)
+    assert sorted(np.bincount(capped.instance)[1:]) == [80, 120]
+    t = train.preset_for_args(_args("--franken", "off")).train
+    assert t.drop_non_targets                                  # the presets' default
+    kept = train.prepare(s, rng, [s], t)
+    assert len(kept.points) == 260 and kept.instance.max() == 3
+    keep = train.preset_for_args(_args("--franken", "off", "--keep-non-targets")).train
+    assert keep == replace(t, drop_non_targets=False)
+    assert len(train.prepare(s, rng, [s], keep).points) == 300  # kept: small segments stay (as negatives)
+
+
+def test_non_target_share_counts_points_in_small_segments_per_class():
+    from sal_lite.experiments.partial_labels import non_target_share
+    inst = np.array([1] * 60 + [2] * 10 + [3] * 20 + [0] * 5)     # segments of 60, 10 and 20 points
+    sem = np.array([15] * 60 + [15] * 10 + [18] * 20 + [15] * 5)  # vegetation 60 + 10 (+ 5 unlabelled), pole 20
+    got = non_target_share([inst, inst], [sem, sem], min_points=50)
+    assert got == {15: (140, 20 / 140), 18: (40, 1.0)}
+    assert non_target_share([inst], [sem], min_points=5) == {15: (70, 0.0), 18: (20, 0.0)}
+
+
 def test_gt_frustum_labels_are_the_gt_inside_the_camera_only(samples_dir):
     from sal_lite.data import frustum_mask, load_sequence
     from sal_lite.model.data import load_samples

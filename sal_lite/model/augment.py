@@ -3,6 +3,9 @@ App. A.4 "FrankenFrustum").
 
 * :func:`remove_unlabelled` — drop unlabelled points (otherwise L_obj teaches the model to
   ignore them).
+* :func:`unlabel_non_targets` — segments that will not be targets (too small, or beyond the
+  ``max_targets`` largest) become unlabelled, so they are removed with the unlabelled points
+  instead of staying in the cloud as points every mask must reject.
 * :func:`standard_augment` — rotation about z, x/y flips, isotropic scaling, translation.
 * :func:`frankenfrustum` — replicate the labelled frustum around the vertical axis until the
   cloud covers 360°; copies are the same scan or, with ``mix``, other scans. Each copy keeps
@@ -23,6 +26,26 @@ def remove_unlabelled(s: Sample) -> Sample:
     keep = s.instance > 0
     inst, tok = compact_ids(s.instance[keep], s.tokens)
     return Sample(s.points[keep], inst, tok, s.scan_id, s.partial)
+
+
+def unlabel_non_targets(s: Sample, min_points: int = 0, max_targets: int = 0) -> Sample:
+    """Segments with fewer than ``min_points`` points, and with ``max_targets`` > 0 all but the
+    largest ``max_targets`` (ties: lower id, as :func:`sal_lite.model.losses.scan_loss`), get id 0;
+    ids and tokens compacted. The same selection the loss makes, applied to the cloud."""
+    k = int(s.instance.max()) if len(s.instance) else 0
+    if k == 0:
+        return s
+    size = np.bincount(s.instance, minlength=k + 1)[1:]
+    keep = size >= max(min_points, 1)
+    if max_targets and int(keep.sum()) > max_targets:
+        order = np.argsort(-np.where(keep, size, -1), kind="stable")
+        keep = np.zeros(k, bool)
+        keep[order[:max_targets]] = True
+    if keep.all():
+        return s
+    inst = np.where(keep[np.maximum(s.instance, 1) - 1] & (s.instance > 0), s.instance, 0)
+    inst, tok = compact_ids(inst, s.tokens)
+    return Sample(s.points, inst, tok, s.scan_id, s.partial)
 
 
 def rotate_z(points: np.ndarray, angle: float) -> np.ndarray:

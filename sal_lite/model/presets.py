@@ -38,6 +38,8 @@ class TrainConfig:
     min_target_points: int = 50  # segments with fewer points are not targets (SemanticKITTI evaluator min_points 50; not in Table A.1)
     max_targets: int = 0         # at most this many targets per cloud, the largest (0 = all); paper Table 1
                                  # "# Queries / # Inst. 300 / 100" for the FrankenFrustum rows; which 100 is assumed
+    drop_non_targets: bool = False  # segments that are not targets (min_target_points, max_targets) leave the
+                                    # cloud with the unlabelled points; False: they stay, negatives of every mask
     frustum_filter: bool = True  # remove unlabelled points before training (paper §3.4); False = "naive" (kept as background)
     franken_p: float = 0.5   # probability of FrankenFrustum on a partially labelled scan
     franken_mix_p: float = 0.5  # probability that copies come from other scans ("mix")
@@ -88,6 +90,7 @@ PAPER = Preset(
         batch_size=24,              # Table A.1 "Batch size 24 (3 per GPU)", 8 GPUs
         loss_weights=(2.0, 5.0, 5.0, 5.0, 2.0),  # Table A.1 "Loss weights" (obj, mask, dice, token, token_aux)
         loss_points=50000,          # assumed: MaskPLS-style point sampling for the mask losses (not in Table A.1)
+        drop_non_targets=True,      # assumed (the paper is silent): as the classroom preset
     ),
     infer=InferConfig(
         obj_threshold=0.5,          # assumed: objectness cut (not in Table A.1)
@@ -118,6 +121,9 @@ CLASSROOM = Preset(
         batch_size=2,               # CPU memory / speed
         loss_weights=(2.0, 5.0, 5.0, 5.0, 2.0),  # same as the paper (Table A.1)
         loss_points=4096,           # fewer sampled points per scan than the paper's setup
+        drop_non_targets=True,      # our assumption (the paper is silent): segments that are not targets (< 50 points,
+                                    # beyond FrankenFrustum's 100) leave the cloud instead of being negatives of every
+                                    # mask; measured, +mix seeds 0 / 1: full-cloud PQ 20.9 / 10.1 -> 20.7 / 22.4
     ),
     infer=InferConfig(
         obj_threshold=0.5,          # same cut as the paper preset

@@ -27,7 +27,7 @@ import torch
 
 from ..errors import UserError
 from ..utils import atomic_write, ensure_writable_file, positive_int, seed_everything
-from .augment import frankenfrustum, remove_unlabelled, standard_augment
+from .augment import frankenfrustum, remove_unlabelled, standard_augment, unlabel_non_targets
 from .data import LABELS, Sample, load_samples, load_street
 from .infer import load_checkpoint
 from .losses import NAMES, scan_loss
@@ -37,12 +37,17 @@ from .presets import Preset, TrainConfig, get_preset
 
 def prepare(s: Sample, rng: np.random.Generator, pool: list[Sample], t: TrainConfig) -> Sample:
     """One training view of a scan: unlabelled removed, FrankenFrustum (partial labels,
-    probability ``t.franken_p``, mix with ``t.franken_mix_p``), standard augmentations."""
+    probability ``t.franken_p``, mix with ``t.franken_mix_p``), with ``t.drop_non_targets`` the
+    segments that will not be targets removed too (:func:`unlabel_non_targets`), standard augmentations."""
     if not t.frustum_filter:                     # "naive": unlabelled points stay, as background
+        if t.drop_non_targets:
+            s = unlabel_non_targets(s, t.min_target_points, t.max_targets)
         return standard_augment(s, rng, t.rot, t.flip, t.scale, t.translate)
     s = remove_unlabelled(s)
     if s.partial and rng.random() < t.franken_p:
         s = frankenfrustum(s, rng, pool, mix=rng.random() < t.franken_mix_p)
+    if t.drop_non_targets:
+        s = remove_unlabelled(unlabel_non_targets(s, t.min_target_points, t.max_targets))
     return standard_augment(s, rng, t.rot, t.flip, t.scale, t.translate)
 
 
@@ -296,6 +301,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="override the preset's weight-average decay (e.g. 0.995; 0 = off, keep the last weights)")
     p.add_argument("--max-targets", type=int, default=None,
                    help="at most this many (largest) targets per cloud, 0 = all (paper: 100 with FrankenFrustum)")
+    p.add_argument("--keep-non-targets", action="store_true",
+                   help="keep the points of segments that are not targets (< 50 points, beyond --max-targets) in the "
+                        "cloud, as negatives of every mask (before 2026-12-15; the presets now remove them)")
     p.add_argument("--streets", nargs="+", default=(), metavar="DIR",
                    help="also train on every scan of these rendered streets (folders with data/sequences/00 and "
                         "pseudo/, built by sal_lite.experiments.streets; table1 builds them under out/streets)")
@@ -321,6 +329,8 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
         over["loss_weights"] = tuple(args.loss_weights)
     if getattr(args, "no_frustum_filter", False):
         over["frustum_filter"] = False
+    if getattr(args, "keep_non_targets", False):
+        over["drop_non_targets"] = False
     over.update(FRANKEN.get(getattr(args, "franken", None) or "", {}))
     if getattr(args, "queries", None):
         preset = replace(preset, model=replace(preset.model, num_queries=args.queries))
