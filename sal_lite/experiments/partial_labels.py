@@ -189,6 +189,24 @@ def car_coverage(val: list | None = None, train: list | None = None) -> dict[str
             "GT-trained (val)": cars(predict_frames(samples.checkpoint("gt"), val), val)}
 
 
+def non_target_share(instances: Sequence[np.ndarray], gt_sem: Sequence[np.ndarray],
+                     min_points: int = 50) -> dict[int, tuple[int, float]]:
+    """Per GT class (learning id): (labelled points, share of them in segments of fewer than
+    ``min_points`` points) — the points a training cloud holds in segments that are no target of
+    the loss (``TrainConfig.min_target_points``). instances: per scan (N,) segment ids, 0 =
+    unlabelled; gt_sem: per scan (N,) learning ids. Classes with no labelled point are left out."""
+    total, small = np.zeros(32, np.int64), np.zeros(32, np.int64)
+    for inst, sem in zip(instances, gt_sem):
+        inst, sem = np.asarray(inst, np.int64), np.asarray(sem, np.int64)
+        if inst.shape != sem.shape:
+            raise ValueError(f"segment ids {inst.shape} and GT classes {sem.shape} differ in length")
+        lab = inst > 0
+        tiny = lab & (np.bincount(inst)[inst] < min_points)
+        total += np.bincount(sem[lab], minlength=32)[:32]
+        small += np.bincount(sem[tiny], minlength=32)[:32]
+    return {c: (int(total[c]), float(small[c] / total[c])) for c in range(32) if total[c]}
+
+
 def pq_dict(preds: list[np.ndarray], frames, masks=None) -> dict:
     """Class-agnostic PQ (×100, semantic oracle, stuff merged, min 50 points): all-19-class and
     present-class means."""
