@@ -110,20 +110,21 @@ WHY_NOT: dict[str, str] = {
     "DBS filter: things up": "the filter keeps only masks some DBSCAN cluster matches at IoU > 0.5, and many correct "
                              "LiteSAM thing masks have no such cluster, so they go with the wrong ones (notebook 04)",
     "DBS replace > NMS area": "few of our masks are replaced (notebook 04), so replace changes little",
-    "SAL model > its pseudo-labels": "the student underfits: on 204 scans and 1020 steps it reaches 21 PQ in the "
-                                     "frustum where its LiteSAM teacher has 45 (it fitted 9 on 12 scans; notebook 06, "
+    "SAL model > its pseudo-labels": "the student underfits: on 204 scans and 1020 steps it reaches 19 PQ in the "
+                                     "frustum of the sample's val scans where its LiteSAM teacher has 45 (notebook 06, "
                                      "section 7; paper: ~19k scans, 30 epochs)",
     "frustum filter > naive": "one seed each on 12 scans; the naive model is the one the paper expects to fail",
-    "+FrankenFrustum > frustum": "same-scan copies repeat each pseudo-object four times per cloud under the same "
-                                 "loss-point and step budget (notebook 05, section 6); +mix, with copies from "
-                                 "other scans, does beat the filter",
-    "+mix > +FrankenFrustum": "the paper's own gap is 0.3 PQ; ours rests on one seed of +FrankenFrustum",
+    "+FrankenFrustum > frustum": "it fails when segments that are no target stay in the cloud as negatives of every "
+                                 "mask (train --keep-non-targets): a stitched cloud holds four frusta of them "
+                                 "(notebook 05, section 6)",
+    "+mix > +FrankenFrustum": "the paper's own gap is 0.3 PQ; our same-scan run (one seed, 24.6) lies above all "
+                              "three +mix seeds (18.8-22.4)",
     "GT-trained > pseudo-trained": "unexpected: GT labels are complete and exact; check the Table 1 file",
-    "pseudo-trained >= 80 % of GT-trained": "30 % on the means over three seeds (15.6 vs 51.8; the shipped seed-0 "
-                                            "pair 50 %): the student still learns far less from frustum "
-                                            "pseudo-labels than from full GT in the classroom budget, and both "
-                                            "trainings vary by 10-18 PQ with the seed (see 'SAL model > its "
-                                            "pseudo-labels')",
+    "pseudo-trained >= 80 % of GT-trained": "41 % on the means over three seeds (20.6 vs 50.6; the shipped seed-0 "
+                                            "pair 37 %): dropping the non-target segments from the training "
+                                            "clouds lifted and steadied the student (15.6 ± 5.4 before), but it "
+                                            "still misses most stuff outside the camera — vegetation, sidewalk, "
+                                            "poles stay below the 0.5-IoU match (notebook 06, section 7)",
     "SAL > lifted, frustum": "inside the frustum the baseline is the teacher itself (its segments and image tokens); "
                              "the model's segments there are weaker than its teacher's and its tokens share an "
                              "offset that biases every class score (notebook 07, section 7)",
@@ -133,8 +134,9 @@ WHY_NOT: dict[str, str] = {
     "super-classes > default": "unexpected: coarser classes are easier for any token; check the super-class GT mapping",
     "prompt engineering helps (super)": "LiteCLIP learnt from captions that use the class and super-class names "
                                         "themselves, so Table E.1's extra prompts add little (notebook 02)",
-    "token loss helps the linear probe": "a tie (9.8 vs 9.8) on one seed each; the probe is fitted on the segments "
-                                         "of only the sample's 12 training scans for both models",
+    "token loss helps the linear probe": "one seed each, and the probe of the model trained without the token loss "
+                                         "scores higher (7.3 vs 10.9 PQ); the probe is fitted on the segments of "
+                                         "only the sample's 12 training scans for both models",
     "zero-shot beats the probe without token loss": "the probe is fitted on only ~500-800 segments of 12 scans, and "
                                                     "LiteCLIP's tokens are weaker than CLIP's",
 }
