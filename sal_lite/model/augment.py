@@ -15,8 +15,10 @@ App. A.4 "FrankenFrustum").
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from .data import Sample, compact_ids
+from .losses import target_segments
 
 TWO_PI = 2 * np.pi
 
@@ -29,18 +31,14 @@ def remove_unlabelled(s: Sample) -> Sample:
 
 
 def unlabel_non_targets(s: Sample, min_points: int = 0, max_targets: int = 0) -> Sample:
-    """Segments with fewer than ``min_points`` points, and with ``max_targets`` > 0 all but the
-    largest ``max_targets`` (ties: lower id, as :func:`sal_lite.model.losses.scan_loss`), get id 0;
-    ids and tokens compacted. The same selection the loss makes, applied to the cloud."""
+    """Segments that are no target of the loss (:func:`sal_lite.model.losses.target_segments`:
+    fewer than ``min_points`` points, or with ``max_targets`` > 0 beyond the largest ``max_targets``)
+    get id 0; ids and tokens compacted. The loss's own selection, applied to the cloud."""
     k = int(s.instance.max()) if len(s.instance) else 0
     if k == 0:
         return s
-    size = np.bincount(s.instance, minlength=k + 1)[1:]
-    keep = size >= max(min_points, 1)
-    if max_targets and int(keep.sum()) > max_targets:
-        order = np.argsort(-np.where(keep, size, -1), kind="stable")
-        keep = np.zeros(k, bool)
-        keep[order[:max_targets]] = True
+    size = torch.from_numpy(np.bincount(s.instance, minlength=k + 1)[1:])
+    keep = target_segments(size, min_points, max_targets).numpy()
     if keep.all():
         return s
     inst = np.where(keep[np.maximum(s.instance, 1) - 1] & (s.instance > 0), s.instance, 0)

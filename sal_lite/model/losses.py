@@ -45,6 +45,20 @@ def sample_points(instance: torch.Tensor, n: int, gen: torch.Generator | None,
     return torch.unique(torch.cat([uniform, strat]))
 
 
+def target_segments(size: torch.Tensor, min_points: int = 0, max_targets: int = 0,
+                    eligible: torch.Tensor | None = None) -> torch.Tensor:
+    """(K,) bool: which of K segments (``size`` (K,) points each) are targets of the loss — those
+    with at least ``min_points`` (and ≥ 1) points, among ``eligible`` if given, and with
+    ``max_targets`` > 0 only the largest that many (ties: lower id). The one rule of
+    :func:`scan_loss` and :func:`sal_lite.model.augment.unlabel_non_targets`."""
+    keep = (size >= max(min_points, 1)) if eligible is None else eligible & (size >= max(min_points, 1))
+    if max_targets and int(keep.sum()) > max_targets:
+        order = torch.argsort(torch.where(keep, size, -1), descending=True, stable=True)
+        keep = torch.zeros_like(keep)
+        keep[order[:max_targets]] = True
+    return keep
+
+
 def one_hot_targets(instance: torch.Tensor, k: int) -> torch.Tensor:
     """(P,) ids 1..k -> (k, P) float {0, 1}; row t is instance t+1."""
     return (instance[None, :] == torch.arange(1, k + 1, device=instance.device)[:, None]).float()
@@ -90,11 +104,7 @@ def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, we
     k = int(instance.max()) if len(instance) else 0
     targets = one_hot_targets(instance[sel], k)                            # (K, P)
     size = torch.bincount(instance, minlength=k + 1)[1:]                    # (K,) points per segment
-    keep = (targets.sum(1) > 0) & (size >= min_points)                     # targets of this scan
-    if max_targets and int(keep.sum()) > max_targets:                       # the largest max_targets (ties: lower id)
-        order = torch.argsort(torch.where(keep, size, -1), descending=True, stable=True)
-        keep = torch.zeros_like(keep)
-        keep[order[:max_targets]] = True
+    keep = target_segments(size, min_points, max_targets, eligible=targets.sum(1) > 0)   # targets of this scan
     targets = targets[keep]
     tok = tokens[keep] if tokens is not None and len(tokens) else None
     pts_vox = out["point2voxel"][sel]
