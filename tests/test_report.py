@@ -143,7 +143,7 @@ def test_shipped_table1_file_reads_and_orders():
     from sal_lite.experiments.partial_labels import TABLE1_ROWS, load_result
     res = load_result()
     assert res["partial_labels"].variants[1:] == [*TABLE1_ROWS, "mix_notoken"]
-    assert res["partial_labels"].value("mix", "full/pq_present") == pytest.approx(20.72)   # the shipped pseudo-trained model (notebook 06 recomputes it live)
+    assert res["partial_labels"].value("mix", "full/pq_present") == pytest.approx(27.96)   # the shipped pseudo-trained model (notebook 06 recomputes it live)
     rows = ordering_rows(res, [o for o in ORDERINGS if o.group.startswith(("partial", "linear probe (Tab. 3)"))
                                and "zero-shot" not in o.name])
     assert [r["reproduced"] for r in rows] != [] and "not measured" not in [r["reproduced"] for r in rows]

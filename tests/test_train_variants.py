@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+import pytest
 import torch
 
 from sal_lite.model import train
@@ -22,8 +23,13 @@ def test_cli_flags_map_to_preset_fields():
     same = train.preset_for_args(_args("--franken", "same")).train
     default = train.preset_for_args(_args()).train
     assert (naive.frustum_filter, naive.franken_p) == (False, 0.0)
-    assert (same.frustum_filter, same.franken_p, same.franken_mix_p) == (True, 0.5, 0.0)
-    assert (default.franken_p, default.franken_mix_p) == (0.5, 0.5)          # preset default = mix
+    assert (same.frustum_filter, same.franken_p, same.franken_mix_p) == (True, 1.0, 0.0)
+    assert (default.franken_p, default.franken_mix_p) == (1.0, 0.5)          # preset default = mix, every step
+    half = train.preset_for_args(_args("--franken", "mix", "--franken-p", "0.5")).train
+    assert (half.franken_p, half.franken_mix_p) == (0.5, 0.5)                # the recipe before 2026-12-15
+    for bad in (("--franken-p", "1.5"), ("--franken", "off", "--franken-p", "0.5")):
+        with pytest.raises(ValueError, match="franken-p"):
+            train.preset_for_args(_args(*bad))
 
 
 def test_background_sampling_includes_unlabelled_points_only_when_asked():

@@ -44,15 +44,18 @@ TRAIN_IDS = len(samples.TRAIN_SCANS)                # the first 12 scans of a se
 SEED = 0
 NO_TOKEN = (2.0, 5.0, 5.0, 0.0, 0.0)                # loss weights without L_token, L_token_aux (Table 3)
 FF_TARGETS = 100                                    # paper Table 1, FrankenFrustum rows: "300 / 100" queries / instances
+FF_P = 1.0                                          # our assumption (the paper is silent): FrankenFrustum on every
+                                                    # partially labelled step; measured, +mix seeds 0 / 1 / 2 at p 0.5:
+                                                    # 20.6 +- 1.8, at p 1.0: 24.9 +- 2.7 (sal_lite/assets/README.md)
 #: variant -> (training labels, TrainConfig overrides of the preset); the one definition used by
 #: this module, ``sal_lite reproduce`` and :func:`cli_command` (the equivalent ``train`` call)
 VARIANTS = {
     "naive": ("pseudo", dict(frustum_filter=False, franken_p=0.0)),    # unlabelled points kept as background
     "filter": ("pseudo", dict(franken_p=0.0)),                          # frustum filter (paper §3.4)
-    "franken": ("pseudo", dict(franken_p=0.5, franken_mix_p=0.0, max_targets=FF_TARGETS)),  # + FrankenFrustum, same scan
-    "mix": ("pseudo", dict(franken_p=0.5, franken_mix_p=0.5, max_targets=FF_TARGETS)),      # + copies from other scans
+    "franken": ("pseudo", dict(franken_p=FF_P, franken_mix_p=0.0, max_targets=FF_TARGETS)),  # + FrankenFrustum, same scan
+    "mix": ("pseudo", dict(franken_p=FF_P, franken_mix_p=0.5, max_targets=FF_TARGETS)),      # + copies from other scans
     "gt": ("gt", dict(franken_p=0.0)),                                  # GT labels, full cloud
-    "mix_notoken": ("pseudo", dict(franken_p=0.5, franken_mix_p=0.5, max_targets=FF_TARGETS,
+    "mix_notoken": ("pseudo", dict(franken_p=FF_P, franken_mix_p=0.5, max_targets=FF_TARGETS,
                                    loss_weights=NO_TOKEN)),             # Table 3 baseline
 }
 TABLE1_ROWS = ("naive", "filter", "franken", "mix", "gt")          # the variants of paper Table 1
@@ -87,6 +90,9 @@ def cli_command(name: str, out: str | Path, data: str | Path = "data_samples/kit
     cmd += ["--no-frustum-filter"] if over.get("frustum_filter") is False else []
     franken = "off" if over.get("franken_p", 0.5) == 0 else ("same" if over.get("franken_mix_p") == 0 else "mix")
     cmd += ["--franken", franken]
+    from ..model.train import FRANKEN
+    if franken != "off" and over.get("franken_p", FRANKEN[franken]["franken_p"]) != FRANKEN[franken]["franken_p"]:
+        cmd += ["--franken-p", str(over["franken_p"])]
     cmd += ["--loss-weights", *map(str, over["loss_weights"])] if "loss_weights" in over else []
     cmd += ["--max-targets", str(over["max_targets"])] if "max_targets" in over else []
     return cmd + ["--out", str(out)]

@@ -110,21 +110,19 @@ WHY_NOT: dict[str, str] = {
     "DBS filter: things up": "the filter keeps only masks some DBSCAN cluster matches at IoU > 0.5, and many correct "
                              "LiteSAM thing masks have no such cluster, so they go with the wrong ones (notebook 04)",
     "DBS replace > NMS area": "few of our masks are replaced (notebook 04), so replace changes little",
-    "SAL model > its pseudo-labels": "the student underfits: on 204 scans and 1020 steps it reaches 19 PQ in the "
+    "SAL model > its pseudo-labels": "the student underfits: on 204 scans and 1020 steps it reaches 33 PQ in the "
                                      "frustum of the sample's val scans where its LiteSAM teacher has 45 (notebook 06, "
                                      "section 7; paper: ~19k scans, 30 epochs)",
     "frustum filter > naive": "one seed each on 12 scans; the naive model is the one the paper expects to fail",
     "+FrankenFrustum > frustum": "it fails when segments that are no target stay in the cloud as negatives of every "
                                  "mask (train --keep-non-targets): a stitched cloud holds four frusta of them "
                                  "(notebook 05, section 6)",
-    "+mix > +FrankenFrustum": "the paper's own gap is 0.3 PQ; our same-scan run (one seed, 24.6) lies above all "
-                              "three +mix seeds (18.8-22.4)",
+    "+mix > +FrankenFrustum": "the paper's own gap is 0.3 PQ, less than our seed spread of either row",
     "GT-trained > pseudo-trained": "unexpected: GT labels are complete and exact; check the Table 1 file",
-    "pseudo-trained >= 80 % of GT-trained": "41 % on the means over three seeds (20.6 vs 50.6; the shipped seed-0 "
-                                            "pair 37 %): dropping the non-target segments from the training "
-                                            "clouds lifted and steadied the student (15.6 ± 5.4 before), but it "
-                                            "still misses most stuff outside the camera — vegetation, sidewalk, "
-                                            "poles stay below the 0.5-IoU match (notebook 06, section 7)",
+    "pseudo-trained >= 80 % of GT-trained": "49 % on the means over three seeds (24.9 vs 50.6; the shipped seed-0 "
+                                            "pair 50 %): the student now beats the GT-trained model on several "
+                                            "thing classes but merges stuff into its neighbours — sidewalk into "
+                                            "parking, trees, trunks and poles into buildings (notebook 06, section 7)",
     "SAL > lifted, frustum": "inside the frustum the baseline is the teacher itself (its segments and image tokens); "
                              "the model's segments there are weaker than its teacher's and its tokens share an "
                              "offset that biases every class score (notebook 07, section 7)",

@@ -41,7 +41,8 @@ class TrainConfig:
     drop_non_targets: bool = False  # segments that are not targets (min_target_points, max_targets) leave the
                                     # cloud with the unlabelled points; False: they stay, negatives of every mask
     frustum_filter: bool = True  # remove unlabelled points before training (paper §3.4); False = "naive" (kept as background)
-    franken_p: float = 0.5   # probability of FrankenFrustum on a partially labelled scan
+    franken_p: float = 0.5   # probability of FrankenFrustum on a partially labelled scan (both presets: 1.0; 0.5 is
+                             # what checkpoints written before 2026-12-15 trained with)
     franken_mix_p: float = 0.5  # probability that copies come from other scans ("mix")
     rot: bool = True         # random rotation about z
     flip: bool = True        # random x / y flips
@@ -91,6 +92,7 @@ PAPER = Preset(
         loss_weights=(2.0, 5.0, 5.0, 5.0, 2.0),  # Table A.1 "Loss weights" (obj, mask, dice, token, token_aux)
         loss_points=50000,          # assumed: MaskPLS-style point sampling for the mask losses (not in Table A.1)
         drop_non_targets=True,      # assumed (the paper is silent): as the classroom preset
+        franken_p=1.0,              # assumed (the paper is silent): as the classroom preset
     ),
     infer=InferConfig(
         obj_threshold=0.5,          # assumed: objectness cut (not in Table A.1)
@@ -124,6 +126,8 @@ CLASSROOM = Preset(
         drop_non_targets=True,      # our assumption (the paper is silent): segments that are not targets (< 50 points,
                                     # beyond FrankenFrustum's 100) leave the cloud instead of being negatives of every
                                     # mask; measured, +mix seeds 0 / 1: full-cloud PQ 20.9 / 10.1 -> 20.7 / 22.4
+        franken_p=1.0,              # our assumption (the paper is silent on how often): FrankenFrustum on every partially
+                                    # labelled step; measured, +mix seeds 0 / 1 / 2: 20.6 +- 1.8 at 0.5, 24.9 +- 2.7 at 1.0
     ),
     infer=InferConfig(
         obj_threshold=0.5,          # same cut as the paper preset

@@ -308,11 +308,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also train on every scan of these rendered streets (folders with data/sequences/00 and "
                         "pseudo/, built by sal_lite.experiments.streets; table1 builds them under out/streets)")
     p.add_argument("--franken", choices=tuple(FRANKEN), default=None,
-                   help="FrankenFrustum: off | same (copies of the scan) | mix (p=0.5 other scans); default: preset")
+                   help="FrankenFrustum on every partially labelled step: off | same (copies of the scan) | mix (copies from "
+                        "other scans with p 0.5); default: the preset's franken_p (classroom, paper: 1.0)")
+    p.add_argument("--franken-p", type=float, default=None, metavar="P",
+                   help="probability of FrankenFrustum on a partially labelled step (with --franken same|mix or the "
+                        "preset's; presets: 1.0; 0.5 is what rows measured before 2026-12-15 trained with)")
 
 
-FRANKEN = {"off": {"franken_p": 0.0}, "same": {"franken_p": 0.5, "franken_mix_p": 0.0},
-           "mix": {"franken_p": 0.5, "franken_mix_p": 0.5}}
+FRANKEN = {"off": {"franken_p": 0.0}, "same": {"franken_p": 1.0, "franken_mix_p": 0.0},
+           "mix": {"franken_p": 1.0, "franken_mix_p": 0.5}}   # every partially labelled step (presets: franken_p)
 
 
 def preset_for_args(args: argparse.Namespace) -> Preset:
@@ -332,6 +336,12 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
     if getattr(args, "keep_non_targets", False):
         over["drop_non_targets"] = False
     over.update(FRANKEN.get(getattr(args, "franken", None) or "", {}))
+    if getattr(args, "franken_p", None) is not None:
+        if not 0.0 <= args.franken_p <= 1.0:
+            raise ValueError(f"--franken-p must be a probability in [0, 1], got {args.franken_p}")
+        if getattr(args, "franken", None) == "off" and args.franken_p > 0:
+            raise ValueError("--franken off and --franken-p > 0 contradict each other")
+        over["franken_p"] = args.franken_p
     if getattr(args, "queries", None):
         preset = replace(preset, model=replace(preset.model, num_queries=args.queries))
     if getattr(args, "pos_freqs", None) is not None:
