@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from sal_lite.experiments import paper
@@ -140,9 +141,12 @@ def test_an_ordering_is_reproduced_only_beyond_the_seed_spread():
 
 
 def test_shipped_table1_file_reads_and_orders():
-    from sal_lite.experiments.partial_labels import TABLE1_ROWS, load_result
+    from sal_lite.experiments.partial_labels import CONTROLS, TABLE1_ROWS, load_result
     res = load_result()
-    assert res["partial_labels"].variants[1:] == [*TABLE1_ROWS, "mix_notoken"]
+    assert res["partial_labels"].variants[1:] == [*TABLE1_ROWS, "mix_notoken", *CONTROLS]
+    for v in res["partial_labels"].variants[1:]:          # the per-class values average to the headline number
+        per_class = res["partial_labels"].row(v).nested("class_full")
+        assert np.mean(list(per_class.values())) == pytest.approx(res["partial_labels"].value(v, "full/pq_present"), abs=0.01)
     assert res["partial_labels"].value("mix", "full/pq_present") == pytest.approx(27.96)   # the shipped pseudo-trained model (notebook 06 recomputes it live)
     rows = ordering_rows(res, [o for o in ORDERINGS if o.group.startswith(("partial", "linear probe (Tab. 3)"))
                                and "zero-shot" not in o.name])

@@ -159,3 +159,20 @@ def test_model_and_loss_overrides_reach_the_preset():
     assert p.train.loss_points == 16384 and p.model.pos_freqs == 0
     q = train.preset_for_args(_args())
     assert q.train.loss_points == 4096 and q.model.pos_freqs == 10          # the classroom defaults
+
+
+def test_stuff_widths_measure_how_far_a_stuff_segment_reaches_around_the_sensor():
+    from types import SimpleNamespace
+
+    from sal_lite.data.labels import STUFF_IDS, THING_IDS
+    from sal_lite.experiments.partial_labels import stuff_widths
+    az = np.radians(np.concatenate([np.linspace(0, 270, 400), np.linspace(300, 330, 300)]))
+    pts = np.stack([10 * np.cos(az), 10 * np.sin(az), np.zeros_like(az), np.zeros_like(az)], 1).astype(np.float32)
+    road, car = STUFF_IDS[0], THING_IDS[0]
+    sem = np.array([road] * 400 + [car] * 300)
+    frame = SimpleNamespace(points=pts, labels=(sem, np.zeros_like(sem)), scan_id="x")
+    pred = np.array([1] * 400 + [2] * 300)                         # segment 1: the road, 270 deg; 2: a car
+    assert stuff_widths([pred], [frame]) == pytest.approx([270.0], abs=0.5)
+    assert len(stuff_widths([pred], [frame], min_points=500)) == 0
+    half = np.array([1] * 200 + [3] * 200 + [2] * 300)             # the road cut into two wedges
+    assert sorted(stuff_widths([half], [frame])) == pytest.approx([135.0, 135.0], abs=1.0)

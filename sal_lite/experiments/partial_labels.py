@@ -57,12 +57,16 @@ VARIANTS = {
     "gt": ("gt", dict(franken_p=0.0)),                                  # GT labels, full cloud
     "mix_notoken": ("pseudo", dict(franken_p=FF_P, franken_mix_p=0.5, max_targets=FF_TARGETS,
                                    loss_weights=NO_TOKEN)),             # Table 3 baseline
+    # controls (not paper rows): perfect labels, but only inside the camera frustum, as pseudo-labels are
+    "gtf_filter": ("gt-frustum", dict(franken_p=0.0)),
+    "gtf_mix": ("gt-frustum", dict(franken_p=FF_P, franken_mix_p=0.5, max_targets=FF_TARGETS)),
 }
+CONTROLS = ("gtf_filter", "gtf_mix")                                 # the GT-frustum controls of notebook 05
 TABLE1_ROWS = ("naive", "filter", "franken", "mix", "gt")          # the variants of paper Table 1
 SHIPPED = {"mix": "sal_classroom_pseudo", "gt": "sal_classroom_gt"}   # variant -> shipped file stem
 METRIC = ("class-agnostic PQ x100, semantic oracle, stuff merged, min 50 points; "
           "pq_all = mean over 19 classes, pq_present = mean over classes present in GT")
-_EVAL_KEYS = ("full", "frustum", "per_scan_full", "sample")
+_EVAL_KEYS = ("full", "frustum", "per_scan_full", "class_full", "sample")
 SCALE_EPOCHS = 10                                   # 10 epochs x 204 scans / batch 2 = 1020 steps (classroom at scale)
 
 
@@ -231,11 +235,39 @@ def evaluate_ckpt(ckpt: str | Path, frames) -> dict:
     return evaluate_preds(predict_frames(ckpt, frames), frames)
 
 
+def class_pq(preds: list[np.ndarray], frames) -> dict[str, float]:
+    """Full-cloud class-agnostic PQ ×100 per GT class present (semantic oracle, stuff merged, min 50
+    points), keyed by class name: where a variant wins or loses (things vs stuff)."""
+    r = evaluate_class_agnostic(preds, [f.labels for f in frames], merge_stuff=True, min_points=50)
+    return {n: round(100 * float(q), 2) for n, q, ok in zip(r.class_names, r.class_pq, r.present) if ok}
+
+
+def stuff_widths(preds: list[np.ndarray], frames, min_points: int = 200) -> np.ndarray:
+    """Azimuth width (degrees, about the sensor's z axis) of every predicted segment of at least
+    ``min_points`` points that the semantic oracle names a stuff class: how far around the scan one
+    stuff segment reaches (a road or building of a full scan spans most of 360°; a FrankenFrustum
+    training cloud never holds a segment wider than one camera frustum)."""
+    from ..data.labels import STUFF_IDS
+    from ..evaluate.oracle import gt_learning, semantic_oracle
+    from ..model.augment import azimuth_extent
+    out = []
+    for p, f in zip(preds, frames):
+        p = np.asarray(p)
+        cls = semantic_oracle(p, gt_learning(f.labels, f.scan_id)[0])
+        for i in np.unique(p[p > 0]):
+            m = p == i
+            if m.sum() >= min_points and int(cls[m][0]) in STUFF_IDS:
+                out.append(np.degrees(azimuth_extent(f.points[m, :3])[1]))
+    return np.asarray(out, np.float64)
+
+
 def evaluate_preds(preds: list[np.ndarray], frames) -> dict:
-    """Full-cloud and frustum PQ of per-frame instance ids, plus per-scan full-cloud PQ."""
+    """Full-cloud and frustum PQ of per-frame instance ids, per-scan full-cloud PQ and per-class
+    full-cloud PQ."""
     fr = [frustum_mask(f) for f in frames]
     per = {f.scan_id: pq_dict([p], [f]) for p, f in zip(preds, frames)}
-    return {"full": pq_dict(preds, frames), "frustum": pq_dict(preds, frames, fr), "per_scan_full": per}
+    return {"full": pq_dict(preds, frames), "frustum": pq_dict(preds, frames, fr), "per_scan_full": per,
+            "class_full": class_pq(preds, frames)}
 
 
 def evaluate_pseudo(frames, pseudo: str | Path | None = None, streets_root: str | Path | None = None) -> dict:
