@@ -33,3 +33,19 @@ def test_pseudo_bench_mean_std_over_streets():
     s = mean_std(streets)
     assert s["NMS area"]["pq"] == (45.0, 5.0) and s["NMS area"]["pq_things"] == (32.0, 2.0)
     assert mean_std(streets[:1])["NMS area"]["pq"] == (40.0, 0.0)
+
+
+def test_model_bench_times_the_shipped_checkpoint_by_default(capsys):
+    from sal_lite.benchmarks import model
+    from sal_lite.data.samples import checkpoint, kitti_sequence
+    from sal_lite.model.infer import load_checkpoint
+    p = argparse.ArgumentParser()
+    model.add_arguments(p)
+    scan = str(kitti_sequence() / "velodyne" / "000000.bin")
+    assert model.run(p.parse_args(["--scan", scan, "--repeats", "1", "--train-steps", "1", "--json"])) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["details"]["token_dim"] == int(load_checkpoint(checkpoint("pseudo"))["token_dim"]) != 512
+    assert out["figures"]["inference_s_per_scan"] > 0 and out["figures"]["train_steps_per_s"] > 0
+    assert model.run(p.parse_args(["--scan", scan, "--repeats", "1", "--train-steps", "1", "--json",
+                                   "--ckpt", "random", "--token-dim", "64"])) == 0
+    assert json.loads(capsys.readouterr().out)["details"]["token_dim"] == 64

@@ -1,6 +1,8 @@
 """SAL model speed: inference seconds per KITTI-like scan and training steps per second.
 
-    python -m sal_lite bench model [--threads 1] [--scan FILE.bin ...]
+    python -m sal_lite bench model [--threads 1] [--scan FILE.bin ...] [--ckpt shipped|PATH|random]
+
+The model timed is the shipped pseudo-trained checkpoint by default (its preset and token dimension).
 
 Scans: the shipped ``data_samples/kitti`` scan 000000 (~56k points) and, when present, the
 real KITTI scan ``../shared/real/kitti_raw_scans/000000.bin`` (~124k points), or ``--scan``.
@@ -35,7 +37,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 beats 2 on a shared 2-core box)")
     p.add_argument("--scan", nargs="*", default=None, help="velodyne .bin files (default: sample + real)")
     p.add_argument("--preset", default="classroom")
-    p.add_argument("--token-dim", type=int, default=512, help="token head size (LiteCLIP/CLIP dim)")
+    p.add_argument("--ckpt", default="shipped",
+                   help="model timed: 'shipped' (sal_lite/assets/sal_classroom_pseudo.pt, what the demo runs), a "
+                        "checkpoint path, or 'random' (an untrained --preset model with --token-dim)")
+    p.add_argument("--token-dim", type=int, default=512, help="token head size of the 'random' model (CLIP ViT-L: 768)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--train-steps", type=int, default=4)
     add_json_argument(p)
@@ -97,14 +102,20 @@ def run(args: argparse.Namespace) -> int:
     real = real_kitti_scan()
     scans = [Path(s) for s in args.scan] if args.scan else [kitti_sequence() / "velodyne" / "000000.bin"] + (
         [real] if real.is_file() else [])
-    model = SALModel(preset.model, args.token_dim).eval()
+    if args.ckpt == "random":
+        model = SALModel(preset.model, args.token_dim).eval()
+    else:
+        from ..data.samples import checkpoint
+        from ..model.infer import load_model
+        model, preset = load_model(checkpoint("pseudo") if args.ckpt == "shipped" else Path(args.ckpt))
+        args.token_dim = model.token_dim
     with text_output(args.json):
         rows, sps = _measure(args, preset, model, scans)
     first = rows[0]
     report("model", {"inference_s_per_scan": first["inference_s"], "sparse_conv_s": first["sparse_conv_s"],
                      "train_steps_per_s": sps}, {"dense_conv_s": first["dense_conv_s"]},
            first["dense_conv_s"] / max(first["sparse_conv_s"], 1e-12), args.json,
-           {"scans": rows, "preset": preset.name, "token_dim": args.token_dim})
+           {"scans": rows, "preset": preset.name, "token_dim": args.token_dim, "ckpt": args.ckpt})
     return 0
 
 
