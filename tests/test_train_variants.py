@@ -176,3 +176,19 @@ def test_stuff_widths_measure_how_far_a_stuff_segment_reaches_around_the_sensor(
     assert len(stuff_widths([pred], [frame], min_points=500)) == 0
     half = np.array([1] * 200 + [3] * 200 + [2] * 300)             # the road cut into two wedges
     assert sorted(stuff_widths([half], [frame])) == pytest.approx([135.0, 135.0], abs=1.0)
+
+
+def test_frankenfrustum_join_keeps_a_wide_segment_one_instance_around_the_cloud():
+    from sal_lite.model.augment import frankenfrustum, wide_segments
+    az = np.radians(np.concatenate([np.linspace(-40, 40, 300), np.linspace(-5, 5, 100)]))   # a road across the
+    pts = np.stack([10 * np.cos(az), 10 * np.sin(az), np.zeros_like(az), np.zeros_like(az)], 1).astype(np.float32)
+    s = Sample(pts, np.array([1] * 300 + [2] * 100, np.int32), None, "x", True)               # frustum, a car in it
+    assert wide_segments(s, 0.5) == {1}
+    apart = frankenfrustum(s, np.random.default_rng(0))
+    joined = frankenfrustum(s, np.random.default_rng(0), join_wide=0.5)
+    assert np.array_equal(apart.points, joined.points)                 # the same cloud, only the ids differ
+    copies = len(np.unique(apart.instance)) // 2
+    assert copies >= 4                                                  # 80 deg frusta: four full copies + a cropped one
+    apart_sizes, sizes = np.bincount(apart.instance)[1:], np.bincount(joined.instance)[1:]   # apart: road, car, road, ...
+    assert len(sizes) == copies + 1                                     # one road, every car apart
+    assert sizes.max() == apart_sizes[::2].sum() and sorted(sizes[sizes != sizes.max()]) == sorted(apart_sizes[1::2])

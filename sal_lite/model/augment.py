@@ -89,12 +89,16 @@ def _place(s: Sample, at: float, room: float) -> tuple[Sample, float]:
     return Sample(p[keep], s.instance[keep], s.tokens, s.scan_id, s.partial), min(width, room)
 
 
-def concat_samples(parts: list[Sample]) -> Sample:
-    """Concatenate samples, offsetting instance ids so every part's instances stay distinct."""
+def concat_samples(parts: list[Sample], shared=()) -> Sample:
+    """Concatenate samples, offsetting instance ids so every part's instances stay distinct —
+    except ids in ``shared``, which in every part keep the first part's id (one instance across
+    the parts; for copies of one scan)."""
     pts, inst, toks, offset = [], [], [], 0
-    for s in parts:
+    shared = np.asarray(sorted(shared), np.int64)
+    for j, s in enumerate(parts):
         pts.append(s.points)
-        inst.append(np.where(s.instance > 0, s.instance + offset, 0))
+        keep = np.isin(s.instance, shared) if j and len(shared) else np.zeros(len(s.instance), bool)
+        inst.append(np.where(s.instance > 0, np.where(keep, s.instance, s.instance + offset), 0))
         offset += int(s.instance.max()) if len(s.instance) else 0
         k = int(s.instance.max()) if len(s.instance) else 0
         if s.tokens is not None:
@@ -104,15 +108,29 @@ def concat_samples(parts: list[Sample]) -> Sample:
     return Sample(np.concatenate(pts), i, t, parts[0].scan_id, False)
 
 
+def wide_segments(s: Sample, share: float) -> set[int]:
+    """Ids of the segments of ``s`` whose azimuth width is at least ``share`` of the width of all
+    its labelled points (a road or a row of facades crossing the whole frustum; a car does not)."""
+    lab = s.instance > 0
+    if share <= 0 or not lab.any():
+        return set()
+    full = azimuth_extent(s.points[lab])[1]
+    return {int(i) for i in np.unique(s.instance[lab])
+            if (s.instance == i).sum() >= 2 and azimuth_extent(s.points[s.instance == i])[1] >= share * full}
+
+
 def frankenfrustum(base: Sample, rng: np.random.Generator, pool: list[Sample] | None = None,
-                   mix: bool = False, max_copies: int = 16) -> Sample:
+                   mix: bool = False, max_copies: int = 16, join_wide: float = 0.0) -> Sample:
     """FrankenFrustum (App. A.4): tile labelled frusta around z until 360° are covered.
 
     base: a sample with unlabelled points already removed. pool: candidate samples for "mix"
     (copies drawn uniformly from it, their unlabelled points removed); without ``mix`` every
     copy is ``base``. Copies are
     placed edge to edge counter-clockwise from ``base``'s sector; the last is cropped.
-    A base already covering ≥ 270° (or with < 2 points) is returned unchanged.
+    A base already covering ≥ 270° (or with < 2 points) is returned unchanged. ``join_wide`` > 0
+    (an experiment, off in the presets): without ``mix``, a segment at least that share of the
+    frustum wide keeps one id in every copy, so a road continues around the stitched cloud
+    instead of ending at each seam.
     """
     if len(base.points) < 2:
         return base
@@ -129,7 +147,7 @@ def frankenfrustum(base: Sample, rng: np.random.Generator, pool: list[Sample] | 
         placed, used = _place(src, start + cursor, TWO_PI - cursor)
         parts.append(placed)
         cursor += used
-    return concat_samples(parts)
+    return concat_samples(parts, wide_segments(base, join_wide) if join_wide > 0 and not mix else ())
 
 
 def sector_coverage(xyz: np.ndarray, n_sectors: int = 36, min_points: int = 1) -> np.ndarray:

@@ -44,6 +44,8 @@ class TrainConfig:
     franken_p: float = 0.5   # probability of FrankenFrustum on a partially labelled scan (both presets: 1.0; 0.5 is
                              # what checkpoints written before 2026-12-15 trained with)
     franken_mix_p: float = 0.5  # probability that copies come from other scans ("mix")
+    franken_join: float = 0.0   # experiment (off in both presets): same-scan copies share the id of every segment at
+                                # least this share of the frustum wide (augment.frankenfrustum join_wide)
     rot: bool = True         # random rotation about z
     flip: bool = True        # random x / y flips
     scale: tuple = (0.95, 1.05)   # uniform scale range

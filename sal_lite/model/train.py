@@ -45,7 +45,7 @@ def prepare(s: Sample, rng: np.random.Generator, pool: list[Sample], t: TrainCon
         return standard_augment(s, rng, t.rot, t.flip, t.scale, t.translate)
     s = remove_unlabelled(s)
     if s.partial and rng.random() < t.franken_p:
-        s = frankenfrustum(s, rng, pool, mix=rng.random() < t.franken_mix_p)
+        s = frankenfrustum(s, rng, pool, mix=rng.random() < t.franken_mix_p, join_wide=t.franken_join)
     if t.drop_non_targets:
         s = remove_unlabelled(unlabel_non_targets(s, t.min_target_points, t.max_targets))
     return standard_augment(s, rng, t.rot, t.flip, t.scale, t.translate)
