@@ -36,7 +36,7 @@ from . import add_json_argument, report, text_output
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 beats 2 on a shared 2-core box)")
     p.add_argument("--scan", nargs="*", default=None, help="velodyne .bin files (default: sample + real)")
-    p.add_argument("--preset", default="classroom")
+    p.add_argument("--preset", default="classroom", help="preset of the 'random' model (a checkpoint brings its own)")
     p.add_argument("--ckpt", default="shipped",
                    help="model timed: 'shipped' (sal_lite/assets/sal_classroom_pseudo.pt, what the demo runs), a "
                         "checkpoint path, or 'random' (an untrained --preset model with --token-dim)")

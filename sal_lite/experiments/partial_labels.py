@@ -217,11 +217,23 @@ def non_target_share(instances: Sequence[np.ndarray], gt_sem: Sequence[np.ndarra
     return {c: (int(total[c]), float(small[c] / total[c])) for c in range(32) if total[c]}
 
 
+def _agnostic(preds: list[np.ndarray], frames, masks=None):
+    """The class-agnostic evaluation of every Table 1 number (semantic oracle, stuff merged, min 50 points)."""
+    return evaluate_class_agnostic(preds, [f.labels for f in frames], masks=masks, merge_stuff=True, min_points=50)
+
+
+def _pq(r) -> dict:
+    return {"pq_all": round(100 * r.pq, 2), "pq_present": round(100 * r.pq_present, 2)}
+
+
+def _class_pq(r) -> dict[str, float]:
+    return {n: round(100 * float(q), 2) for n, q, ok in zip(r.class_names, r.class_pq, r.present) if ok}
+
+
 def pq_dict(preds: list[np.ndarray], frames, masks=None) -> dict:
     """Class-agnostic PQ (×100, semantic oracle, stuff merged, min 50 points): all-19-class and
     present-class means."""
-    r = evaluate_class_agnostic(preds, [f.labels for f in frames], masks=masks, merge_stuff=True, min_points=50)
-    return {"pq_all": round(100 * r.pq, 2), "pq_present": round(100 * r.pq_present, 2)}
+    return _pq(_agnostic(preds, frames, masks))
 
 
 def predict_frames(ckpt: str | Path, frames) -> list[np.ndarray]:
@@ -238,8 +250,7 @@ def evaluate_ckpt(ckpt: str | Path, frames) -> dict:
 def class_pq(preds: list[np.ndarray], frames) -> dict[str, float]:
     """Full-cloud class-agnostic PQ ×100 per GT class present (semantic oracle, stuff merged, min 50
     points), keyed by class name: where a variant wins or loses (things vs stuff)."""
-    r = evaluate_class_agnostic(preds, [f.labels for f in frames], merge_stuff=True, min_points=50)
-    return {n: round(100 * float(q), 2) for n, q, ok in zip(r.class_names, r.class_pq, r.present) if ok}
+    return _class_pq(_agnostic(preds, frames))
 
 
 def stuff_widths(preds: list[np.ndarray], frames, min_points: int = 200) -> np.ndarray:
@@ -266,8 +277,9 @@ def evaluate_preds(preds: list[np.ndarray], frames) -> dict:
     full-cloud PQ."""
     fr = [frustum_mask(f) for f in frames]
     per = {f.scan_id: pq_dict([p], [f]) for p, f in zip(preds, frames)}
-    return {"full": pq_dict(preds, frames), "frustum": pq_dict(preds, frames, fr), "per_scan_full": per,
-            "class_full": class_pq(preds, frames)}
+    full = _agnostic(preds, frames)                                 # one evaluation: the means and the per-class values
+    return {"full": _pq(full), "frustum": pq_dict(preds, frames, fr), "per_scan_full": per,
+            "class_full": _class_pq(full)}
 
 
 def evaluate_pseudo(frames, pseudo: str | Path | None = None, streets_root: str | Path | None = None) -> dict:
