@@ -6,9 +6,13 @@ The model timed is the shipped pseudo-trained checkpoint by default (its preset 
 
 Scans: the shipped ``data_samples/kitti`` scan 000000 (~56k points) and, when present, the
 real KITTI scan ``../shared/real/kitti_raw_scans/000000.bin`` (~124k points), or ``--scan``.
-Baseline in the same process: one 16-channel 3×3×3 submanifold convolution against dense
-``torch.nn.functional.conv3d`` on the scan's occupied grid (cropped to |x|, |y| < 20 m so the
-dense grid fits in memory). The bar (issue 6): classroom inference < 1 s per scan on 2 cores.
+Baselines in the same process: (1) the model's plain forward (every decoder layer's heads and
+full attention masks, as in training) followed by the same flattening, which ``predict`` replaces
+by its ``final_only`` path (chunked split attention masks, reused buffers; the same segments and
+tokens to the bit, checked here on every scan); (2) one 16-channel 3×3×3 submanifold convolution
+against dense ``torch.nn.functional.conv3d`` on the scan's occupied grid (cropped to |x|, |y| < 20 m
+so the dense grid fits in memory). Times are medians over ``--repeats`` runs after one warm-up.
+Bars: classroom inference < 1 s per scan on 2 cores (issue 6); ≤ 0.3 s on the real scan (issue 13).
 """
 from __future__ import annotations
 
@@ -24,7 +28,7 @@ from ..data import read_bin
 from ..data.samples import kitti_sequence, real_kitti_scan
 from ..model.augment import standard_augment
 from ..model.data import load_samples
-from ..model.infer import predict_points
+from ..model.infer import flatten_queries, predict_points
 from ..model.losses import scan_loss
 from ..model.network import SALModel, count_parameters
 from ..model.presets import get_preset
@@ -41,17 +45,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="model timed: 'shipped' (sal_lite/assets/sal_classroom_pseudo.pt, what the demo runs), a "
                         "checkpoint path, or 'random' (an untrained --preset model with --token-dim)")
     p.add_argument("--token-dim", type=int, default=512, help="token head size of the 'random' model (CLIP ViT-L: 768)")
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=5, help="timed runs per measurement (the median is reported)")
     p.add_argument("--train-steps", type=int, default=4)
     add_json_argument(p)
 
 
 def _time(fn, repeats: int) -> float:
+    """Median seconds of ``repeats`` calls after one warm-up (a shared machine's outliers do not move it)."""
     fn()                                                                  # warm-up
-    t0 = time.perf_counter()
-    for _ in range(repeats):
+    ts = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
         fn()
-    return (time.perf_counter() - t0) / repeats
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+@torch.no_grad()
+def plain_forward_predict(model, pts: np.ndarray, cfg) -> tuple[np.ndarray, np.ndarray]:
+    """Baseline of ``predict_points``: the model's plain forward (all L+1 prediction dicts) and the
+    same flattening of the last one."""
+    out = model([torch.from_numpy(pts)])[0]
+    final = out["preds"][-1]
+    ids, kept = flatten_queries(final["obj"], final["masks"], cfg)
+    return ids[out["point2voxel"]].numpy().astype(np.int32), final["tokens"][kept].numpy().astype(np.float32)
 
 
 def conv_baseline(xyz: np.ndarray, voxel: float, repeats: int) -> tuple[float, float, int]:
@@ -112,8 +129,12 @@ def run(args: argparse.Namespace) -> int:
     with text_output(args.json):
         rows, sps = _measure(args, preset, model, scans)
     first = rows[0]
-    report("model", {"inference_s_per_scan": first["inference_s"], "sparse_conv_s": first["sparse_conv_s"],
-                     "train_steps_per_s": sps}, {"dense_conv_s": first["dense_conv_s"]},
+    figures = {"inference_s_per_scan": first["inference_s"], "sparse_conv_s": first["sparse_conv_s"],
+               "train_steps_per_s": sps}
+    on_real = [r for r in rows if Path(r["scan"]).resolve() == real.resolve()]
+    if on_real:                                       # the issue-13 bar: <= 0.3 s on the real 124k-point scan
+        figures["inference_s_real_scan"] = on_real[0]["inference_s"]
+    report("model", figures, {"dense_conv_s": first["dense_conv_s"], "plain_forward_s": first["plain_forward_s"]},
            first["dense_conv_s"] / max(first["sparse_conv_s"], 1e-12), args.json,
            {"scans": rows, "preset": preset.name, "token_dim": args.token_dim, "ckpt": args.ckpt})
     return 0
@@ -128,13 +149,19 @@ def _measure(args, preset, model, scans) -> tuple[list[dict], float]:
     for path in scans:
         pts = read_bin(path)
         n_vox = len(voxelize(torch.from_numpy(pts[:, :3]), preset.model.voxel_size)[0])
-        t = _time(lambda: predict_points(model, pts), args.repeats)
+        cfg = getattr(model, "infer_cfg", None) or preset.infer
+        fast, plain = predict_points(model, pts, cfg), plain_forward_predict(model.eval(), pts, cfg)
+        if not (np.array_equal(fast[0], plain[0]) and np.array_equal(fast[1], plain[1])):
+            raise RuntimeError(f"{path}: predict_points and the plain forward disagree (a bug in the inference path)")
+        t = _time(lambda: predict_points(model, pts, cfg), args.repeats)
+        tp = _time(lambda: plain_forward_predict(model, pts, cfg), args.repeats)
         print(f"inference {path.name} ({path.parent.parent.name}): {len(pts)} points, {n_vox} voxels: "
-              f"{t:.3f} s/scan  ({t / 1.0:.2f} × the 1 s bar)")
+              f"{t:.3f} s/scan  ({t / 1.0:.2f} × the 1 s bar); plain forward {tp:.3f} s -> predict/plain = "
+              f"{t / tp:.2f} (identical segments and tokens)")
         ts, td, nv = conv_baseline(pts[:, :3], preset.model.voxel_size, args.repeats)
         print(f"  one 16-ch submanifold conv on {nv} voxels (|x|,|y|<20 m): sparse {ts * 1e3:.1f} ms "
               f"vs dense conv3d {td * 1e3:.1f} ms -> sparse/dense = {ts / td:.2f}")
-        rows.append({"scan": str(path), "points": len(pts), "voxels": n_vox, "inference_s": t,
+        rows.append({"scan": str(path), "points": len(pts), "voxels": n_vox, "inference_s": t, "plain_forward_s": tp,
                      "sparse_conv_s": ts, "dense_conv_s": td, "conv_voxels": nv})
     sps = train_speed(preset, args.token_dim, args.train_steps)
     print(f"training ({preset.name}, batch {preset.train.batch_size}, sample-scan GT, token_dim "

@@ -39,9 +39,15 @@ class DecoderLayer(nn.Module):
         self.ffn = nn.Sequential(nn.Linear(d, ffn), nn.ReLU(), nn.Linear(ffn, d))
         self.n1, self.n2, self.n3 = nn.LayerNorm(d), nn.LayerNorm(d), nn.LayerNorm(d)
 
-    def forward(self, q, qpos, mem, mpos, attn_mask):
-        """q, qpos: (1, Q, d); mem, mpos: (1, V, d); attn_mask: (Q, V) bool, True = blocked."""
-        a = self.cross(q + qpos, mem + mpos, mem, attn_mask=attn_mask, need_weights=False)[0]
+    def forward(self, q, qpos, mem, mpos, attn_mask, key=None):
+        """q, qpos: (1, Q, d); mem, mpos: (1, V, d); attn_mask: (Q, V) float, -inf = blocked
+        (:func:`attention_mask`; a bool mask, True = blocked, gives the same result), or the
+        split form ``(bias, masked, open)`` of :func:`attention_split` (inference, where ``key``
+        is ``mem + mpos`` computed once for every layer)."""
+        if isinstance(attn_mask, tuple):
+            a = split_cross_attention(self.cross, q + qpos, mem + mpos if key is None else key, mem, *attn_mask)
+        else:
+            a = self.cross(q + qpos, mem + mpos, mem, attn_mask=attn_mask, need_weights=False)[0]
         q = self.n1(q + a)
         s = self.self_attn(q + qpos, q + qpos, q, need_weights=False)[0]
         q = self.n2(q + s)
@@ -59,11 +65,16 @@ class Heads(nn.Module):
         self.token = mlp(d, d, token_dim, 3) if token_dim > 0 else None
         self.token_dim = token_dim
 
-    def forward(self, q: torch.Tensor, mask_feats: torch.Tensor) -> dict:
+    def mask_embedding(self, q: torch.Tensor) -> torch.Tensor:
+        """(Q, d) queries -> (Q, d) mask embeddings: ``masks = mask_embedding(q) @ mask_feats.T``."""
+        return self.mask_embed(self.norm(q))
+
+    def forward(self, q: torch.Tensor, mask_feats: torch.Tensor, out: torch.Tensor | None = None) -> dict:
         """q: (Q, d); mask_feats: (V, d). Returns obj (Q,), masks (Q, V), tokens (Q, D) and
-        embed (Q, d), the normalised query the heads read (the linear probe's features)."""
+        embed (Q, d), the normalised query the heads read (the linear probe's features). ``out``:
+        a (Q, V) buffer the masks are written into (inference reuses the attention-mask buffer)."""
         q = self.norm(q)
-        masks = self.mask_embed(q) @ mask_feats.T                           # (Q, V)
+        masks = torch.mm(self.mask_embed(q), mask_feats.T, out=out)         # (Q, V); into ``out`` if given
         if self.token is None:
             tokens = q.new_zeros(len(q), 0)
         else:
@@ -72,11 +83,76 @@ class Heads(nn.Module):
 
 
 def attention_mask(mask_logits: torch.Tensor) -> torch.Tensor:
-    """(Q, V) logits -> (Q, V) bool, True where sigmoid < 0.5 (blocked); a query whose
-    whole row would be blocked attends everywhere (Mask2Former)."""
-    blocked = mask_logits.detach() < 0.0
-    blocked[blocked.all(1)] = False
-    return blocked
+    """(Q, V) logits -> (Q, V) float additive attention mask: -inf where sigmoid < 0.5 (blocked),
+    0 elsewhere; a query whose whole row would be blocked attends everywhere (Mask2Former). The
+    float form is what ``nn.MultiheadAttention`` turns a bool mask into; built here in one pass."""
+    logits = mask_logits.detach()
+    blocked = logits < 0.0
+    blocked &= ~(logits.amax(1) < 0.0)[:, None]                           # all-blocked rows open
+    return torch.zeros_like(logits).masked_fill_(blocked, float("-inf"))
+
+
+_OPEN, _BLOCKED = torch.tensor(0.0), torch.tensor(float("-inf"))
+
+
+def attention_split(embed: torch.Tensor, mask_feats: torch.Tensor, out: torch.Tensor | None = None,
+                    chunk: int = 64) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`attention_mask` of the logits ``embed @ mask_feats.T`` (Q, V) in split form, for
+    inference: ``(bias, masked, open)`` with ``open`` the queries whose whole row would be blocked
+    (they attend everywhere: their mask row is all zero and is not stored), ``masked`` the others
+    and ``bias`` (len(masked), V) their rows of the mask, in that order. Computed ``chunk`` queries
+    at a time into reused buffers (a fresh multi-MB tensor costs page faults on every first touch);
+    ``bias`` is a view of ``out`` (Q, V) when given (one buffer for every layer). The full logits
+    are never stored. Row for row equal to ``attention_mask(embed @ mask_feats.T)`` to the bit."""
+    if out is None:
+        out = embed.new_empty(len(embed), len(mask_feats))
+    ft = mask_feats.T
+    logits = embed.new_empty(min(chunk, len(embed)), len(mask_feats))
+    blocked = torch.empty(logits.shape, dtype=torch.bool, device=embed.device)
+    zero, ninf = _OPEN.to(embed), _BLOCKED.to(embed)
+    masked, n = [], 0
+    for a in range(0, len(embed), chunk):
+        e = embed[a:a + chunk]
+        lg = torch.mm(e, ft, out=logits[:len(e)])
+        rows = torch.nonzero(~(lg.amax(1) < 0.0)).flatten()               # not all-blocked (NaN stays masked)
+        if len(rows) < len(e):
+            lg = lg.index_select(0, rows)
+        torch.where(torch.lt(lg, 0.0, out=blocked[:len(rows)]), ninf, zero, out=out[n:n + len(rows)])
+        masked.append(rows + a)
+        n += len(rows)
+    masked = torch.cat(masked)
+    is_open = torch.ones(len(embed), dtype=torch.bool, device=embed.device)
+    is_open[masked] = False
+    return out[:n], masked, torch.nonzero(is_open).flatten()
+
+
+def split_cross_attention(mha: nn.MultiheadAttention, query: torch.Tensor, key: torch.Tensor,
+                          value: torch.Tensor, bias: torch.Tensor, masked: torch.Tensor,
+                          open_: torch.Tensor) -> torch.Tensor:
+    """``mha(query, key, value, attn_mask=M, need_weights=False)[0]`` for one scan (batch 1,
+    ``batch_first``, key ≠ value, no dropout) with M in the split form of :func:`attention_split`:
+    the ``open_`` queries attend without a mask, the ``masked`` ones with their ``bias`` rows. The
+    same projections, head layout and ``scaled_dot_product_attention`` calls as
+    ``F.multi_head_attention_forward``, so equal to it to the bit (each query row is computed on
+    its own); faster because open rows neither build nor read a mask row."""
+    E, H = mha.embed_dim, mha.num_heads
+    hd = E // H
+    w_q, w_k, w_v = mha.in_proj_weight.chunk(3)
+    b_q, b_k, b_v = mha.in_proj_bias.chunk(3)
+    q = F.linear(query.transpose(1, 0), w_q, b_q)                            # (Q, 1, E)
+    k = F.linear(key.transpose(1, 0), w_k, b_k)                              # (V, 1, E)
+    v = F.linear(value.transpose(1, 0), w_v, b_v)
+    Q, S = q.shape[0], k.shape[0]
+    q = q.view(Q, H, hd).transpose(0, 1).view(1, H, Q, hd)
+    k = k.view(S, H, hd).transpose(0, 1).reshape(1, H, S, hd).contiguous()   # contiguous: faster, same values
+    v = v.view(S, H, hd).transpose(0, 1).reshape(1, H, S, hd).contiguous()
+    out = q.new_empty(1, H, Q, hd)
+    if len(open_):
+        out[:, :, open_] = F.scaled_dot_product_attention(q[:, :, open_], k, v)
+    if len(masked):
+        out[:, :, masked] = F.scaled_dot_product_attention(q[:, :, masked], k, v, bias[None, None])
+    a = F.linear(out.permute(2, 0, 1, 3).reshape(Q, E), mha.out_proj.weight, mha.out_proj.bias)
+    return a.view(Q, 1, E).transpose(1, 0)                                   # (1, Q, E)
 
 
 class QueryDecoder(nn.Module):
@@ -89,13 +165,22 @@ class QueryDecoder(nn.Module):
         self.layers = nn.ModuleList(DecoderLayer(d, heads, ffn) for _ in range(num_layers))
         self.heads = Heads(d, token_dim)
 
-    def forward(self, mem: torch.Tensor, mpos: torch.Tensor, mask_feats: torch.Tensor) -> list[dict]:
-        """mem, mpos, mask_feats: (V, d) voxel features of one scan. Returns L+1 prediction dicts."""
+    def forward(self, mem: torch.Tensor, mpos: torch.Tensor, mask_feats: torch.Tensor,
+                final_only: bool = False) -> list[dict]:
+        """mem, mpos, mask_feats: (V, d) voxel features of one scan. Returns L+1 prediction dicts;
+        ``final_only`` (inference): only the last, the earlier layers' masks computed as
+        attention masks only (:func:`attention_split`; the same last prediction, faster)."""
         q = self.query.weight[None]                                          # (1, Q, d)
         qpos = self.query_pos.weight[None]
-        preds = [self.heads(q[0], mask_feats)]
+        preds = [] if final_only else [self.heads(q[0], mask_feats)]
+        buf = mask_feats.new_empty(q.shape[1], len(mask_feats)) if final_only else None
+        key = (mem + mpos)[None] if final_only else None                     # the same keys in every layer
         for layer in self.layers:
-            blocked = attention_mask(preds[-1]["masks"])       # (Q, V)
-            q = layer(q, qpos, mem[None], mpos[None], blocked)
-            preds.append(self.heads(q[0], mask_feats))
-        return preds
+            if final_only:
+                blocked = attention_split(self.heads.mask_embedding(q[0]), mask_feats, buf)
+            else:
+                blocked = attention_mask(preds[-1]["masks"])                 # (Q, V)
+            q = layer(q, qpos, mem[None], mpos[None], blocked, key)
+            if not final_only:
+                preds.append(self.heads(q[0], mask_feats))
+        return [self.heads(q[0], mask_feats, buf)] if final_only else preds

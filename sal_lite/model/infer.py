@@ -68,18 +68,16 @@ def flatten_queries(obj: torch.Tensor, masks: torch.Tensor, cfg: InferConfig
     V = masks.shape[1]
     if len(keep) == 0 or V == 0:
         return torch.zeros(V, dtype=torch.int64), keep[:0]
-    prob = masks[keep].sigmoid()                                           # (Qk, V)
-    best = (obj[keep].sigmoid()[:, None] * prob).argmax(0)                # (V,)
+    prob = masks.index_select(0, keep).sigmoid()                          # (Qk, V)
+    best = (obj[keep].sigmoid()[:, None] * prob).max(0).indices          # (V,) first maximum, as argmax; faster
     fg = prob.gather(0, best[None])[0] >= 0.5
-    ids, kept = torch.zeros(V, dtype=torch.int64), []
-    for j in range(len(keep)):
-        seg = fg & (best == j)
-        area, own = int(seg.sum()), int((prob[j] >= 0.5).sum())
-        if area == 0 or (own and area / own < cfg.overlap_threshold):
-            continue
-        kept.append(int(keep[j]))
-        ids[seg] = len(kept)
-    return ids, torch.tensor(kept, dtype=torch.int64)
+    area = torch.bincount(best[fg], minlength=len(keep)).numpy()          # voxels each query wins
+    own = torch.count_nonzero(prob >= 0.5, dim=1).numpy()                 # voxels of its own mask
+    ok = (area > 0) & ~((own > 0) & (area / np.maximum(own, 1) < cfg.overlap_threshold))
+    lut = np.zeros(len(keep), np.int64)
+    lut[ok] = np.arange(1, int(ok.sum()) + 1)                              # segment ids in query order
+    ids = torch.where(fg, torch.from_numpy(lut)[best], 0)
+    return ids, keep[torch.from_numpy(ok)]
 
 
 @torch.no_grad()
@@ -96,7 +94,7 @@ def predict_segments(model: SALModel, points: np.ndarray, cfg: InferConfig | Non
         return np.zeros(0, np.int32), {}, torch.zeros(0, dtype=torch.int64)
     model.eval()
     dev = next(model.parameters()).device
-    out = model([torch.from_numpy(points).to(dev)])[0]
+    out = model([torch.from_numpy(points).to(dev)], final_only=True)[0]
     final = {k: v.cpu() for k, v in out["preds"][-1].items()}
     vox_ids, kept = flatten_queries(final["obj"], final["masks"], cfg)
     return vox_ids[out["point2voxel"].cpu()].numpy().astype(np.int32), final, kept

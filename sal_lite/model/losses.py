@@ -21,13 +21,14 @@ NAMES = ("obj", "mask", "dice", "token", "token_aux")
 
 
 def sample_points(instance: torch.Tensor, n: int, gen: torch.Generator | None,
-                  background: bool = False) -> torch.Tensor:
+                  background: bool = False, eligible: torch.Tensor | None = None) -> torch.Tensor:
     """Indices (≤ n,) of labelled points (instance > 0) for the mask losses: half uniformly at
     random (as MaskPLS), half stratified — up to n / (2K) per segment — so that small segments
     get gradient early (a CPU-budget deviation from MaskPLS's uniform sampling).
     ``background``: the uniform half is drawn from all points, so unlabelled points (id 0)
-    enter the mask losses as negatives (the "naive" training of paper Table 1)."""
-    labelled = torch.nonzero(instance > 0).flatten()
+    enter the mask losses as negatives (the "naive" training of paper Table 1). ``eligible`` (N,)
+    bool: only those labelled points are drawn (the others are ignored by the mask losses)."""
+    labelled = torch.nonzero((instance > 0) if eligible is None else (instance > 0) & eligible).flatten()
     pool = torch.arange(len(instance), device=instance.device) if background else labelled
     if len(pool) <= n:
         return pool
@@ -90,7 +91,8 @@ def layer_loss(pred: dict, targets: torch.Tensor, pts_vox: torch.Tensor, tokens:
 
 def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, weights: tuple,
               n_points: int, gen: torch.Generator | None = None, min_points: int = 0,
-              background: bool = False, max_targets: int = 0) -> tuple[torch.Tensor, dict]:
+              background: bool = False, max_targets: int = 0, ignore_non_targets: bool = False
+              ) -> tuple[torch.Tensor, dict]:
     """Weighted loss of one scan summed over all decoder layers.
 
     out: a :class:`SALModel` output of the scan. instance: (N,) int64 ids (0 = unlabelled,
@@ -98,10 +100,16 @@ def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, we
     points are not targets (their points stay, as background); ``max_targets`` > 0 keeps only
     the largest that many segments (paper Table 1: 100 instances with FrankenFrustum). Returns
     (total, final-layer terms as floats). ``background``: unlabelled points are negatives of every mask
-    (see :func:`sample_points`).
+    (see :func:`sample_points`). ``ignore_non_targets`` (an experiment): the points of segments that
+    are no target stay in the cloud but are not sampled for the mask losses (neither a target nor a
+    negative of any mask).
     """
-    sel = sample_points(instance, n_points, gen, background)
     k = int(instance.max()) if len(instance) else 0
+    eligible = None
+    if ignore_non_targets and k:
+        is_target = target_segments(torch.bincount(instance, minlength=k + 1)[1:], min_points, max_targets)
+        eligible = torch.cat([is_target.new_zeros(1), is_target])[instance]
+    sel = sample_points(instance, n_points, gen, background, eligible)
     targets = one_hot_targets(instance[sel], k)                            # (K, P)
     size = torch.bincount(instance, minlength=k + 1)[1:]                    # (K,) points per segment
     keep = target_segments(size, min_points, max_targets, eligible=targets.sum(1) > 0)   # targets of this scan

@@ -74,10 +74,10 @@ class SALModel(nn.Module):
         p2v_list = list(torch.split(p2v, [len(p) for p in points]))
         return SparseTensor(feats, coords), p2v_list, starts
 
-    def forward(self, points: list[torch.Tensor]) -> list[dict]:
+    def forward(self, points: list[torch.Tensor], final_only: bool = False) -> list[dict]:
         """points: list of (N_i, 4) float32. Returns per scan dict with ``preds`` (L+1 dicts of
-        obj (Q,), masks (Q, V_i), tokens (Q, D)), ``point2voxel`` (N_i,) and ``aux_tokens``
-        (V_i, D) in training mode (else None)."""
+        obj (Q,), masks (Q, V_i), tokens (Q, D); with ``final_only``, inference, only the last
+        layer's), ``point2voxel`` (N_i,) and ``aux_tokens`` (V_i, D) in training mode (else None)."""
         x, p2v, starts = self.voxel_input(points)
         f = self.backbone(x).feats                                           # (V_total, c0)
         centres = (x.coords[:, 1:].to(f.dtype) + 0.5) * self.cfg.voxel_size / self.cfg.coord_scale
@@ -90,7 +90,7 @@ class SALModel(nn.Module):
             aux = None
             if self.training and self.aux_token is not None:
                 aux = F.normalize(self.aux_token(f[a:b]), dim=-1)
-            outs.append({"preds": self.decoder(mem[a:b], mpos[a:b], mfeat[a:b]),
+            outs.append({"preds": self.decoder(mem[a:b], mpos[a:b], mfeat[a:b], final_only),
                          "point2voxel": p2v[i] - a, "aux_tokens": aux})
         return outs
 

@@ -40,6 +40,8 @@ class TrainConfig:
                                  # "# Queries / # Inst. 300 / 100" for the FrankenFrustum rows; which 100 is assumed
     drop_non_targets: bool = False  # segments that are not targets (min_target_points, max_targets) leave the
                                     # cloud with the unlabelled points; False: they stay, negatives of every mask
+    ignore_non_targets: bool = False  # experiment (off in both presets; with drop_non_targets False): segments that are
+                                      # not targets stay in the cloud, but the mask losses ignore their points
     frustum_filter: bool = True  # remove unlabelled points before training (paper §3.4); False = "naive" (kept as background)
     franken_p: float = 0.5   # probability of FrankenFrustum on a partially labelled scan (both presets: 1.0; 0.5 is
                              # what checkpoints written before 2026-12-15 trained with)

@@ -15,7 +15,7 @@ Voxel coordinates are (V, 4) int64 rows ``(b, x, y, z)`` (b = sample in the batc
 grid units of their level. Neighbour lookup packs coordinates into one int64 key, sorts
 the keys once and finds the 27 neighbours with ``torch.searchsorted``. The submanifold conv
 then, per offset, gathers the features of the existing (input, output) pairs, multiplies by
-that offset's (Cin, Cout) kernel and scatter-adds in place — on lidar surfaces only ~8 of
+that offset's (Cin, Cout) kernel and scatter-adds in place (``index_select`` gathers: faster than ``feats[idx]``) — on lidar surfaces only ~8 of
 the 27 neighbours exist, so this is ~5× faster on 2 CPU cores than gathering a dense
 (V, 27·Cin) neighbour matrix. Kernel maps are cached in :attr:`SparseTensor.cache` so all
 layers of one level share them.
@@ -26,6 +26,7 @@ import itertools
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -43,6 +44,13 @@ def pack_keys(coords: torch.Tensor) -> torch.Tensor:
                          f"got |xyz| max {int(coords[:, 1:].abs().max())}, b min {int(coords[:, 0].min())}")
     b, x, y, z = (coords[:, i] for i in range(4))
     return (b << (3 * _BITS)) | ((x + _OFF) << (2 * _BITS)) | ((y + _OFF) << _BITS) | (z + _OFF)
+
+
+def unpack_keys(keys: torch.Tensor) -> torch.Tensor:
+    """Inverse of :func:`pack_keys`: (V,) int64 keys -> (V, 4) int64 ``(b, x, y, z)``."""
+    field = (1 << _BITS) - 1
+    return torch.stack([keys >> (3 * _BITS), ((keys >> (2 * _BITS)) & field) - _OFF,
+                        ((keys >> _BITS) & field) - _OFF, (keys & field) - _OFF], 1)
 
 
 def _key_delta(d: torch.Tensor) -> torch.Tensor:
@@ -83,11 +91,8 @@ def voxelize(xyz: torch.Tensor, voxel_size: float, batch: torch.Tensor | None = 
     dev = xyz.device
     b = torch.zeros(len(xyz), dtype=torch.int64, device=dev) if batch is None else batch.to(torch.int64)
     grid = torch.floor(xyz / voxel_size).to(torch.int64)
-    keys = pack_keys(torch.cat([b[:, None], grid], 1))
-    uniq, point2voxel = torch.unique(keys, return_inverse=True)
-    coords = torch.zeros(len(uniq), 4, dtype=torch.int64, device=dev)
-    coords[point2voxel] = torch.cat([b[:, None], grid], 1)
-    return coords, point2voxel
+    uniq, point2voxel = torch.unique(pack_keys(torch.cat([b[:, None], grid], 1)), return_inverse=True)
+    return unpack_keys(uniq), point2voxel
 
 
 def voxel_mean(values: torch.Tensor, point2voxel: torch.Tensor, n_voxels: int) -> torch.Tensor:
@@ -99,21 +104,37 @@ def voxel_mean(values: torch.Tensor, point2voxel: torch.Tensor, n_voxels: int) -
 
 def submanifold_map(coords: torch.Tensor) -> list[tuple[int, torch.Tensor, torch.Tensor]]:
     """Kernel map of a 3×3×3 submanifold conv: for each non-centre offset k with any pair,
-    ``(k, in_idx, out_idx)`` (M_k,) int64 with ``coords[in_idx] = coords[out_idx] + OFFSETS_3[k]``."""
+    ``(k, in_idx, out_idx)`` (M_k,) int64 with ``coords[in_idx] = coords[out_idx] + OFFSETS_3[k]``,
+    in increasing k (the order the conv accumulates in).
+
+    Only the 13 offsets before the centre are searched: offset ``26 - k`` is ``-OFFSETS_3[k]``, so
+    its pairs are offset k's with in and out swapped. The queries ``sorted_keys + delta`` are
+    sorted, and on CPU numpy's ``searchsorted`` (which exploits sorted queries) runs them ~2×
+    faster than torch's. When ``coords`` are already sorted by key (as :func:`voxelize` and
+    :func:`downsample_map` return them) every ``out_idx`` is increasing."""
     keys = pack_keys(coords)
     V = len(keys)
     if V == 0:
         return []
-    order = torch.argsort(keys)
-    sorted_keys = keys[order]
-    query = keys[None, :] + _key_delta(OFFSETS_3.to(keys.device))[:, None]   # (27, V)
-    pos = torch.searchsorted(sorted_keys, query.flatten()).clamp_max(V - 1).view(27, V)
-    found = sorted_keys[pos] == query
-    maps = []
-    for k in range(27):
-        out_idx = torch.nonzero(found[k]).flatten()
-        if k != CENTER and len(out_idx):
-            maps.append((k, order[pos[k, out_idx]], out_idx))
+    if V == 1 or bool((keys[1:] > keys[:-1]).all()):                    # already sorted (voxelize, downsample_map)
+        order, sorted_keys = torch.arange(V, device=keys.device), keys
+    else:
+        order = torch.argsort(keys)
+        sorted_keys = keys[order]
+    deltas = _key_delta(OFFSETS_3.to(keys.device))
+    half: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+    for k in range(CENTER):
+        query = sorted_keys + deltas[k]                                  # sorted
+        if keys.device.type == "cpu":
+            pos = torch.from_numpy(np.searchsorted(sorted_keys.numpy(), query.numpy()))
+        else:
+            pos = torch.searchsorted(sorted_keys, query)
+        pos = pos.clamp_max_(V - 1)
+        here = torch.nonzero(sorted_keys[pos] == query).flatten()     # sorted positions with a neighbour
+        if len(here):
+            half[k] = (order[pos[here]], order[here])                   # (in, out): coords[in] = coords[out] + d_k
+    maps = [(k, i, o) for k, (i, o) in half.items()]
+    maps += [(26 - k, o, i) for k, (i, o) in reversed(half.items())]   # -d_k: the same pairs, swapped
     return maps
 
 
@@ -123,8 +144,7 @@ def downsample_map(coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, li
     fine = coords[:, 1:]
     coarse = torch.cat([coords[:, :1], torch.div(fine, 2, rounding_mode="floor")], 1)
     uniq, parent = torch.unique(pack_keys(coarse), return_inverse=True)
-    coarse_coords = coords.new_zeros(len(uniq), 4)
-    coarse_coords[parent] = coarse
+    coarse_coords = unpack_keys(uniq)
     off = fine - 2 * coarse[:, 1:]                                       # (V, 3) in {0, 1}
     code = off[:, 0] * 4 + off[:, 1] * 2 + off[:, 2]
     groups = [torch.nonzero(code == o).flatten() for o in range(8)]
@@ -153,7 +173,7 @@ class SubMConv3d(nn.Module):
             x.cache[key] = submanifold_map(x.coords)
         out = x.feats @ self.weight[CENTER]                             # (V, Cout), fresh tensor
         for k, i, o in x.cache[key]:
-            out.index_add_(0, o, x.feats[i] @ self.weight[k])          # in place: no copy of out
+            out.index_add_(0, o, x.feats.index_select(0, i) @ self.weight[k])   # in place: no copy of out
         return x.replace(out if self.bias is None else out + self.bias)
 
 
@@ -173,7 +193,7 @@ class DownConv3d(nn.Module):
         out = x.feats.new_zeros(len(coarse), self.weight.shape[2])      # (Vc, Cout)
         used = [(o, idx) for o, idx in enumerate(groups) if len(idx)]
         if used:
-            src = torch.cat([x.feats[idx] @ self.weight[o] for o, idx in used])  # (V, Cout)
+            src = torch.cat([x.feats.index_select(0, idx) @ self.weight[o] for o, idx in used])  # (V, Cout)
             out.index_add_(0, torch.cat([parent[idx] for _, idx in used]), src)
         return SparseTensor(out, coarse, x.stride * 2, x.cache)
 
@@ -191,6 +211,6 @@ class UpConv3d(nn.Module):
         out = x.feats.new_zeros(len(skip.coords), self.weight.shape[2])  # (V_fine, Cout)
         used = [(o, idx) for o, idx in enumerate(groups) if len(idx)]
         if used:
-            src = torch.cat([x.feats[parent[idx]] @ self.weight[o] for o, idx in used])
+            src = torch.cat([x.feats.index_select(0, parent[idx]) @ self.weight[o] for o, idx in used])
             out.index_add_(0, torch.cat([idx for _, idx in used]), src)
         return SparseTensor(out, skip.coords, skip.stride, skip.cache)

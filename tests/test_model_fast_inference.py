@@ -1,0 +1,138 @@
+"""The inference shortcuts of the SAL model give the slow, readable computation's result to the bit:
+the half-searched kernel map, the decoder's ``final_only`` path (chunked split attention masks,
+reused buffers) and the vectorised query flattening (``bench model`` measures the speed)."""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from sal_lite.model.decoder import attention_mask, attention_split, split_cross_attention
+from sal_lite.model.infer import flatten_queries, predict_points
+from sal_lite.model.network import SALModel
+from sal_lite.model.presets import InferConfig, get_preset
+from sal_lite.model.sparse import OFFSETS_3, submanifold_map
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def _brute_force_map(coords: torch.Tensor) -> dict[int, set[tuple[int, int]]]:
+    where = {tuple(c): i for i, c in enumerate(coords.tolist())}
+    out: dict[int, set[tuple[int, int]]] = {}
+    for k, d in enumerate(OFFSETS_3.tolist()):
+        if k == 13:
+            continue
+        for o, (b, x, y, z) in enumerate(coords.tolist()):
+            i = where.get((b, x + d[0], y + d[1], z + d[2]))
+            if i is not None:
+                out.setdefault(k, set()).add((i, o))
+    return out
+
+
+@pytest.mark.parametrize("shuffle", [False, True])
+def test_kernel_map_matches_brute_force(shuffle):
+    g = torch.Generator().manual_seed(3)
+    xyz = torch.nonzero(torch.rand(2, 7, 6, 5, generator=g) < 0.35)          # (b, x, y, z), two scans
+    coords = xyz - torch.tensor([0, 3, 3, 2])                                 # negative coordinates too
+    coords[:, 0] = xyz[:, 0]
+    if shuffle:
+        coords = coords[torch.randperm(len(coords), generator=g)]
+    maps = submanifold_map(coords)
+    assert [k for k, _, _ in maps] == sorted(k for k, _, _ in maps)          # the order the conv accumulates in
+    got = {k: set(zip(i.tolist(), o.tolist())) for k, i, o in maps}
+    assert got == _brute_force_map(coords)
+    if not shuffle:                                                           # sorted input: outputs increasing
+        assert all(bool((o[1:] > o[:-1]).all()) for _, _, o in maps)
+
+
+def _masks_with_blocked_rows(Q: int, V: int, seed: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    logits = torch.randn(Q, V, generator=g) - 0.5
+    logits[::3] = -logits[::3].abs() - 0.1                                    # every third row all blocked
+    return logits
+
+
+def test_split_cross_attention_equals_multihead_attention_with_the_full_mask():
+    torch.manual_seed(0)
+    Q, V, d = 19, 157, 16
+    mha = nn.MultiheadAttention(d, 4, batch_first=True).eval()
+    q, key, value = torch.randn(1, Q, d), torch.randn(1, V, d), torch.randn(1, V, d)
+    feats = torch.randn(V, d)
+    embed = torch.randn(Q, d)
+    embed[::4] = 0.0
+    embed[::4, 0] = -1.0
+    feats[:, 0] = feats[:, 0].abs() + 0.1                                     # rows 0, 4, 8, ...: all logits < 0
+    full = attention_mask(embed @ feats.T)
+    with torch.no_grad():
+        ref = mha(q, key, value, attn_mask=full, need_weights=False)[0]
+        for chunk in (1, 5, 64):
+            bias, masked, open_ = attention_split(embed, feats, chunk=chunk)
+            assert len(open_) >= 5 and torch.equal(torch.sort(torch.cat([masked, open_]))[0], torch.arange(Q))
+            assert torch.equal(bias, full[masked]) and bool((full[open_] == 0).all())
+            got = split_cross_attention(mha, q, key, value, bias, masked, open_)
+            assert torch.equal(got, ref)
+
+
+def test_attention_mask_opens_all_blocked_rows_like_the_bool_form():
+    logits = _masks_with_blocked_rows(12, 40, 1)
+    logits[1, 3] = float("nan")                                               # NaN: not blocked, row not opened
+    blocked = logits < 0.0
+    blocked[blocked.all(1)] = False
+    ref = torch.zeros_like(logits).masked_fill_(blocked, float("-inf"))
+    assert torch.equal(attention_mask(logits), ref)
+    assert bool((attention_mask(logits)[::3] == 0).all())
+
+
+def test_final_only_prediction_equals_the_full_decoder_to_the_bit():
+    torch.manual_seed(0)
+    model = SALModel(get_preset("classroom").model, 8).eval()
+    g = np.random.default_rng(0)
+    pts = np.concatenate([g.uniform(-20, 20, (3000, 3)), g.uniform(0, 1, (3000, 1))], 1).astype(np.float32)
+    with torch.no_grad():
+        full = model([torch.from_numpy(pts)])[0]["preds"]
+        last = model([torch.from_numpy(pts)], final_only=True)[0]["preds"]
+    assert len(full) == get_preset("classroom").model.num_layers + 1 and len(last) == 1
+    assert set(last[0]) == set(full[-1])
+    for k in full[-1]:
+        assert torch.equal(last[0][k], full[-1][k]), k
+    inst, tok = predict_points(model, pts)                                   # the path predict takes
+    ids, kept = flatten_queries(full[-1]["obj"], full[-1]["masks"], InferConfig(0.5, 0.0))
+    p2v = model.voxel_input([torch.from_numpy(pts)])[1][0]
+    assert np.array_equal(inst, ids[p2v].numpy()) and np.array_equal(tok, full[-1]["tokens"][kept].numpy())
+
+
+def _flatten_by_definition(obj, masks, cfg):
+    """One query at a time, as the docstring says (the loop flatten_queries replaced)."""
+    keep = torch.nonzero(obj.sigmoid() >= cfg.obj_threshold).flatten()
+    V = masks.shape[1]
+    if len(keep) == 0 or V == 0:
+        return torch.zeros(V, dtype=torch.int64), keep[:0]
+    prob = masks[keep].sigmoid()
+    best = (obj[keep].sigmoid()[:, None] * prob).argmax(0)
+    fg = prob.gather(0, best[None])[0] >= 0.5
+    ids, kept = torch.zeros(V, dtype=torch.int64), []
+    for j in range(len(keep)):
+        seg = fg & (best == j)
+        area, own = int(seg.sum()), int((prob[j] >= 0.5).sum())
+        if area == 0 or (own and area / own < cfg.overlap_threshold):
+            continue
+        kept.append(int(keep[j]))
+        ids[seg] = len(kept)
+    return ids, torch.tensor(kept, dtype=torch.int64)
+
+
+def test_flatten_queries_matches_its_definition():
+    g = torch.Generator().manual_seed(0)
+    for trial, thr, ov in itertools.product(range(40), (0.0, 0.5, 0.9), (0.0, 0.5, 0.8)):
+        Q, V = int(torch.randint(1, 30, (1,), generator=g)), int(torch.randint(0, 120, (1,), generator=g))
+        obj = torch.randn(Q, generator=g) * 2
+        masks = torch.randn(Q, V, generator=g) * 3 - 1.5
+        masks[: Q // 3] = masks[: Q // 3].round()
+        if Q > 2:                                                           # exact ties between queries
+            obj[2], masks[2] = obj[0], masks[0]
+        ids, kept = flatten_queries(obj, masks, InferConfig(thr, ov))
+        ref_ids, ref_kept = _flatten_by_definition(obj, masks, InferConfig(thr, ov))
+        assert torch.equal(ids, ref_ids) and torch.equal(kept, ref_kept), (trial, thr, ov)
