@@ -102,6 +102,36 @@ def test_max_targets_keeps_the_largest_segments():
     assert scan_loss(out, inst, None, w, 600, torch.Generator().manual_seed(0))[1]["dice"] > 0.2
 
 
+def test_ignore_non_targets_flag():
+    from sal_lite.model import train
+    p = argparse.ArgumentParser()
+    train.add_arguments(p)
+    base = ["--data", "d", "--out", "o.pt"]
+    t = train.preset_for_args(p.parse_args(base + ["--ignore-non-targets"])).train
+    assert t.ignore_non_targets and not t.drop_non_targets
+    t = train.preset_for_args(p.parse_args(base)).train
+    assert t.drop_non_targets and not t.ignore_non_targets
+    with pytest.raises(ValueError, match="contradict"):
+        train.preset_for_args(p.parse_args(base + ["--ignore-non-targets", "--keep-non-targets"]))
+
+
+def test_ignored_non_targets_are_neither_targets_nor_negatives():
+    """ignore_non_targets (experiment): a query whose mask covers a target and the small segment
+    beside it scores a perfect Dice when the small segment is ignored, not when it is a negative."""
+    from sal_lite.model.losses import scan_loss
+    inst = torch.tensor([1] * 300 + [2] * 200 + [3] * 30)                   # segment 3: < 50 points
+    V, Q = len(inst), 3
+    m = torch.full((Q, V), -20.0)
+    m[0, :300], m[0, 500:], m[1, 300:500] = 20.0, 20.0, 20.0                # query 0 = segments 1 and 3
+    out = {"preds": [{"obj": torch.zeros(Q), "masks": m, "tokens": torch.zeros(Q, 0)}],
+           "point2voxel": torch.arange(V), "aux_tokens": None}
+    w = (2.0, 5.0, 5.0, 0.0, 0.0)
+
+    def dice(**kw):
+        return scan_loss(out, inst, None, w, 600, torch.Generator().manual_seed(0), min_points=50, **kw)[1]["dice"]
+    assert dice(ignore_non_targets=True) < 1e-3 < 0.01 < dice()
+
+
 def test_non_targets_leave_the_cloud_when_asked():
     """drop_non_targets: segments the loss would not target (< min_target_points, beyond the
     max_targets largest) are removed with the unlabelled points, their tokens with them."""
@@ -176,6 +206,26 @@ def test_stuff_widths_measure_how_far_a_stuff_segment_reaches_around_the_sensor(
     assert len(stuff_widths([pred], [frame], min_points=500)) == 0
     half = np.array([1] * 200 + [3] * 200 + [2] * 300)             # the road cut into two wedges
     assert sorted(stuff_widths([half], [frame])) == pytest.approx([135.0, 135.0], abs=1.0)
+
+
+def test_thing_spans_find_a_segment_that_merges_cars_around_the_sensor():
+    from types import SimpleNamespace
+
+    from sal_lite.data.labels import STUFF_IDS, THING_IDS
+    from sal_lite.experiments.partial_labels import thing_spans
+    az = np.radians(np.concatenate([np.linspace(0, 5, 100), np.linspace(180, 185, 100), np.linspace(90, 300, 400)]))
+    pts = np.stack([10 * np.cos(az), 10 * np.sin(az), np.zeros_like(az), np.zeros_like(az)], 1).astype(np.float32)
+    car, road = THING_IDS[0], STUFF_IDS[0]
+    sem = np.array([car] * 200 + [road] * 400)
+    inst = np.array([1] * 100 + [2] * 100 + [0] * 400)               # two cars, 180 deg apart
+    frame = SimpleNamespace(points=pts, labels=(sem, inst), scan_id="x")
+    apart = np.array([1] * 100 + [2] * 100 + [3] * 400)
+    merged = np.array([1] * 200 + [3] * 400)
+    a, m = thing_spans([apart], [frame]), thing_spans([merged], [frame])
+    assert a["segments"] == 2 and a["median_width_deg"] == pytest.approx(5.0, abs=0.1) and a["merged"] == 0.0
+    assert m["segments"] == 1 and m["median_width_deg"] == pytest.approx(185.0, abs=0.5) and m["merged"] == 1.0
+    assert m["instances_per_segment"] == 2.0 and m["wider_than_30_deg"] == 1.0
+    assert thing_spans([merged], [frame], min_points=300)["segments"] == 0   # the road is stuff, the cars too small
 
 
 def test_frankenfrustum_join_keeps_a_wide_segment_one_instance_around_the_cloud():

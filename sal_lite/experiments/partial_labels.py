@@ -66,7 +66,7 @@ TABLE1_ROWS = ("naive", "filter", "franken", "mix", "gt")          # the variant
 SHIPPED = {"mix": "sal_classroom_pseudo", "gt": "sal_classroom_gt"}   # variant -> shipped file stem
 METRIC = ("class-agnostic PQ x100, semantic oracle, stuff merged, min 50 points; "
           "pq_all = mean over 19 classes, pq_present = mean over classes present in GT")
-_EVAL_KEYS = ("full", "frustum", "per_scan_full", "class_full", "sample")
+_EVAL_KEYS = ("full", "frustum", "per_scan_full", "class_full", "outside", "class_outside", "thing_spans", "sample")
 SCALE_EPOCHS = 10                                   # 10 epochs x 204 scans / batch 2 = 1020 steps (classroom at scale)
 
 
@@ -272,14 +272,50 @@ def stuff_widths(preds: list[np.ndarray], frames, min_points: int = 200) -> np.n
     return np.asarray(out, np.float64)
 
 
+def thing_spans(preds: list[np.ndarray], frames, min_points: int = 50, min_overlap: int = 20) -> dict:
+    """How predicted segments that the semantic oracle names a thing class cover the scene: their
+    azimuth widths about the sensor and how many GT instances of that class each one takes in (an
+    instance counts with at least ``min_overlap`` of the segment's points). One model that merges
+    look-alike objects all around the cloud into one segment (what a model trained on one frustum
+    wedge does) shows wide segments holding several instances. Returns ``segments``,
+    ``median_width_deg``, ``wider_than_30_deg`` (share) and ``merged`` (share holding ≥ 2 instances),
+    and ``instances_per_segment`` (mean); segments of fewer than ``min_points`` points are skipped."""
+    from ..data.labels import THING_IDS
+    from ..evaluate.oracle import gt_learning, semantic_oracle
+    from ..model.augment import azimuth_extent
+    widths, held = [], []
+    for p, f in zip(preds, frames):
+        p = np.asarray(p)
+        sem, inst = gt_learning(f.labels, f.scan_id)
+        cls = semantic_oracle(p, sem)
+        for i in np.unique(p[p > 0]):
+            m = p == i
+            c = int(cls[m][0])
+            if m.sum() < min_points or c not in THING_IDS:
+                continue
+            widths.append(np.degrees(azimuth_extent(f.points[m, :3])[1]))
+            _, n = np.unique(inst[m][sem[m] == c], return_counts=True)
+            held.append(int((n >= min_overlap).sum()))
+    if not widths:
+        return {"segments": 0, "median_width_deg": 0.0, "wider_than_30_deg": 0.0, "merged": 0.0,
+                "instances_per_segment": 0.0}
+    w, h = np.asarray(widths), np.asarray(held)
+    return {"segments": len(w), "median_width_deg": round(float(np.median(w)), 1),
+            "wider_than_30_deg": round(float(np.mean(w > 30)), 2), "merged": round(float(np.mean(h >= 2)), 2),
+            "instances_per_segment": round(float(h.mean()), 2)}
+
+
 def evaluate_preds(preds: list[np.ndarray], frames) -> dict:
-    """Full-cloud and frustum PQ of per-frame instance ids, per-scan full-cloud PQ and per-class
-    full-cloud PQ."""
+    """Full-cloud and frustum PQ of per-frame instance ids, per-scan full-cloud PQ, per-class
+    full-cloud PQ, PQ (and per class) outside the camera frustum, and how thing-named segments span
+    the cloud (:func:`thing_spans`)."""
     fr = [frustum_mask(f) for f in frames]
     per = {f.scan_id: pq_dict([p], [f]) for p, f in zip(preds, frames)}
     full = _agnostic(preds, frames)                                 # one evaluation: the means and the per-class values
+    out = _agnostic(preds, frames, [~m for m in fr])                # the points no camera sees
     return {"full": _pq(full), "frustum": pq_dict(preds, frames, fr), "per_scan_full": per,
-            "class_full": _class_pq(full)}
+            "class_full": _class_pq(full), "outside": _pq(out), "class_outside": _class_pq(out),
+            "thing_spans": thing_spans(preds, frames)}
 
 
 def evaluate_pseudo(frames, pseudo: str | Path | None = None, streets_root: str | Path | None = None) -> dict:

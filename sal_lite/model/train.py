@@ -304,6 +304,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--keep-non-targets", action="store_true",
                    help="keep the points of segments that are not targets (< 50 points, beyond --max-targets) in the "
                         "cloud, as negatives of every mask (before 2026-12-15; the presets now remove them)")
+    p.add_argument("--ignore-non-targets", action="store_true",
+                   help="experiment: keep the points of non-target segments in the cloud but leave them out of the "
+                        "mask losses (neither target nor negative); measured worse than the presets' removal")
     p.add_argument("--streets", nargs="+", default=(), metavar="DIR",
                    help="also train on every scan of these rendered streets (folders with data/sequences/00 and "
                         "pseudo/, built by sal_lite.experiments.streets; table1 builds them under out/streets)")
@@ -333,8 +336,13 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
         over["loss_weights"] = tuple(args.loss_weights)
     if getattr(args, "no_frustum_filter", False):
         over["frustum_filter"] = False
+    if getattr(args, "keep_non_targets", False) and getattr(args, "ignore_non_targets", False):
+        raise ValueError("--keep-non-targets (negatives of every mask) and --ignore-non-targets (left out of the "
+                         "mask losses) contradict each other")
     if getattr(args, "keep_non_targets", False):
         over["drop_non_targets"] = False
+    if getattr(args, "ignore_non_targets", False):
+        over["drop_non_targets"], over["ignore_non_targets"] = False, True
     over.update(FRANKEN.get(getattr(args, "franken", None) or "", {}))
     if getattr(args, "franken_p", None) is not None:
         if not 0.0 <= args.franken_p <= 1.0:
