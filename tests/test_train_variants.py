@@ -102,6 +102,18 @@ def test_max_targets_keeps_the_largest_segments():
     assert scan_loss(out, inst, None, w, 600, torch.Generator().manual_seed(0))[1]["dice"] > 0.2
 
 
+def test_small_segments_merge_into_one_rest_segment():
+    from sal_lite.model.augment import merge_small_segments
+    inst = np.array([1] * 100 + [2] * 10 + [3] * 20 + [0] * 7 + [4] * 5)
+    tok = np.eye(4, 3, dtype=np.float32)[[0, 1, 2, 1]]                    # rows of segments 1..4
+    s = Sample(np.zeros((len(inst), 4), np.float32), inst, tok, "x", True)
+    m = merge_small_segments(s, 50)
+    assert sorted(np.bincount(m.instance)[1:]) == [35, 100] and (m.instance == 0).sum() == 7
+    rest = m.tokens[m.instance[100] - 1]                                  # segments 2, 3, 4: tokens e1, e2, e1
+    assert np.allclose(rest, np.array([0, 2, 1]) / np.sqrt(5)) and np.allclose(m.tokens[m.instance[0] - 1], [1, 0, 0])
+    assert merge_small_segments(Sample(s.points, np.array([1] * 100 + [2] * 10), tok[:2], "x", True), 50).instance.max() == 2
+
+
 def test_ignore_non_targets_flag():
     from sal_lite.model import train
     p = argparse.ArgumentParser()
@@ -113,6 +125,8 @@ def test_ignore_non_targets_flag():
     assert t.drop_non_targets and not t.ignore_non_targets
     with pytest.raises(ValueError, match="contradict"):
         train.preset_for_args(p.parse_args(base + ["--ignore-non-targets", "--keep-non-targets"]))
+    assert train.preset_for_args(p.parse_args(base + ["--small-as-one"])).train.small_as_one
+    assert not train.preset_for_args(p.parse_args(base)).train.small_as_one
 
 
 def test_ignored_non_targets_are_neither_targets_nor_negatives():

@@ -46,6 +46,27 @@ def unlabel_non_targets(s: Sample, min_points: int = 0, max_targets: int = 0) ->
     return Sample(s.points, inst, tok, s.scan_id, s.partial)
 
 
+def merge_small_segments(s: Sample, min_points: int) -> Sample:
+    """Segments of fewer than ``min_points`` points become one segment (the last id), its token the
+    normalised mean of theirs: an experiment (``TrainConfig.small_as_one``) — the pieces a teacher
+    leaves (a tree cut below the target minimum) stay a target as one "rest" segment, so other masks
+    learn to stop at them. Unchanged when fewer than two segments are that small."""
+    k = int(s.instance.max()) if len(s.instance) else 0
+    if k == 0:
+        return s
+    size = np.bincount(s.instance, minlength=k + 1)[1:]
+    small = np.flatnonzero((size > 0) & (size < min_points)) + 1
+    if len(small) < 2:
+        return s
+    inst = np.where(np.isin(s.instance, small), k + 1, s.instance)
+    tok = s.tokens
+    if tok is not None:
+        m = tok[small - 1].mean(0)
+        tok = np.concatenate([tok[:k], (m / max(np.linalg.norm(m), 1e-12))[None].astype(tok.dtype)])
+    inst, tok = compact_ids(inst, tok)
+    return Sample(s.points, inst, tok, s.scan_id, s.partial)
+
+
 def rotate_z(points: np.ndarray, angle: float) -> np.ndarray:
     """(N, 4) points rotated by ``angle`` radians about the lidar z axis (copy)."""
     c, s = np.cos(angle), np.sin(angle)

@@ -42,6 +42,8 @@ class TrainConfig:
                                     # cloud with the unlabelled points; False: they stay, negatives of every mask
     ignore_non_targets: bool = False  # experiment (off in both presets; with drop_non_targets False): segments that are
                                       # not targets stay in the cloud, but the mask losses ignore their points
+    small_as_one: bool = False  # experiment (off in both presets): in partially labelled scans the segments below
+                                # min_target_points become one segment per scan (augment.merge_small_segments)
     frustum_filter: bool = True  # remove unlabelled points before training (paper §3.4); False = "naive" (kept as background)
     franken_p: float = 0.5   # probability of FrankenFrustum on a partially labelled scan (both presets: 1.0; 0.5 is
                              # what checkpoints written before 2026-12-15 trained with)

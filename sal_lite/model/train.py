@@ -27,7 +27,7 @@ import torch
 
 from ..errors import UserError
 from ..utils import atomic_write, ensure_writable_file, positive_int, seed_everything
-from .augment import frankenfrustum, remove_unlabelled, standard_augment, unlabel_non_targets
+from .augment import frankenfrustum, merge_small_segments, remove_unlabelled, standard_augment, unlabel_non_targets
 from .data import LABELS, Sample, load_samples, load_street
 from .infer import load_checkpoint
 from .losses import NAMES, scan_loss
@@ -223,6 +223,8 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
     out, t = Path(out), preset.train
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     rank, world = _dist()
+    if t.small_as_one:
+        samples = [merge_small_segments(s, t.min_target_points) if s.partial else s for s in samples]
     local = samples[rank::world]
     if not local:
         raise ValueError(f"no training scans for rank {rank} of {world} ({len(samples)} scans in total)")
@@ -307,6 +309,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ignore-non-targets", action="store_true",
                    help="experiment: keep the points of non-target segments in the cloud but leave them out of the "
                         "mask losses (neither target nor negative); measured worse than the presets' removal")
+    p.add_argument("--small-as-one", action="store_true",
+                   help="experiment: in partially labelled scans the segments below the target minimum (50 points) "
+                        "become one 'rest' segment per scan (a target); measured within the seed spread")
     p.add_argument("--streets", nargs="+", default=(), metavar="DIR",
                    help="also train on every scan of these rendered streets (folders with data/sequences/00 and "
                         "pseudo/, built by sal_lite.experiments.streets; table1 builds them under out/streets)")
@@ -343,6 +348,8 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
         over["drop_non_targets"] = False
     if getattr(args, "ignore_non_targets", False):
         over["drop_non_targets"], over["ignore_non_targets"] = False, True
+    if getattr(args, "small_as_one", False):
+        over["small_as_one"] = True
     over.update(FRANKEN.get(getattr(args, "franken", None) or "", {}))
     if getattr(args, "franken_p", None) is not None:
         if not 0.0 <= args.franken_p <= 1.0:
