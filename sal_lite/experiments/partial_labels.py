@@ -275,7 +275,7 @@ def stuff_widths(preds: list[np.ndarray], frames, min_points: int = 200) -> np.n
 def thing_spans(preds: list[np.ndarray], frames, min_points: int = 50, min_overlap: int = 20) -> dict:
     """How predicted segments that the semantic oracle names a thing class cover the scene: their
     azimuth widths about the sensor and how many GT instances of that class each one takes in (an
-    instance counts with at least ``min_overlap`` of the segment's points). One model that merges
+    instance counts with at least ``min_overlap`` of the segment's points). A model that merges
     look-alike objects all around the cloud into one segment (what a model trained on one frustum
     wedge does) shows wide segments holding several instances. Returns ``segments``,
     ``median_width_deg``, ``wider_than_30_deg`` (share) and ``merged`` (share holding ≥ 2 instances),
