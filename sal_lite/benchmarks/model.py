@@ -28,7 +28,7 @@ from ..data import read_bin
 from ..data.samples import kitti_sequence, real_kitti_scan
 from ..model.augment import standard_augment
 from ..model.data import load_samples
-from ..model.infer import flatten_queries, predict_points
+from ..model.infer import predict_points
 from ..model.losses import scan_loss
 from ..model.network import SALModel, count_parameters
 from ..model.presets import get_preset
@@ -59,16 +59,6 @@ def _time(fn, repeats: int) -> float:
         fn()
         ts.append(time.perf_counter() - t0)
     return float(np.median(ts))
-
-
-@torch.no_grad()
-def plain_forward_predict(model, pts: np.ndarray, cfg) -> tuple[np.ndarray, np.ndarray]:
-    """Baseline of ``predict_points``: the model's plain forward (all L+1 prediction dicts) and the
-    same flattening of the last one."""
-    out = model([torch.from_numpy(pts)])[0]
-    final = out["preds"][-1]
-    ids, kept = flatten_queries(final["obj"], final["masks"], cfg)
-    return ids[out["point2voxel"]].numpy().astype(np.int32), final["tokens"][kept].numpy().astype(np.float32)
 
 
 def conv_baseline(xyz: np.ndarray, voxel: float, repeats: int) -> tuple[float, float, int]:
@@ -150,11 +140,11 @@ def _measure(args, preset, model, scans) -> tuple[list[dict], float]:
         pts = read_bin(path)
         n_vox = len(voxelize(torch.from_numpy(pts[:, :3]), preset.model.voxel_size)[0])
         cfg = getattr(model, "infer_cfg", None) or preset.infer
-        fast, plain = predict_points(model, pts, cfg), plain_forward_predict(model.eval(), pts, cfg)
+        fast, plain = predict_points(model, pts, cfg), predict_points(model, pts, cfg, final_only=False)
         if not (np.array_equal(fast[0], plain[0]) and np.array_equal(fast[1], plain[1])):
             raise RuntimeError(f"{path}: predict_points and the plain forward disagree (a bug in the inference path)")
         t = _time(lambda: predict_points(model, pts, cfg), args.repeats)
-        tp = _time(lambda: plain_forward_predict(model, pts, cfg), args.repeats)
+        tp = _time(lambda: predict_points(model, pts, cfg, final_only=False), args.repeats)
         print(f"inference {path.name} ({path.parent.parent.name}): {len(pts)} points, {n_vox} voxels: "
               f"{t:.3f} s/scan  ({t / 1.0:.2f} × the 1 s bar); plain forward {tp:.3f} s -> predict/plain = "
               f"{t / tp:.2f} (identical segments and tokens)")

@@ -253,23 +253,30 @@ def class_pq(preds: list[np.ndarray], frames) -> dict[str, float]:
     return _class_pq(_agnostic(preds, frames))
 
 
+def _oracle_segments(preds: list[np.ndarray], frames, min_points: int):
+    """Every predicted segment of at least ``min_points`` points: yields (frame, point mask, the
+    semantic oracle's class for it, GT learning classes, GT instance ids) — what :func:`stuff_widths`
+    and :func:`thing_spans` measure."""
+    from ..evaluate.oracle import gt_learning, semantic_oracle
+    for p, f in zip(preds, frames):
+        p = np.asarray(p)
+        sem, inst = gt_learning(f.labels, f.scan_id)
+        cls = semantic_oracle(p, sem)
+        for i in np.unique(p[p > 0]):
+            m = p == i
+            if m.sum() >= min_points:
+                yield f, m, int(cls[m][0]), sem, inst
+
+
 def stuff_widths(preds: list[np.ndarray], frames, min_points: int = 200) -> np.ndarray:
     """Azimuth width (degrees, about the sensor's z axis) of every predicted segment of at least
     ``min_points`` points that the semantic oracle names a stuff class: how far around the scan one
     stuff segment reaches (a road or building of a full scan spans most of 360°; a FrankenFrustum
     training cloud never holds a segment wider than one camera frustum)."""
     from ..data.labels import STUFF_IDS
-    from ..evaluate.oracle import gt_learning, semantic_oracle
     from ..model.augment import azimuth_extent
-    out = []
-    for p, f in zip(preds, frames):
-        p = np.asarray(p)
-        cls = semantic_oracle(p, gt_learning(f.labels, f.scan_id)[0])
-        for i in np.unique(p[p > 0]):
-            m = p == i
-            if m.sum() >= min_points and int(cls[m][0]) in STUFF_IDS:
-                out.append(np.degrees(azimuth_extent(f.points[m, :3])[1]))
-    return np.asarray(out, np.float64)
+    return np.asarray([np.degrees(azimuth_extent(f.points[m, :3])[1])
+                       for f, m, c, _, _ in _oracle_segments(preds, frames, min_points) if c in STUFF_IDS], np.float64)
 
 
 def thing_spans(preds: list[np.ndarray], frames, min_points: int = 50, min_overlap: int = 20) -> dict:
@@ -281,21 +288,14 @@ def thing_spans(preds: list[np.ndarray], frames, min_points: int = 50, min_overl
     ``median_width_deg``, ``wider_than_30_deg`` (share) and ``merged`` (share holding ≥ 2 instances),
     and ``instances_per_segment`` (mean); segments of fewer than ``min_points`` points are skipped."""
     from ..data.labels import THING_IDS
-    from ..evaluate.oracle import gt_learning, semantic_oracle
     from ..model.augment import azimuth_extent
     widths, held = [], []
-    for p, f in zip(preds, frames):
-        p = np.asarray(p)
-        sem, inst = gt_learning(f.labels, f.scan_id)
-        cls = semantic_oracle(p, sem)
-        for i in np.unique(p[p > 0]):
-            m = p == i
-            c = int(cls[m][0])
-            if m.sum() < min_points or c not in THING_IDS:
-                continue
-            widths.append(np.degrees(azimuth_extent(f.points[m, :3])[1]))
-            _, n = np.unique(inst[m][sem[m] == c], return_counts=True)
-            held.append(int((n >= min_overlap).sum()))
+    for f, m, c, sem, inst in _oracle_segments(preds, frames, min_points):
+        if c not in THING_IDS:
+            continue
+        widths.append(np.degrees(azimuth_extent(f.points[m, :3])[1]))
+        _, n = np.unique(inst[m][sem[m] == c], return_counts=True)
+        held.append(int((n >= min_overlap).sum()))
     if not widths:
         return {"segments": 0, "median_width_deg": 0.0, "wider_than_30_deg": 0.0, "merged": 0.0,
                 "instances_per_segment": 0.0}

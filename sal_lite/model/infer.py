@@ -81,11 +81,13 @@ def flatten_queries(obj: torch.Tensor, masks: torch.Tensor, cfg: InferConfig
 
 
 @torch.no_grad()
-def predict_segments(model: SALModel, points: np.ndarray, cfg: InferConfig | None = None
-                     ) -> tuple[np.ndarray, dict, torch.Tensor]:
+def predict_segments(model: SALModel, points: np.ndarray, cfg: InferConfig | None = None,
+                     final_only: bool = True) -> tuple[np.ndarray, dict, torch.Tensor]:
     """One scan (N, 4) float32 -> (instance (N,) int32 0..K, final-layer prediction dict,
     kept query index (K,)): segment id i is query ``kept[i-1]``. An empty scan gives an
-    empty instance array and ``{}``. cfg defaults to the checkpoint preset's InferConfig."""
+    empty instance array and ``{}``. cfg defaults to the checkpoint preset's InferConfig.
+    ``final_only`` (default) runs the decoder's inference path; False the plain forward of every
+    layer (the same result to the bit, slower: ``bench model``'s baseline)."""
     cfg = cfg or getattr(model, "infer_cfg", None) or InferConfig(0.5, 0.0)   # load_model sets infer_cfg
     points = np.asarray(points, np.float32)
     if points.ndim != 2 or points.shape[1] != 4:
@@ -94,19 +96,19 @@ def predict_segments(model: SALModel, points: np.ndarray, cfg: InferConfig | Non
         return np.zeros(0, np.int32), {}, torch.zeros(0, dtype=torch.int64)
     model.eval()
     dev = next(model.parameters()).device
-    out = model([torch.from_numpy(points).to(dev)], final_only=True)[0]
+    out = model([torch.from_numpy(points).to(dev)], final_only=final_only)[0]
     final = {k: v.cpu() for k, v in out["preds"][-1].items()}
     vox_ids, kept = flatten_queries(final["obj"], final["masks"], cfg)
     return vox_ids[out["point2voxel"].cpu()].numpy().astype(np.int32), final, kept
 
 
-def predict_points(model: SALModel, points: np.ndarray, cfg: InferConfig | None = None
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def predict_points(model: SALModel, points: np.ndarray, cfg: InferConfig | None = None,
+                   final_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """One scan (N, 4) float32 -> (instance (N,) int32 0..K, tokens (K, D) float32).
 
     An empty scan gives empty outputs. cfg defaults to the checkpoint preset's InferConfig.
     """
-    inst, final, kept = predict_segments(model, points, cfg)
+    inst, final, kept = predict_segments(model, points, cfg, final_only)
     if not final:
         return inst, np.zeros((0, model.token_dim), np.float32)
     return inst, final["tokens"][kept].numpy().astype(np.float32)

@@ -105,13 +105,13 @@ def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, we
     negative of any mask).
     """
     k = int(instance.max()) if len(instance) else 0
+    size = torch.bincount(instance, minlength=k + 1)[1:]                    # (K,) points per segment
     eligible = None
     if ignore_non_targets and k:
-        is_target = target_segments(torch.bincount(instance, minlength=k + 1)[1:], min_points, max_targets)
+        is_target = target_segments(size, min_points, max_targets)
         eligible = torch.cat([is_target.new_zeros(1), is_target])[instance]
     sel = sample_points(instance, n_points, gen, background, eligible)
     targets = one_hot_targets(instance[sel], k)                            # (K, P)
-    size = torch.bincount(instance, minlength=k + 1)[1:]                    # (K,) points per segment
     keep = target_segments(size, min_points, max_targets, eligible=targets.sum(1) > 0)   # targets of this scan
     targets = targets[keep]
     tok = tokens[keep] if tokens is not None and len(tokens) else None

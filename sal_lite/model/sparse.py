@@ -13,10 +13,10 @@ spconv, over *occupied voxels only*:
 
 Voxel coordinates are (V, 4) int64 rows ``(b, x, y, z)`` (b = sample in the batch) in the
 grid units of their level. Neighbour lookup packs coordinates into one int64 key, sorts
-the keys once and finds the 27 neighbours with ``torch.searchsorted``. The submanifold conv
-then, per offset, gathers the features of the existing (input, output) pairs, multiplies by
-that offset's (Cin, Cout) kernel and scatter-adds in place (``index_select`` gathers: faster than ``feats[idx]``) — on lidar surfaces only ~8 of
-the 27 neighbours exist, so this is ~5× faster on 2 CPU cores than gathering a dense
+the keys once and finds the neighbours with a sorted search (:func:`submanifold_map`). The
+submanifold conv then, per offset, gathers the features of the existing (input, output) pairs
+(``index_select``), multiplies by that offset's (Cin, Cout) kernel and scatter-adds in place — on
+lidar surfaces only ~8 of the 27 neighbours exist, so this is ~5× faster on 2 CPU cores than gathering a dense
 (V, 27·Cin) neighbour matrix. Kernel maps are cached in :attr:`SparseTensor.cache` so all
 layers of one level share them.
 """
