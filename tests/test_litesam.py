@@ -136,6 +136,43 @@ def test_region_decoder_on_hand_made_affinities():
     assert all(0.9 < r["stability_score"] <= 1.0 for r in recs)      # clean partitions are stable
 
 
+def test_upsample_partition_is_thresholded_bilinear_upsampling():
+    """Upsampling a partition once gives, for every region, exactly the pixels where the bilinear
+    upsampling of its ±4 indicator logits is > 0 (what the generator did mask by mask), on random
+    partitions of odd sizes, and rejects a fractional stride."""
+    from sal_lite.masks.litesam import upsample_logits, upsample_partition
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        H, W = int(rng.integers(1, 50)), int(rng.integers(1, 50))
+        lab = rng.integers(1, int(rng.integers(2, 6)), size=(-(-H // 4) + int(rng.integers(0, 2)), -(-W // 4)))
+        up = upsample_partition(lab, 4.0, (H, W))
+        for r in np.unique(lab):
+            z = torch.from_numpy((lab == r).astype(np.float32) * 8 - 4)
+            assert np.array_equal((upsample_logits(z[None], 4.0, (H, W))[0] > 0).numpy(), up == r)
+    with pytest.raises(ValueError, match="integer stride"):
+        upsample_partition(np.ones((3, 3), int), 2.5, (8, 8))
+
+
+def test_region_masks_upsampled_per_partition_equal_per_mask(one_torch_thread):
+    """The generator's shortcut (one upsampling per partition) returns the same records as
+    upsampling every candidate's logits, on a rendered street image with the shipped weights."""
+    from sal_lite.data.synth.render import render_camera_views
+
+    class PerMask(amg.LiteSamMaskGenerator):
+        def _candidates_regions(self, *args):
+            cand = super()._candidates_regions(*args)
+            cand.pop("partitions")
+            return cand
+
+    img = render_camera_views("kitti", 45000, 0)[0]["image"][:, :480]
+    fast, slow = amg.LiteSamMaskGenerator(preset="classroom"), PerMask(preset="classroom")
+    a, b = fast.generate(img), slow.generate(img)
+    assert len(a) == len(b) > 20
+    for x, y in zip(a, b):
+        assert np.array_equal(x["segmentation"], y["segmentation"])
+        assert (x["bbox"], x["predicted_iou"], x["level"]) == (y["bbox"], y["predicted_iou"], y["level"])
+
+
 # --- the model and its training ----------------------------------------------------------------
 def _toy_set(n: int = 4, seed: int = 0) -> MaskSet:
     """Images of coloured rectangles (wholes) made of two halves (parts) on a grey background."""

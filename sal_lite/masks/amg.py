@@ -43,7 +43,10 @@ recall@0.5 of objects >= 2000 px after the paper's flattening: click 0.21 (singl
 One deliberate difference, for speed on a CPU: steps 3–6 run on LiteSAM's stride-4
 logits (SAM upsamples every mask to full resolution first); only the masks that survive
 the box NMS are decoded again, upsampled (bilinear,
-:func:`~sal_lite.masks.litesam.upsample_logits`) and binarised at full resolution. No crop layers (SAM's default ``crop_n_layers=0``).
+:func:`~sal_lite.masks.litesam.upsample_logits`) and binarised at full resolution; with the region
+decoder every candidate is a region of one of three partitions, so each partition is upsampled once
+(:func:`~sal_lite.masks.litesam.upsample_partition`: the same pixels as upsampling every region's
+indicator, 0.58 × the generator's time on 4 tuning images). No crop layers (SAM's default ``crop_n_layers=0``).
 """
 from __future__ import annotations
 
@@ -53,7 +56,7 @@ import cv2
 import numpy as np
 import torch
 
-from .litesam import LiteSAM, load_litesam, prepare_image, upsample_logits
+from .litesam import LiteSAM, load_litesam, prepare_image, upsample_logits, upsample_partition
 from .records import check_image, preset_params, make_record
 
 #: AutomaticMaskGenerator parameters (SAM's names).
@@ -302,21 +305,22 @@ class LiteSamMaskGenerator:
         return self._stack_candidates(out, stride)
 
     def _add_region(self, out: dict, m: np.ndarray, stab: float, right: np.ndarray, down: np.ndarray,
-                    point: torch.Tensor, level: int) -> None:
+                    point: torch.Tensor, level: int) -> bool:
         """Score a stride-4 region ``m`` by the mean boundary probability of the neighbour links
         on its border (``right`` / ``down``: σ(−a) of the right and lower links), apply the two
-        filters (steps 3-4) and append it to the candidate lists ``out``."""
+        filters (steps 3-4) and append it to the candidate lists ``out``; True if it passed."""
         p = self.params
         edge_r, edge_d = m[:, :-1] != m[:, 1:], m[:-1, :] != m[1:, :]
         vals = np.r_[right[edge_r], down[edge_d]]
         score = float(vals.mean()) if vals.size else 1.0
         if score <= p["pred_iou_thresh"] or stab <= p["stability_score_thresh"]:
-            return
+            return False
         out["iou"].append(score)
         out["stab"].append(stab)
         out["point"].append(point)
         out["level"].append(level)
         out["logits"].append(torch.from_numpy(m).float() * 8 - 4)                        # indicator as logits
+        return True
 
     @staticmethod
     def _stack_candidates(out: dict, stride: float) -> dict:
@@ -345,7 +349,8 @@ class LiteSamMaskGenerator:
         r = np.clip((pts[:, 1].numpy() / stride).astype(int), 0, h - 1)
         c = np.clip((pts[:, 0].numpy() / stride).astype(int), 0, w - 1)
         mt, dt = p["merge_thresh"], p["merge_stability_offset"]
-        out = {k: [] for k in ("iou", "stab", "point", "level", "logits")}
+        out = {k: [] for k in ("iou", "stab", "point", "level", "logits", "region")}
+        partitions = {}
         coarser = None
         for l in sorted(p["levels"], reverse=True):                                  # whole first
             probs = boundary_probabilities(state["aff"][0, l, :, :h, :w].numpy(), state["offsets"])
@@ -355,7 +360,7 @@ class LiteSamMaskGenerator:
             part, lo, hi = replay(lab, seq, mt), replay(lab, seq, mt - dt), replay(lab, seq, mt + dt)
             if coarser is not None:      # nest: a part never crosses its whole (SAM's hierarchy is nested)
                 part, lo, hi = (_intersect(coarser, x) for x in (part, lo, hi))
-            coarser = part
+            coarser = partitions[l] = part
             ids = part[r, c]
             _, first = np.unique(ids, return_index=True)
             for k in np.sort(first):                                                   # first click per region
@@ -363,28 +368,44 @@ class LiteSamMaskGenerator:
                 if m.sum() < p["seed_min_area"]:          # a sliver where two partitions disagree
                     continue
                 stab = float(np.bincount(lo[m]).max() / (hi == hi[r[k], c[k]]).sum())
-                self._add_region(out, m, stab, right, down, pts[k], l)
-        return self._stack_candidates(out, stride)
+                if self._add_region(out, m, stab, right, down, pts[k], l):
+                    out["region"].append(int(ids[k]))
+        cand = self._stack_candidates({k: v for k, v in out.items() if k != "region"}, stride)
+        cand["region"], cand["partitions"] = np.array(out["region"], np.int64), partitions
+        return cand
 
     def _decode_again(self, state: dict, cand: dict, size: tuple[int, int]) -> torch.Tensor:
         """(K, h, w) low-res logits of the kept candidates (their click, their level)."""
         z, _ = self.model.decode(state, cand["point"][None], size)
         return z[0, torch.arange(len(cand["level"])), cand["level"].long()]
 
+    def _binarised(self, cand: dict, stride: float, size: tuple[int, int]):
+        """The candidates' full-resolution bool masks, in order: their stride-4 logits upsampled
+        (bilinear) and thresholded at ``mask_threshold``. Region candidates are indicator maps of a
+        partition, so each level's partition is upsampled once (:func:`upsample_partition`, the
+        same pixels as upsampling every indicator) instead of every mask."""
+        if "partitions" in cand and float(stride).is_integer() and self.params["mask_threshold"] == 0.0:
+            full = {}
+            for lvl, rid in zip(cand["level"].tolist(), cand["region"].tolist()):
+                if lvl not in full:
+                    full[lvl] = upsample_partition(cand["partitions"][lvl], stride, size)
+                yield full[lvl] == rid
+            return
+        for i in range(0, len(cand["iou"]), 32):
+            yield from (upsample_logits(cand["logits"][i:i + 32], stride, size) > self.params["mask_threshold"]).numpy()
+
     def _full_resolution(self, cand: dict, stride: float, size: tuple[int, int], nms: bool = True) -> list[dict]:
         """Steps 7-8: upsample, binarise, small-region clean-up, second NMS (unless ``nms`` is
         False), records."""
         p = self.params
         masks, changed = [], []
-        for i in range(0, len(cand["iou"]), 32):
-            z = upsample_logits(cand["logits"][i:i + 32], stride, size)
-            for m in (z > p["mask_threshold"]).numpy():
-                if p["min_mask_region_area"] > 0:
-                    m, c = _clean_small(m, p["min_mask_region_area"])
-                else:
-                    c = False
-                masks.append(m)
-                changed.append(c)
+        for m in self._binarised(cand, stride, size):
+            if p["min_mask_region_area"] > 0:
+                m, c = _clean_small(m, p["min_mask_region_area"])
+            else:
+                c = False
+            masks.append(m)
+            changed.append(c)
         if not masks:
             return []
         if nms and any(changed):   # SAM: prefer unchanged masks, NMS on the recomputed boxes

@@ -238,6 +238,43 @@ def upsample_logits(logits: torch.Tensor, stride: float, image_size: tuple[int, 
     return z.reshape(*lead, H, W)
 
 
+def upsample_partition(lab: np.ndarray, stride: float, image_size: tuple[int, int]) -> np.ndarray:
+    """(h, w) int region ids (>= 1) at stride ``stride`` -> (H, W) int32 ids at the image's pixels, 0 = none.
+
+    Exactly the masks that thresholding :func:`upsample_logits` of each region's indicator
+    logits (``8·[lab == r] − 4``) at 0 gives, for every region at once: a pixel gets region r
+    when r's cells carry more than half of its four bilinear weights (at most one region can),
+    else 0. Bilinear weights at an integer stride are multiples of 1 / (2·stride) per axis, so
+    both computations are exact and agree to the pixel (tests/test_litesam.py checks it
+    against ``upsample_logits``). Integer strides only (LiteSAM's is 4).
+    """
+    s = int(round(stride))
+    if s != stride or s < 1:
+        raise ValueError(f"upsample_partition: expected an integer stride, got {stride}")
+    H, W = image_size
+    h, w = int(math.ceil(H / s)), int(math.ceil(W / s))
+    lab = np.asarray(lab)[:h, :w]
+
+    def axis(n_in: int, n_out: int):
+        # torch's bilinear source index (align_corners=False): (o + 0.5) / s - 0.5, clamped at 0,
+        # here in units of 1 / (2 s): integer numerators, weights (2s - f, f) out of 2s
+        num = np.maximum(2 * np.arange(n_out) + 1 - s, 0)
+        i0 = num // (2 * s)
+        f = num - i0 * 2 * s
+        return i0, np.minimum(i0 + 1, n_in - 1), 2 * s - f, f
+
+    y0, y1, wy0, wy1 = axis(lab.shape[0], H)
+    x0, x1, wx0, wx1 = axis(lab.shape[1], W)
+    labs = [lab[y0][:, x0], lab[y0][:, x1], lab[y1][:, x0], lab[y1][:, x1]]
+    wts = [np.outer(wy0, wx0), np.outer(wy0, wx1), np.outer(wy1, wx0), np.outer(wy1, wx1)]   # out of 4 s²
+    out = np.zeros((H, W), np.int32)
+    for k in range(4):
+        share = sum(wt * (lb == labs[k]) for lb, wt in zip(labs, wts))
+        win = 2 * share > 4 * s * s
+        out[win] = labs[k][win]
+    return out
+
+
 def save_litesam(model: LiteSAM, path: str | Path, meta: dict) -> None:
     """Write weights + config + ``meta`` as plain tensors / containers (loadable weights-only), atomically."""
     from ..utils import atomic_write
