@@ -220,6 +220,16 @@ def test_cli_preset_reproduces_shipped_sample_scan(tmp_path, samples_dir: Path):
     assert cli.knobs_from_args(args)["calib_rot_deg"] == 0.3
     assert cli.run(args) == 0
     new, shipped = tmp_path / "sequences/00", samples_dir / "kitti/sequences/00"
-    for rel in ("velodyne/000000.bin", "labels/000000.label", "image_2/000000.png", "meta/000000.json",
-                "gt2d/image_2/000000_sem.png", "gt2d/image_2/000000_inst.png", "calib.txt"):
+    for rel in ("labels/000000.label", "meta/000000.json", "gt2d/image_2/000000_sem.png",
+                "gt2d/image_2/000000_inst.png", "calib.txt"):
         assert (new / rel).read_bytes() == (shipped / rel).read_bytes(), rel
+    # Points and image: bit-identical on the CPU that wrote the samples; on another CPU numpy's
+    # vectorised transcendental functions may round the last bit otherwise (seen on an AMD EPYC
+    # without AVX-512: xyz by <= 1.5e-5 m, 2 of 55 342 intensities and 16 of 466 k pixels moved).
+    a, b = (np.fromfile(d / "velodyne/000000.bin", np.float32).reshape(-1, 4) for d in (new, shipped))
+    assert a.shape == b.shape
+    np.testing.assert_allclose(a[:, :3], b[:, :3], rtol=0, atol=1e-4)
+    assert (a[:, 3] != b[:, 3]).mean() < 1e-3
+    import cv2
+    ia, ib = (cv2.imread(str(d / "image_2/000000.png")) for d in (new, shipped))
+    assert ia.shape == ib.shape and (ia != ib).any(2).mean() < 1e-3
