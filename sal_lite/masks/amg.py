@@ -168,13 +168,16 @@ def remove_small_regions(mask: np.ndarray, area_thresh: float, mode: str) -> tup
     return np.isin(lab, keep), True
 
 
-def _clean_small(mask: np.ndarray, area: int) -> tuple[np.ndarray, bool]:
-    """Holes then islands of one full-resolution mask, computed inside its box (+1 px ring)."""
-    ys, xs = np.nonzero(mask.any(1))[0], np.nonzero(mask.any(0))[0]
-    if ys.size == 0:
-        return mask, False
-    y0, y1 = max(ys[0] - 1, 0), min(ys[-1] + 2, mask.shape[0])
-    x0, x1 = max(xs[0] - 1, 0), min(xs[-1] + 2, mask.shape[1])
+def _clean_small(mask: np.ndarray, area: int, box: tuple | None = None) -> tuple[np.ndarray, bool]:
+    """Holes then islands of one full-resolution mask, computed inside its box (+1 px ring);
+    ``box`` = its tight (row slice, column slice) when known (else found here)."""
+    if box is None:
+        ys, xs = np.nonzero(mask.any(1))[0], np.nonzero(mask.any(0))[0]
+        if ys.size == 0:
+            return mask, False
+        box = slice(ys[0], ys[-1] + 1), slice(xs[0], xs[-1] + 1)
+    y0, y1 = max(box[0].start - 1, 0), min(box[0].stop + 1, mask.shape[0])
+    x0, x1 = max(box[1].start - 1, 0), min(box[1].stop + 1, mask.shape[1])
     crop = np.zeros((y1 - y0 + 2, x1 - x0 + 2), bool)          # a background ring around the box
     crop[1:-1, 1:-1] = mask[y0:y1, x0:x1]
     crop, c1 = _fill_holes_inside(crop, area)
@@ -380,28 +383,34 @@ class LiteSamMaskGenerator:
         return z[0, torch.arange(len(cand["level"])), cand["level"].long()]
 
     def _binarised(self, cand: dict, stride: float, size: tuple[int, int]):
-        """The candidates' full-resolution bool masks, in order: their stride-4 logits upsampled
-        (bilinear) and thresholded at ``mask_threshold``. Region candidates are indicator maps of a
-        partition, so each level's partition is upsampled once (:func:`upsample_partition`, the
-        same pixels as upsampling every indicator) instead of every mask."""
+        """(mask, box) per candidate, in order: the full-resolution bool mask (stride-4 logits
+        upsampled, bilinear, and thresholded at ``mask_threshold``) and its tight box (row slice,
+        column slice; None when not known, or the mask is empty). Region candidates are indicator
+        maps of a partition, so each level's partition is upsampled once
+        (:func:`upsample_partition`, the same pixels as upsampling every indicator) instead of
+        every mask, and its regions' boxes come from one ``ndimage.find_objects``."""
+        from scipy import ndimage
         if "partitions" in cand and float(stride).is_integer() and self.params["mask_threshold"] == 0.0:
-            full = {}
+            full, boxes = {}, {}
             for lvl, rid in zip(cand["level"].tolist(), cand["region"].tolist()):
                 if lvl not in full:
                     full[lvl] = upsample_partition(cand["partitions"][lvl], stride, size)
-                yield full[lvl] == rid
+                    boxes[lvl] = ndimage.find_objects(full[lvl])
+                box = boxes[lvl][rid - 1] if rid - 1 < len(boxes[lvl]) else None
+                yield full[lvl] == rid, box
             return
         for i in range(0, len(cand["iou"]), 32):
-            yield from (upsample_logits(cand["logits"][i:i + 32], stride, size) > self.params["mask_threshold"]).numpy()
+            for m in (upsample_logits(cand["logits"][i:i + 32], stride, size) > self.params["mask_threshold"]).numpy():
+                yield m, None
 
     def _full_resolution(self, cand: dict, stride: float, size: tuple[int, int], nms: bool = True) -> list[dict]:
         """Steps 7-8: upsample, binarise, small-region clean-up, second NMS (unless ``nms`` is
         False), records."""
         p = self.params
         masks, changed = [], []
-        for m in self._binarised(cand, stride, size):
+        for m, box in self._binarised(cand, stride, size):
             if p["min_mask_region_area"] > 0:
-                m, c = _clean_small(m, p["min_mask_region_area"])
+                m, c = _clean_small(m, p["min_mask_region_area"], box)
             else:
                 c = False
             masks.append(m)

@@ -266,12 +266,15 @@ def upsample_partition(lab: np.ndarray, stride: float, image_size: tuple[int, in
     y0, y1, wy0, wy1 = axis(lab.shape[0], H)
     x0, x1, wx0, wx1 = axis(lab.shape[1], W)
     labs = [lab[y0][:, x0], lab[y0][:, x1], lab[y1][:, x0], lab[y1][:, x1]]
-    wts = [np.outer(wy0, wx0), np.outer(wy0, wx1), np.outer(wy1, wx0), np.outer(wy1, wx1)]   # out of 4 s²
-    out = np.zeros((H, W), np.int32)
+    out = np.where((labs[0] == labs[1]) & (labs[0] == labs[2]) & (labs[0] == labs[3]), labs[0], 0).astype(np.int32)
+    mixed = np.nonzero(out == 0)                             # pixels whose four cells are not one region
+    ry, rx = mixed
+    labs = [lb[mixed] for lb in labs]
+    wts = [wy0[ry] * wx0[rx], wy0[ry] * wx1[rx], wy1[ry] * wx0[rx], wy1[ry] * wx1[rx]]   # out of 4 s²
     for k in range(4):
         share = sum(wt * (lb == labs[k]) for lb, wt in zip(labs, wts))
         win = 2 * share > 4 * s * s
-        out[win] = labs[k][win]
+        out[ry[win], rx[win]] = labs[k][win]
     return out
 
 
