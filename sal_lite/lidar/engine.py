@@ -47,7 +47,7 @@ class EngineConfig:
     clip_checkpoint: str | None = None
     flatten_sort: str = "area"            # NMS order, paper App. A.1 ("area" beats "score")
     nms_iou: float = 0.01                 # NMS IoU threshold, Table A.1
-    erode_px: int = 0                     # image-erosion baseline (paper Table 3); 0 = off
+    erode_px: int = 0                     # image-erosion baseline (paper Table 4, "SAM+Erosion"); 0 = off
     min_points: int = 5                   # lidar points a mask needs (not in the paper)
     occlusion_cell_px: int = 0            # z-buffer test (not in the paper); 0 = off
     fusion_iou: float = 0.01              # multi-view IoU threshold, Table A.1

@@ -1,5 +1,5 @@
 """Refinement of lidar masks with the DBSCAN pool: ``replace`` and ``filter`` (paper §3.2,
-App. A.1, Alg. 1 L11, Table 3).
+App. A.1, Alg. 1 L11, Table 4 rows "SAM+DBS (filter / replace)").
 
 ``replace``: each lidar mask is replaced by its best-IoU cluster of the DBSCAN ensemble
 pool when that IoU exceeds the *DBSCAN IoU overlap threshold* (0.5, Table A.1), else kept

@@ -1,4 +1,4 @@
-"""Mask erosion: the "SAM + erosion" baseline of paper Table 3 (§4.1, App. A.1).
+"""Mask erosion: the "SAM + erosion" baseline of paper Table 4 (§4.1, App. A.1).
 
 The paper erodes SAM masks "slightly" in the image domain to reduce the bleeding
 edges that calibration error causes after unprojection, and reports that it *lowers*
