@@ -7,6 +7,7 @@ consumer (zero-shot evaluation, the demo, the reproduction, the prompt command) 
 """
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Callable
 
@@ -16,13 +17,17 @@ LabelFn = Callable[[object], tuple[np.ndarray, np.ndarray]]
 
 
 def cached(fn: LabelFn) -> LabelFn:
-    """Memoise a label source by scan id (one prediction per scan serves many evaluations)."""
-    store: dict[str, tuple] = {}
+    """Memoise a label source by scan (one prediction per scan serves many evaluations). The key is
+    the scan id *and* a digest of its points: scans of two sequences share ids (``000000``), and a
+    prediction must never be served for another sequence's scan."""
+    store: dict[tuple, tuple] = {}
 
     def source(frame):
-        if frame.scan_id not in store:
-            store[frame.scan_id] = fn(frame)
-        return store[frame.scan_id]
+        pts = np.ascontiguousarray(frame.points)
+        key = (frame.scan_id, pts.shape, hashlib.blake2b(pts.tobytes(), digest_size=16).hexdigest())
+        if key not in store:
+            store[key] = fn(frame)
+        return store[key]
     source.store = store
     return source
 
