@@ -3,7 +3,9 @@
 One function per table cell: :func:`evaluate_zero_shot` scores a label source (the SAL
 model or the lifted SAM+DBS+CLIP baseline) on a SemanticKITTI-layout sequence, with the
 default classes or the six super-classes, on the full cloud or the camera frustum only.
-:func:`evaluate_queries` gives any-text precision / recall per out-of-vocabulary name.
+:func:`evaluate_queries` gives any-text precision / recall per out-of-vocabulary name, and
+:func:`query_coverage` where each named object is lost (out of the camera's view, not segmented,
+or segmented with a token that scores the background prompt higher).
 
 A **label source** gives, per frame, class-agnostic ``(instance (N,), tokens (K, D))``:
 
@@ -31,7 +33,7 @@ from ..data.kitti import Sequence as KittiSequence
 from ..evaluate import PanopticResult, write_predictions
 from ..evaluate.oracle import gt_learning
 from ..model.sources import LabelFn, label_source
-from .query import QueryPR, check_texts, instance_pr, named_instances, query
+from .query import QueryPR, check_texts, instance_pr, named_instances, query, query_scores
 from ..tokens.vocab import BACKGROUND_PROMPT, OOV_NAMES, TEMPLATES
 from .zeroshot import Vocab, check_token_dim, label_space, zero_shot_segment
 
@@ -148,6 +150,51 @@ def evaluate_queries(seq: str | Path | KittiSequence, source: str | Path | Label
             hit = query(tokens, [n], encoder, background, templates) == 0
             out[n].add(instance_pr(instance, hit, frame.inst, named_instances(frame.meta, n),
                                    n, min_points, m))
+    return out
+
+
+def query_coverage(seq: str | Path | KittiSequence, source: str | Path | LabelFn,
+                   names: Sequence[str] | None = None, encoder=None,
+                   background: Sequence[str] = (BACKGROUND_PROMPT,),
+                   templates: Sequence[str] | None = TEMPLATES, min_points: int = 50,
+                   scans: Sequence[str] | None = None) -> dict[str, dict[str, float]]:
+    """Why a query finds what it finds: for every GT object named like an out-of-vocabulary query
+    (:data:`~sal_lite.tokens.vocab.OOV_NAMES`, ≥ ``min_points`` points), whether most of its points
+    are in a camera's view (``in_frustum``), whether one source segment matches it (IoU > 0.5,
+    ``segmented``), and whether that segment's token then scores the text above the background
+    prompt (``found``, the true positives of :func:`evaluate_queries`); ``margin``: the mean score
+    of the text minus the background's over the segmented ones (NaN if none). name -> counts."""
+    encoder, fn = _encoder(encoder), label_source(source)
+    names = check_texts(list(OOV_NAMES if names is None else names), encoder)
+    out = {n: {"objects": 0, "in_frustum": 0, "segmented": 0, "found": 0, "margins": []} for n in names}
+    for frame in _frames(seq, scans):
+        if "instances" not in frame.meta:
+            raise ValueError(f"scan {frame.scan_id!r}: no meta/{frame.scan_id}.json with per-instance "
+                             f"names (only synthetic sequences have them)")
+        instance, tokens = fn(frame)
+        scores = query_scores(tokens, names, encoder, background, templates) if len(tokens) else None
+        fr = _frustum(frame)
+        sizes = np.bincount(instance, minlength=len(tokens) + 1)
+        for j, n in enumerate(names):
+            for g in named_instances(frame.meta, n):
+                gm = frame.inst == g
+                if gm.sum() < min_points:
+                    continue
+                o = out[n]
+                o["objects"] += 1
+                o["in_frustum"] += int(fr[gm].mean() > 0.5)
+                ids, inter = np.unique(instance[gm], return_counts=True)
+                iou = np.where(ids > 0, inter / (sizes[ids] + gm.sum() - inter), 0.0)
+                if not (iou > 0.5).any():
+                    continue
+                k = int(ids[np.argmax(iou)]) - 1
+                margin = float(scores[k, j] - scores[k, len(names):].max())
+                o["segmented"] += 1
+                o["found"] += int(scores[k].argmax() == j)
+                o["margins"].append(margin)
+    for o in out.values():
+        m = o.pop("margins")
+        o["margin"] = float(np.mean(m)) if m else float("nan")
     return out
 
 
