@@ -317,3 +317,16 @@ def test_sample_meta_names_point_at_gt_instances(samples_dir):
     named = {n for n in V.OOV_NAMES if Q.named_instances(frame.meta, n)}
     ids = [i for n in named for i in Q.named_instances(frame.meta, n)]
     assert named and np.isin(ids, frame.inst).any()
+
+
+def test_query_coverage_says_where_a_named_object_is_lost(scene, enc):
+    ok = lps.query_coverage(scene, scene / "sal", ["trash bin"], enc)["trash bin"]
+    assert {k: ok[k] for k in ("objects", "in_frustum", "segmented", "found")} == \
+        {"objects": 2, "in_frustum": 2, "segmented": 2, "found": 2} and ok["margin"] > 0
+    tokens = emb(enc, [s[3] for s in SEGMENTS[:4]] + ["other"])       # segmented, but its token says "other"
+    ids = np.repeat(np.arange(1, 6), 60)
+    bad = lps.query_coverage(scene, lambda f: (ids, tokens), ["trash bin"], enc)["trash bin"]
+    assert (bad["segmented"], bad["found"]) == (2, 0) and bad["margin"] < 0
+    merged = np.where(ids == 5, 1, ids)                                # the trash bin merged into the car
+    lost = lps.query_coverage(scene, lambda f: (merged, tokens), ["trash bin"], enc)["trash bin"]
+    assert (lost["segmented"], lost["found"]) == (0, 0) and np.isnan(lost["margin"])
