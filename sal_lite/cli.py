@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "predict": ("sal_lite.model.infer", "run a trained SAL model; writes instance ids + tokens (pseudo-label format)"),
     "prompt": ("sal_lite.commands.prompt", "any-text query of a scan's instances (bird's-eye view + camera figure), background prompt 'other'"),
     "table1": ("sal_lite.commands.table1", "paper Table 1 (partial labels, FrankenFrustum) + the Table 3 probe on the sample"),
+    "table2": ("sal_lite.commands.table2", "paper Table 2 (number of queries, amount of data) on the classroom recipe"),
     "probe": ("sal_lite.commands.probe", "linear probe of SAL checkpoints (paper Table 3)"),
     "bench": ("sal_lite.bench", "benchmarks (ratios against a baseline in the same process)"),
 }

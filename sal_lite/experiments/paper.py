@@ -2,14 +2,14 @@
 
 The only place where SAL's published numbers live. Tables are numbered as in the paper's
 LaTeX: Table 1 (training with partial labels / FrankenFrustum, ``tab:ablation_franken_frustum``),
-Table 3 (linear probe, ``tab:ablation_lin_probe_clip_semantics``), Table 4 (zero-shot baselines:
+Table 2 (number of queries and amount of data, ``tab:ablation_num_queries``), Table 3 (linear probe, ``tab:ablation_lin_probe_clip_semantics``), Table 4 (zero-shot baselines:
 the class-agnostic pseudo-label rows SAM / SAM+Erosion / SAM+DBS and the zero-shot LPS rows,
 ``tab:zero_shot_baselines``), Table A.2 (prompt engineering, ``tab:ablation_semantics``).
 All values are percent, SemanticKITTI val.
 
 Variant names are the ones used in code and in the result files
 (:mod:`sal_lite.experiments.results`): Table 1 ``naive`` / ``filter`` / ``franken`` / ``mix`` /
-``gt``; Table 3 ``with`` / ``without``; Table 4 pseudo-label rows ``NMS area`` ... ``+DBS replace``,
+``gt``; Table 2 ``gt_q100`` / ``gt`` / ``mix_q100`` / ``mix`` / ``bigtrain``; Table 3 ``with`` / ``without``; Table 4 pseudo-label rows ``NMS area`` ... ``+DBS replace``,
 ``SAL model``; Table 4 zero-shot rows ``<method>/<frustum|full>`` with metrics ``<vocab>/<metric>``.
 """
 from __future__ import annotations
@@ -23,6 +23,9 @@ TABLE1_LABELS: dict[str, str] = {"naive": "naive", "filter": "frustum filter", "
                                  "mix": "+mix", "gt": "GT-trained", "pseudo_labels": "pseudo-labels (frustum)"}
 #: Table 1 row labels as the report prints them (short)
 TABLE1_SHORT: dict[str, str] = {"naive": "naive", "filter": "frustum", "franken": "+FF", "mix": "+mix", "gt": "GT"}
+#: Table 2: class-agnostic PQ, full cloud, 100 / 300 queries with GT and pseudo-labels (+mix), and
+#: "bigtrain" (pseudo-labelled train + test sets, 300 queries); the 200-query rows (67.9, 60.8) are not run here
+TABLE2_PQ: dict[str, float] = {"gt_q100": 67.8, "gt": 69.0, "mix_q100": 53.9, "mix": 62.8, "bigtrain": 65.3}
 #: Table 3: linear probe with / without the token loss L_token, full cloud
 TABLE3: dict[str, dict[str, float]] = {"with": {"pq": 33.1, "rq": 41.9, "sq": 68.3, "miou": 40.0},
                                        "without": {"pq": 20.0, "rq": 26.3, "sq": 55.2, "miou": 23.4}}
@@ -83,12 +86,17 @@ def _zs(method: str, where: str, vocab: str = "semantic_kitti", table: str = "ze
     return Ref(table, f"{method}/{where}", f"{vocab}/pq")
 
 
+def _t2(name: str) -> Ref:
+    return Ref("scaling", name, "full/pq_present")
+
+
 def _t1(name: str) -> Ref:
     return Ref("partial_labels", name, "full/pq_present")   # headline: classes present in GT (all 19 on the full cloud of 12 scans)
 
 
 _PS, _T1, _ZS, _LP = "pseudo-labels (Tab. 4)", "partial labels (Tab. 1)", "zero-shot (Tab. 4)", "linear probe (Tab. 3)"
-P1, P3, P4 = TABLE1_PQ, TABLE3, TABLE4_PSEUDO
+_T2 = "scaling (Tab. 2)"
+P1, P2, P3, P4 = TABLE1_PQ, TABLE2_PQ, TABLE3, TABLE4_PSEUDO
 Z = TABLE4_ZERO_SHOT
 
 ORDERINGS: tuple[Ordering, ...] = (
@@ -122,6 +130,11 @@ ORDERINGS: tuple[Ordering, ...] = (
     Ordering("prompt engineering helps (super)", "zero-shot (Tab. A.2)", _zs("SAL", "full", "super"),
              _zs("SAL", "full", "super", table="zero_shot_noeng"), TABLE_A2_SUPER_PQ["with"],
              TABLE_A2_SUPER_PQ["without"]),
+    Ordering("pseudo-labels: 300 queries > 100", _T2, _t2("mix"), _t2("mix_q100"), P2["mix"], P2["mix_q100"]),
+    Ordering("queries help pseudo more than GT", _T2, Ref("scaling", "mix", "full/pq_present", minus=_t2("mix_q100")),
+             Ref("scaling", "gt", "full/pq_present", minus=_t2("gt_q100")), P2["mix"] - P2["mix_q100"],
+             P2["gt"] - P2["gt_q100"]),
+    Ordering("more pseudo-labelled data helps", _T2, _t2("bigtrain"), _t2("mix"), P2["bigtrain"], P2["mix"]),
     Ordering("token loss helps the linear probe", _LP, Ref("linear_probe", "with", "full/pq"),
              Ref("linear_probe", "without", "full/pq"), P3["with"]["pq"], P3["without"]["pq"]),
     Ordering("zero-shot beats the probe without token loss", _LP, _zs("SAL", "full"),

@@ -70,20 +70,24 @@ _EVAL_KEYS = ("full", "frustum", "per_scan_full", "class_full", "outside", "clas
 SCALE_EPOCHS = 10                                   # 10 epochs x 204 scans / batch 2 = 1020 steps (classroom at scale)
 
 
-def variant_preset(name: str, preset: str = "classroom", epochs: int | None = None, seed: int = SEED):
-    """The preset a Table-1 variant trains with (``epochs`` also moves the lr drop to 3/4)."""
+def variant_preset(name: str, preset: str = "classroom", epochs: int | None = None, seed: int = SEED,
+                   queries: int | None = None):
+    """The preset a Table-1 variant trains with (``epochs`` also moves the lr drop to 3/4;
+    ``queries``: another number of decoder queries, paper Table 2)."""
     from dataclasses import replace
 
     from ..model.presets import get_preset
     _, over = VARIANTS[name]
     p = get_preset(preset)
     over = dict(over, seed=seed, **({"epochs": epochs, "lr_drop": max(1, 3 * epochs // 4)} if epochs else {}))
+    p = replace(p, model=replace(p.model, num_queries=queries)) if queries else p
     return replace(p, train=replace(p.train, **over))
 
 
 def cli_command(name: str, out: str | Path, data: str | Path = "data_samples/kitti/sequences/00",
                 labels_root: str | Path = "data_samples/pseudo/kitti", preset: str = "classroom",
-                streets: tuple = (), epochs: int | None = None, seed: int = SEED) -> list[str]:
+                streets: tuple = (), epochs: int | None = None, seed: int = SEED,
+                queries: int | None = None) -> list[str]:
     """The ``python -m sal_lite train`` arguments that train variant ``name`` (same preset)."""
     labels, over = VARIANTS[name]
     cmd = ["train", "--preset", preset, "--data", str(data), "--limit", str(TRAIN_IDS), "--seed", str(seed),
@@ -99,6 +103,7 @@ def cli_command(name: str, out: str | Path, data: str | Path = "data_samples/kit
         cmd += ["--franken-p", str(over["franken_p"])]
     cmd += ["--loss-weights", *map(str, over["loss_weights"])] if "loss_weights" in over else []
     cmd += ["--max-targets", str(over["max_targets"])] if "max_targets" in over else []
+    cmd += ["--queries", str(queries)] if queries else []
     return cmd + ["--out", str(out)]
 
 
@@ -110,11 +115,12 @@ def scale_streets(root: str | Path | None = None) -> tuple[Path, ...]:
 
 def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None, out: str | Path,
                   preset: str = "classroom", epochs: int | None = None, progress: bool = False,
-                  streets: tuple = (), seed: int = SEED) -> dict:
+                  streets: tuple = (), seed: int = SEED, queries: int | None = None) -> dict:
     """Train one variant on the first 12 scans of ``seq_dir`` plus every scan of the rendered
     ``streets`` folders (:mod:`sal_lite.experiments.streets`; in this process; the one code
-    path of this module and ``reproduce``) with training ``seed``; returns wall seconds,
-    steps, scans and final loss."""
+    path of this module, :mod:`.scaling` and ``reproduce``) with training ``seed`` (and
+    ``queries`` decoder queries, default the preset's); returns wall seconds, steps, scans and
+    final loss."""
     from ..model.data import load_samples, load_street
     from ..model.train import train
     labels, _ = VARIANTS[name]
@@ -122,18 +128,30 @@ def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None
     for st in streets:
         data += load_street(st, labels)
     t0 = time.perf_counter()
-    rows = train(variant_preset(name, preset, epochs, seed), data, out, progress=progress)
+    rows = train(variant_preset(name, preset, epochs, seed, queries), data, out, progress=progress)
     return {"wall_s": round(time.perf_counter() - t0, 1), "steps": len(rows), "scans": len(data),
             "final_loss": rows[-1].get("loss")}
 
 
-def _worker(job: tuple) -> tuple[str, dict]:
+def _worker(job: dict) -> tuple[str, dict]:
+    """One training of :func:`run_jobs`: ``job`` = its run key plus :func:`train_variant`'s arguments."""
     torch.set_num_threads(1)
-    name, *rest = job
-    r = train_variant(name, *rest)
-    key = run_key(name, rest[-1])
+    job = dict(job)
+    key = job.pop("key")
+    r = train_variant(**job)
     print(f"trained {key}: {r['steps']} steps in {r['wall_s']:.0f} s", flush=True)
     return key, r
+
+
+def run_jobs(todo: list[dict], jobs: int = 2) -> dict[str, dict]:
+    """Run trainings (:func:`_worker` jobs), ``jobs`` at a time in separate processes with one torch
+    thread each; returns {run key: train_variant result}."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    if jobs <= 1:
+        return dict(map(_worker, todo))
+    with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as ex:
+        return dict(ex.map(_worker, todo))
 
 
 #: the Table 1 rows trained with more than one seed when asked (``table1 --seeds``): the headline rows
@@ -158,16 +176,12 @@ def train_variants(names, seq_dir, pseudo_root, out_dir: Path, preset: str = "cl
     checkpoints ``out_dir/<name>.pt``, and for each of ``extra_seeds`` the :data:`SEEDED` variants
     among ``names`` again with that seed (:func:`seed_checkpoint`). Returns {:func:`run_key`:
     train_variant result}."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
     (Path(out_dir) / "seeds").mkdir(parents=True, exist_ok=True)
     runs = [(n, SEED) for n in names] + [(n, k) for k in extra_seeds if k != SEED for n in names if n in SEEDED]
-    todo = [(n, str(seq_dir), str(pseudo_root) if pseudo_root else None, str(seed_checkpoint(out_dir, n, k)),
-             preset, epochs, False, tuple(str(x) for x in streets), k) for n, k in runs]
-    if jobs <= 1:
-        return dict(map(_worker, todo))
-    with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as ex:
-        return dict(ex.map(_worker, todo))
+    todo = [dict(key=run_key(n, k), name=n, seq_dir=str(seq_dir), pseudo_root=str(pseudo_root) if pseudo_root else None,
+                 out=str(seed_checkpoint(out_dir, n, k)), preset=preset, epochs=epochs,
+                 streets=tuple(str(x) for x in streets), seed=k) for n, k in runs]
+    return run_jobs(todo, jobs)
 
 
 def load_result(path: str | Path | None = None) -> Results:

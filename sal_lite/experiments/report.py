@@ -38,13 +38,13 @@ YES, NO, WITHIN, ONE_SEED, NOT_MEASURED = "yes", "no", "within spread", "one see
 
 
 def seeded(ref: Ref) -> bool:
-    """Whether ``ref``'s quantity depends on a model's training seed: Table 1, the probe, the SAL
+    """Whether ``ref``'s quantity depends on a model's training seed: Tables 1 and 2, the probe, the SAL
     model's row of the pseudo-label table and the SAL rows of the zero-shot tables do; the
     pseudo-label engine and the lifted baseline
     (fixed LiteSAM / LiteCLIP weights, no training here) do not."""
     if ref.minus is not None and seeded(ref.minus):
         return True
-    return (ref.table in ("partial_labels", "linear_probe") or (ref.table == "pseudo_labels" and ref.row == "SAL model")
+    return (ref.table in ("partial_labels", "scaling", "linear_probe") or (ref.table == "pseudo_labels" and ref.row == "SAL model")
             or (ref.table.startswith("zero_shot") and ref.row.startswith("SAL/")))
 
 
@@ -111,7 +111,8 @@ WHY_NOT: dict[str, str] = {
                              "LiteSAM thing masks have no such cluster, so they go with the wrong ones (notebook 04)",
     "DBS replace > NMS area": "few of our masks are replaced (notebook 04), so replace changes little",
     "SAL model > its pseudo-labels": "the student underfits: on 204 scans and 1020 steps it reaches 33 PQ in the "
-                                     "frustum of the sample's val scans where its LiteSAM teacher has 45 (notebook 06, "
+                                     "frustum of the sample's val scans where its LiteSAM teacher has 45, and 32 vs 48 "
+                                     "on its own training scans (0 on vegetation and fence there; notebook 06, "
                                      "section 7; paper: ~19k scans, 30 epochs)",
     "frustum filter > naive": "one seed each on 12 scans; the naive model is the one the paper expects to fail",
     "+FrankenFrustum > frustum": "it fails when segments that are no target stay in the cloud as negatives of every "
@@ -132,6 +133,12 @@ WHY_NOT: dict[str, str] = {
     "super-classes > default": "unexpected: coarser classes are easier for any token; check the super-class GT mapping",
     "prompt engineering helps (super)": "LiteCLIP learnt from captions that use the class and super-class names "
                                         "themselves, so Table E.1's extra prompts add little (notebook 02)",
+    "pseudo-labels: 300 queries > 100": "one seed per row, and the +mix rows differ by about their seed spread "
+                                        "(2.6 PQ over three seeds of the 300-query row)",
+    "queries help pseudo more than GT": "one seed per row; the GT-trained model's seed spread (5.2 PQ) is larger "
+                                        "than either gain",
+    "more pseudo-labelled data helps": "bigtrain doubles the scans at the same number of steps (the classroom "
+                                       "budget), so each scan is seen half as often; the paper trains longer on more data",
     "token loss helps the linear probe": "one seed each, and the probe of the model trained without the token loss "
                                          "scores higher (7.3 vs 10.9 PQ); the probe is fitted on the segments of "
                                          "only the sample's 12 training scans for both models",

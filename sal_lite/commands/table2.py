@@ -1,0 +1,34 @@
+"""``python -m sal_lite table2``: paper Table 2 (number of queries, amount of data), classroom recipe.
+
+Trains the rows that are not shipped (``gt_q100``, ``mix_q100``: 100 decoder queries instead of 300;
+``bigtrain``: ``mix`` on 32 rendered streets instead of 16, the same number of steps), evaluates them
+beside the shipped 300-query models on Table 1's 12 validation scans. The extra streets are built
+once under ``--streets-root`` (about 45 s each on 2 cores); each training takes about as long as a
+Table 1 row.
+
+Wraps :func:`sal_lite.experiments.scaling.run_table2`.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..utils import positive_int
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from ..experiments.scaling import ROWS
+    p.add_argument("--out-dir", type=Path, default=Path("runs/table2"), help="checkpoints and table2.json")
+    p.add_argument("--jobs", type=positive_int, default=2, help="rows trained at once (2 cores: 2)")
+    p.add_argument("--rows", nargs="*", default=list(ROWS), choices=list(ROWS),
+                   help="rows to train (gt and mix are the shipped models, never retrained here)")
+    p.add_argument("--evaluate-only", action="store_true", help="re-evaluate out-dir/*.pt, no training")
+    p.add_argument("--streets-root", type=Path, default=Path("out/streets"),
+                   help="where the rendered training / validation streets are built and reused")
+    p.add_argument("--ship", action="store_true", help="also copy table2.json to sal_lite/assets/table2_classroom.json")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..experiments.scaling import run_table2
+    run_table2(args.out_dir, args.rows, args.jobs, args.evaluate_only, args.ship, args.streets_root)
+    return 0

@@ -1,0 +1,149 @@
+"""Paper Table 2 on the classroom preset: the number of decoder queries and the amount of training data.
+
+Paper Table 2 (LaTeX ``tab:ablation_num_queries``, "Scaling"): with GT labels 100 / 200 / 300 queries
+give 67.8 / 67.9 / 69.0 PQ, with pseudo-labels (+FrankenFrustum mix) 53.9 / 60.8 / 62.8 — more queries
+help the pseudo-trained model, mostly on stuff (PQ^St 47.8 -> 58.3), and hardly the GT-trained one; a
+*bigtrain* set (SemanticKITTI train + test, pseudo-labelled) adds +2.5 (65.3).
+
+Classroom rows (every one is a Table 1 variant of :mod:`.partial_labels`, trained by the same
+:func:`~.partial_labels.train_variant`, evaluated on the same 12 validation scans with the same
+class-agnostic PQ):
+
+* ``gt_q100`` / ``gt``: GT labels, 100 / 300 queries (``gt`` is Table 1's row, the shipped
+  ``sal_classroom_gt.pt``);
+* ``mix_q100`` / ``mix``: pseudo-labels, +FrankenFrustum (mix), 100 / 300 queries (``mix`` is the
+  shipped ``sal_classroom_pseudo.pt``);
+* ``bigtrain``: ``mix`` on twice the rendered streets (32 instead of 16: 396 scans instead of 204)
+  for half the epochs, i.e. the **same number of steps** (990 vs 1020) — the classroom budget
+  (≤ 20 min on 2 cores) does not allow twice the steps, so this row measures more data at the same
+  compute, not the paper's longer training on more data.
+
+The paper's 200-query rows are not trained (the issue asks for 100 vs 300). Streets
+60 016-60 031 are the extra training streets (disjoint from every other seed in use, see
+:mod:`.streets`).
+
+    python -m sal_lite table2 --jobs 2                   # trains gt_q100, mix_q100, bigtrain (2 at a time), evaluates
+    python -m sal_lite table2 --evaluate-only --ship     # re-evaluates runs/table2/*.pt, copies the JSON to assets
+
+Writes ``<out-dir>/table2.json`` (:mod:`.results` layout, table ``scaling``).
+"""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..data import samples
+from ..data.labels import CLASS_NAMES, STUFF_IDS, THING_IDS
+from ..data.samples import val_frames
+from ..utils import atomic_write
+from .paper import TABLE2_PQ
+from .partial_labels import METRIC, SCALE_EPOCHS, SHIPPED, cli_command, evaluate_preds, flat, predict_frames, run_jobs
+from .results import Row, Table, results, write_results
+from .streets import DEFAULT_ROOT, SCANS_PER_STREET, TRAIN_STREETS, streets, val_street_frames
+
+BIG_STREETS = tuple(range(TRAIN_STREETS[0], TRAIN_STREETS[0] + 2 * len(TRAIN_STREETS)))   # 60 000-60 031
+TABLE2_FILE = "table2_classroom.json"
+
+
+#: row -> (Table 1 variant, decoder queries, training streets, epochs); the one definition of the table
+ROWS: dict[str, tuple[str, int, tuple[int, ...], int]] = {
+    "gt_q100": ("gt", 100, TRAIN_STREETS, SCALE_EPOCHS),
+    "gt": ("gt", 300, TRAIN_STREETS, SCALE_EPOCHS),              # = Table 1 gt (shipped)
+    "mix_q100": ("mix", 100, TRAIN_STREETS, SCALE_EPOCHS),
+    "mix": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),            # = Table 1 mix (shipped)
+    "bigtrain": ("mix", 300, BIG_STREETS, SCALE_EPOCHS // 2),    # twice the data, the same steps
+}
+
+
+def things_stuff(class_pq: dict[str, float]) -> dict[str, float]:
+    """Means of per-class PQ over the thing and the stuff classes present (``pq_things`` / ``pq_stuff``,
+    the split of paper Table 2's PQ^Th / PQ^St columns)."""
+    th = [v for n, v in class_pq.items() if CLASS_NAMES.index(n) + 1 in THING_IDS]
+    st = [v for n, v in class_pq.items() if CLASS_NAMES.index(n) + 1 in STUFF_IDS]
+    return {"pq_things": round(float(np.mean(th)), 2) if th else float("nan"),
+            "pq_stuff": round(float(np.mean(st)), 2) if st else float("nan")}
+
+
+def row_queries(name: str) -> int | None:
+    """The row's number of queries when it differs from the preset's (300), else None."""
+    from ..model.presets import get_preset
+    _, q, _, _ = ROWS[name]
+    return None if q == get_preset("classroom").model.num_queries else q
+
+
+def street_dirs(name: str, root: str | Path = DEFAULT_ROOT) -> tuple[Path, ...]:
+    return tuple(Path(root) / f"street{s}" for s in ROWS[name][2])
+
+
+def checkpoint(out_dir: str | Path, name: str) -> Path:
+    """Where row ``name``'s model is: the shipped asset for ``gt`` / ``mix``, else ``out_dir/<name>.pt``."""
+    return samples.assets_dir() / f"{SHIPPED[name]}.pt" if name in SHIPPED else Path(out_dir) / f"{name}.pt"
+
+
+def command(name: str, out: str | Path, root: str | Path = DEFAULT_ROOT) -> str:
+    """The ``python -m sal_lite train`` command line that trains row ``name``."""
+    variant, _, _, epochs = ROWS[name]
+    return "python -m sal_lite " + " ".join(cli_command(variant, out, streets=street_dirs(name, root), epochs=epochs,
+                                                         queries=row_queries(name)))
+
+
+def train_rows(names, out_dir: str | Path, root: str | Path = DEFAULT_ROOT, jobs: int = 2) -> dict[str, dict]:
+    """Train the rows ``names`` that are not shipped (streets built first), ``jobs`` at a time."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    todo = []
+    for name in names:
+        if name in SHIPPED:
+            continue
+        variant, _, seeds, epochs = ROWS[name]
+        streets(seeds, root)
+        todo.append(dict(key=name, name=variant, seq_dir=str(samples.kitti_sequence()),
+                         pseudo_root=str(samples.pseudo_root()), out=str(out_dir / f"{name}.pt"), epochs=epochs,
+                         streets=tuple(map(str, street_dirs(name, root))), queries=row_queries(name)))
+    return run_jobs(todo, jobs) if todo else {}
+
+
+def run_table2(out_dir: str | Path = Path("runs/table2"), names=tuple(ROWS), jobs: int = 2,
+               evaluate_only: bool = False, ship_assets: bool = False, streets_root: str | Path | None = None):
+    """Train (unless ``evaluate_only``) and evaluate the rows on Table 1's 12 validation scans; write
+    ``out_dir/table2.json`` (``ship_assets``: also ``sal_lite/assets/table2_classroom.json``)."""
+    from ..model.train import log_paths
+    out_dir, root = Path(out_dir), Path(streets_root or DEFAULT_ROOT)
+    runs_path = out_dir / "runs.json"
+    new = {} if evaluate_only else train_rows(names, out_dir, root, jobs)
+    runs = (json.loads(runs_path.read_text()) if runs_path.is_file() else {}) | new
+    if new:
+        atomic_write(runs_path, json.dumps(runs, indent=1).encode())
+    torch.set_num_threads(1)
+    frames = val_frames() + val_street_frames(root)
+    rows = []
+    for name in ROWS:
+        ck = checkpoint(out_dir, name)
+        if not ck.is_file():
+            continue
+        ev = evaluate_preds(predict_frames(ck, frames), frames)
+        _, q, seeds, epochs = ROWS[name]
+        log = log_paths(ck)[1]                   # the training log beside the checkpoint: one row per step
+        info = {"command": command(name, ck, root), "queries": q, "train_streets": len(seeds),
+                "train_scans": len(samples.TRAIN_SCANS) + SCANS_PER_STREET * len(seeds), "epochs": epochs,
+                "steps": len(json.loads(log.read_text())) if log.is_file() else None,
+                "paper_pq": TABLE2_PQ[name], **runs.get(name, {})}
+        ev["full"] |= things_stuff(ev["class_full"])
+        rows.append(Row(name, flat({k: ev[k] for k in ("full", "frustum", "class_full")}), info))
+        r = rows[-1]
+        print(f"{name:9s} {q:3d} queries, {info['train_scans']} scans: full PQ {r['full/pq_present']:.1f} "
+              f"(things {r['full/pq_things']:.1f}, stuff {r['full/pq_stuff']:.1f}), frustum {r['frustum/pq_present']:.1f} "
+              f"(paper {TABLE2_PQ[name]})", flush=True)
+    t = Table("scaling", "Table 2", METRIC, tuple(rows))
+    meta = {"preset": "classroom", "val_scans": [f.scan_id for f in frames], "paper_table": "Table 2 "
+            "(tab:ablation_num_queries)", "streets_root": str(root)}
+    res = results(t, meta=meta)
+    path = out_dir / "table2.json"
+    write_results(path, res)
+    if ship_assets:
+        shutil.copyfile(path, samples.assets_dir() / TABLE2_FILE)
+    return res

@@ -1,0 +1,45 @@
+"""Paper Table 2 on the classroom recipe (sal_lite.experiments.scaling): the rows' definitions."""
+import argparse
+import math
+
+from sal_lite.experiments import partial_labels as table1
+from sal_lite.experiments import scaling
+from sal_lite.experiments.streets import SCANS_PER_STREET, TRAIN_STREETS, VAL_STREETS
+from sal_lite.model import train
+
+
+def _steps(name: str) -> int:
+    _, _, streets, epochs = scaling.ROWS[name]
+    scans = table1.TRAIN_IDS + SCANS_PER_STREET * len(streets)
+    return math.ceil(scans / table1.variant_preset("mix").train.batch_size) * epochs
+
+
+def test_rows_equal_their_train_commands():
+    """Each row's recorded command line trains the preset the row trains in-process (queries included)."""
+    for name, (variant, queries, streets, epochs) in scaling.ROWS.items():
+        cmd = scaling.command(name, f"runs/table2/{name}.pt").split()[3:]
+        p = argparse.ArgumentParser()
+        train.add_arguments(p)
+        args = p.parse_args(cmd[1:])
+        preset = train.preset_for_args(args)
+        assert preset == table1.variant_preset(variant, epochs=epochs, queries=scaling.row_queries(name)), name
+        assert preset.model.num_queries == queries and args.labels == table1.VARIANTS[variant][0]
+        assert len(args.streets) == len(streets)
+    # the 300-query rows are Table 1's shipped rows, trained by Table 1's own command
+    for name in ("gt", "mix"):
+        assert scaling.row_queries(name) is None
+        assert scaling.checkpoint("runs/table2", name).name == f"{table1.SHIPPED[name]}.pt"
+        assert scaling.command(name, "x.pt") == "python -m sal_lite " + " ".join(
+            table1.cli_command(name, "x.pt", streets=table1.scale_streets(), epochs=table1.SCALE_EPOCHS))
+
+
+def test_bigtrain_doubles_the_data_at_the_same_steps():
+    assert len(scaling.ROWS["bigtrain"][2]) == 2 * len(TRAIN_STREETS)
+    assert set(TRAIN_STREETS) < set(scaling.BIG_STREETS) and not set(scaling.BIG_STREETS) & set(VAL_STREETS)
+    assert _steps("mix") == 1020 and abs(_steps("bigtrain") - _steps("mix")) / _steps("mix") < 0.05
+
+
+def test_things_stuff_means_over_present_classes():
+    out = scaling.things_stuff({"car": 40.0, "person": 20.0, "road": 90.0, "vegetation": 0.0, "pole": 30.0})
+    assert out == {"pq_things": 30.0, "pq_stuff": 40.0}
+    assert math.isnan(scaling.things_stuff({"road": 1.0})["pq_things"])
