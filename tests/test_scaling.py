@@ -43,3 +43,20 @@ def test_things_stuff_means_over_present_classes():
     out = scaling.things_stuff({"car": 40.0, "person": 20.0, "road": 90.0, "vegetation": 0.0, "pole": 30.0})
     assert out == {"pq_things": 30.0, "pq_stuff": 40.0}
     assert math.isnan(scaling.things_stuff({"road": 1.0})["pq_things"])
+
+
+def test_shipped_table2_holds_every_row_and_agrees_with_table1():
+    """The shipped Table 2 file: every row, its recorded settings, and the 300-query rows equal to Table 1's
+    (the same shipped checkpoints, evaluated on the same 12 validation scans)."""
+    from sal_lite.data import samples
+    t2 = table1.load_result(samples.asset(scaling.TABLE2_FILE))["scaling"]
+    t1 = table1.load_result()["partial_labels"]
+    assert t2.variants == list(scaling.ROWS)
+    for name, (_, queries, streets, _) in scaling.ROWS.items():
+        info = t2.row(name).info
+        assert info["queries"] == queries and info["train_streets"] == len(streets)
+        assert info["command"] == scaling.command(name, scaling.checkpoint("runs/table2", name))
+    for name in ("gt", "mix"):
+        for m in ("full/pq_present", "frustum/pq_present", "full/pq_all"):
+            assert t2.value(name, m) == t1.value(name, m), (name, m)
+    assert t2.row("bigtrain").info["steps"] == 990 and t2.row("mix").info["steps"] == 1020
