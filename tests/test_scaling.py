@@ -29,6 +29,7 @@ def test_rows_equal_their_train_commands():
     for name in ("gt", "mix"):
         assert scaling.row_queries(name) is None
         assert scaling.checkpoint("runs/table2", name).name == f"{table1.SHIPPED[name]}.pt"
+        assert scaling.command(name).endswith(f"--out runs/table1/{name}.pt")
         assert scaling.command(name, "x.pt") == "python -m sal_lite " + " ".join(
             table1.cli_command(name, "x.pt", streets=table1.scale_streets(), epochs=table1.SCALE_EPOCHS))
 
@@ -55,7 +56,7 @@ def test_shipped_table2_holds_every_row_and_agrees_with_table1():
     for name, (_, queries, streets, _) in scaling.ROWS.items():
         info = t2.row(name).info
         assert info["queries"] == queries and info["train_streets"] == len(streets)
-        assert info["command"] == scaling.command(name, scaling.checkpoint("runs/table2", name))
+        assert info["command"] == scaling.command(name) and "/work/" not in info["command"]   # repo-relative paths
     for name in ("gt", "mix"):
         for m in ("full/pq_present", "frustum/pq_present", "full/pq_all"):
             assert t2.value(name, m) == t1.value(name, m), (name, m)

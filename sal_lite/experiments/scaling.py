@@ -84,9 +84,12 @@ def checkpoint(out_dir: str | Path, name: str) -> Path:
     return samples.assets_dir() / f"{SHIPPED[name]}.pt" if name in SHIPPED else Path(out_dir) / f"{name}.pt"
 
 
-def command(name: str, out: str | Path, root: str | Path = DEFAULT_ROOT) -> str:
-    """The ``python -m sal_lite train`` command line that trains row ``name``."""
+def command(name: str, out: str | Path | None = None, root: str | Path = DEFAULT_ROOT) -> str:
+    """The ``python -m sal_lite train`` command line that trains row ``name`` into ``out`` (default: where
+    ``table2`` writes it, ``runs/table2/<name>.pt``; for the shipped rows where ``table1`` trained them,
+    ``runs/table1/<name>.pt``, before ``--ship`` copied them into the assets)."""
     variant, _, _, epochs = ROWS[name]
+    out = out or Path("runs/table1" if name in SHIPPED else "runs/table2") / f"{name}.pt"
     return "python -m sal_lite " + " ".join(cli_command(variant, out, streets=street_dirs(name, root), epochs=epochs,
                                                          queries=row_queries(name)))
 
@@ -128,7 +131,7 @@ def run_table2(out_dir: str | Path = Path("runs/table2"), names=tuple(ROWS), job
         ev = evaluate_preds(predict_frames(ck, frames), frames)
         _, q, seeds, epochs = ROWS[name]
         log = log_paths(ck)[1]                   # the training log beside the checkpoint: one row per step
-        info = {"command": command(name, ck, root), "queries": q, "train_streets": len(seeds),
+        info = {"command": command(name, None if name in SHIPPED else ck, root), "queries": q, "train_streets": len(seeds),
                 "train_scans": len(samples.TRAIN_SCANS) + SCANS_PER_STREET * len(seeds), "epochs": epochs,
                 "steps": len(json.loads(log.read_text())) if log.is_file() else None,
                 "paper_pq": TABLE2_PQ[name], **runs.get(name, {})}
