@@ -131,16 +131,16 @@ def run_table2(out_dir: str | Path = Path("runs/table2"), names=tuple(ROWS), job
         ev = evaluate_preds(predict_frames(ck, frames), frames)
         _, q, seeds, epochs = ROWS[name]
         log = log_paths(ck)[1]                   # the training log beside the checkpoint: one row per step
-        info = {"command": command(name, None if name in SHIPPED else ck, root), "queries": q, "train_streets": len(seeds),
-                "train_scans": len(samples.TRAIN_SCANS) + SCANS_PER_STREET * len(seeds), "epochs": epochs,
+        info = {"command": command(name, None if name in SHIPPED else ck, root), "queries": q,
+                "train_streets": len(seeds), "train_scans": len(samples.TRAIN_SCANS) + SCANS_PER_STREET * len(seeds), "epochs": epochs,
                 "steps": len(json.loads(log.read_text())) if log.is_file() else None,
                 "paper_pq": TABLE2_PQ[name], **runs.get(name, {})}
         ev["full"] |= things_stuff(ev["class_full"])
         rows.append(Row(name, flat({k: ev[k] for k in ("full", "frustum", "class_full")}), info))
         r = rows[-1]
         print(f"{name:9s} {q:3d} queries, {info['train_scans']} scans: full PQ {r['full/pq_present']:.1f} "
-              f"(things {r['full/pq_things']:.1f}, stuff {r['full/pq_stuff']:.1f}), frustum {r['frustum/pq_present']:.1f} "
-              f"(paper {TABLE2_PQ[name]})", flush=True)
+              f"(things {r['full/pq_things']:.1f}, stuff {r['full/pq_stuff']:.1f}), "
+              f"frustum {r['frustum/pq_present']:.1f} (paper {TABLE2_PQ[name]})", flush=True)
     t = Table("scaling", "Table 2", METRIC, tuple(rows))
     meta = {"preset": "classroom", "val_scans": [f.scan_id for f in frames], "paper_table": "Table 2 "
             "(tab:ablation_num_queries)", "streets_root": str(root)}
