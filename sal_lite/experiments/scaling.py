@@ -132,7 +132,8 @@ def run_table2(out_dir: str | Path = Path("runs/table2"), names=tuple(ROWS), job
         _, q, seeds, epochs = ROWS[name]
         log = log_paths(ck)[1]                   # the training log beside the checkpoint: one row per step
         info = {"command": command(name, None if name in SHIPPED else ck, root), "queries": q,
-                "train_streets": len(seeds), "train_scans": len(samples.TRAIN_SCANS) + SCANS_PER_STREET * len(seeds), "epochs": epochs,
+                "train_streets": len(seeds), "epochs": epochs,
+                "train_scans": len(samples.TRAIN_SCANS) + SCANS_PER_STREET * len(seeds),
                 "steps": len(json.loads(log.read_text())) if log.is_file() else None,
                 "paper_pq": TABLE2_PQ[name], **runs.get(name, {})}
         ev["full"] |= things_stuff(ev["class_full"])
