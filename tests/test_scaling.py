@@ -2,6 +2,7 @@
 import argparse
 import math
 
+from sal_lite.data.labels import CLASS_NAMES, STUFF_IDS, THING_IDS
 from sal_lite.experiments import partial_labels as table1
 from sal_lite.experiments import scaling
 from sal_lite.experiments.streets import SCANS_PER_STREET, TRAIN_STREETS, VAL_STREETS
@@ -40,12 +41,6 @@ def test_bigtrain_doubles_the_data_at_the_same_steps():
     assert _steps("mix") == 1020 and abs(_steps("bigtrain") - _steps("mix")) / _steps("mix") < 0.05
 
 
-def test_things_stuff_means_over_present_classes():
-    out = scaling.things_stuff({"car": 40.0, "person": 20.0, "road": 90.0, "vegetation": 0.0, "pole": 30.0})
-    assert out == {"pq_things": 30.0, "pq_stuff": 40.0}
-    assert math.isnan(scaling.things_stuff({"road": 1.0})["pq_things"])
-
-
 def test_shipped_table2_holds_every_row_and_agrees_with_table1():
     """The shipped Table 2 file: every row, its recorded settings, and the 300-query rows equal to Table 1's
     (the same shipped checkpoints, evaluated on the same 12 validation scans)."""
@@ -61,3 +56,8 @@ def test_shipped_table2_holds_every_row_and_agrees_with_table1():
         for m in ("full/pq_present", "frustum/pq_present", "full/pq_all"):
             assert t2.value(name, m) == t1.value(name, m), (name, m)
     assert t2.row("bigtrain").info["steps"] == 990 and t2.row("mix").info["steps"] == 1020
+    for name in scaling.ROWS:                 # things / stuff: means of the per-class values over the classes present
+        cls = t2.row(name).nested("class_full")
+        for key, ids in (("pq_things", THING_IDS), ("pq_stuff", STUFF_IDS)):
+            vals = [v for n, v in cls.items() if CLASS_NAMES.index(n) + 1 in ids]
+            assert abs(t2.value(name, f"full/{key}") - sum(vals) / len(vals)) < 0.01, (name, key)

@@ -33,15 +33,14 @@ import json
 import shutil
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from ..data import samples
-from ..data.labels import CLASS_NAMES, STUFF_IDS, THING_IDS
+from ..data import frustum_mask, samples
 from ..data.samples import val_frames
 from ..utils import atomic_write
 from .paper import TABLE2_PQ
-from .partial_labels import METRIC, SCALE_EPOCHS, SHIPPED, cli_command, evaluate_preds, flat, predict_frames, run_jobs
+from .partial_labels import (METRIC, SCALE_EPOCHS, SHIPPED, _agnostic, _class_pq, _pq, cli_command, flat, pq_dict,
+                             predict_frames, run_jobs)
 from .results import Row, Table, results, write_results
 from .streets import DEFAULT_ROOT, SCANS_PER_STREET, TRAIN_STREETS, streets, val_street_frames
 
@@ -57,15 +56,6 @@ ROWS: dict[str, tuple[str, int, tuple[int, ...], int]] = {
     "mix": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),            # = Table 1 mix (shipped)
     "bigtrain": ("mix", 300, BIG_STREETS, SCALE_EPOCHS // 2),    # twice the data, the same steps
 }
-
-
-def things_stuff(class_pq: dict[str, float]) -> dict[str, float]:
-    """Means of per-class PQ over the thing and the stuff classes present (``pq_things`` / ``pq_stuff``,
-    the split of paper Table 2's PQ^Th / PQ^St columns)."""
-    th = [v for n, v in class_pq.items() if CLASS_NAMES.index(n) + 1 in THING_IDS]
-    st = [v for n, v in class_pq.items() if CLASS_NAMES.index(n) + 1 in STUFF_IDS]
-    return {"pq_things": round(float(np.mean(th)), 2) if th else float("nan"),
-            "pq_stuff": round(float(np.mean(st)), 2) if st else float("nan")}
 
 
 def row_queries(name: str) -> int | None:
@@ -128,7 +118,11 @@ def run_table2(out_dir: str | Path = Path("runs/table2"), names=tuple(ROWS), job
         ck = checkpoint(out_dir, name)
         if not ck.is_file():
             continue
-        ev = evaluate_preds(predict_frames(ck, frames), frames)
+        preds = predict_frames(ck, frames)
+        full = _agnostic(preds, frames)  # Table 1's evaluation; things / stuff: present classes
+        ev = {"full": _pq(full) | {"pq_things": round(100 * full.pq_things_present, 2),
+                                   "pq_stuff": round(100 * full.pq_stuff_present, 2)},
+              "frustum": pq_dict(preds, frames, [frustum_mask(f) for f in frames]), "class_full": _class_pq(full)}
         _, q, seeds, epochs = ROWS[name]
         log = log_paths(ck)[1]                   # the training log beside the checkpoint: one row per step
         info = {"command": command(name, None if name in SHIPPED else ck, root), "queries": q,
@@ -136,8 +130,7 @@ def run_table2(out_dir: str | Path = Path("runs/table2"), names=tuple(ROWS), job
                 "train_scans": len(samples.TRAIN_SCANS) + SCANS_PER_STREET * len(seeds),
                 "steps": len(json.loads(log.read_text())) if log.is_file() else None,
                 "paper_pq": TABLE2_PQ[name], **runs.get(name, {})}
-        ev["full"] |= things_stuff(ev["class_full"])
-        rows.append(Row(name, flat({k: ev[k] for k in ("full", "frustum", "class_full")}), info))
+        rows.append(Row(name, flat(ev), info))
         r = rows[-1]
         print(f"{name:9s} {q:3d} queries, {info['train_scans']} scans: full PQ {r['full/pq_present']:.1f} "
               f"(things {r['full/pq_things']:.1f}, stuff {r['full/pq_stuff']:.1f}), "

@@ -129,6 +129,12 @@ def write_zero_shot_predictions(seq: str | Path, source: str | Path | LabelFn, o
     return paths
 
 
+def _check_names(frame) -> None:
+    if "instances" not in frame.meta:
+        raise ValueError(f"scan {frame.scan_id!r}: no meta/{frame.scan_id}.json with per-instance "
+                         f"names (only synthetic sequences have them)")
+
+
 def evaluate_queries(seq: str | Path | KittiSequence, source: str | Path | LabelFn,
                      names: Sequence[str] | None = None, encoder=None, frustum: bool = False,
                      background: Sequence[str] = (BACKGROUND_PROMPT,),
@@ -141,9 +147,7 @@ def evaluate_queries(seq: str | Path | KittiSequence, source: str | Path | Label
     names = check_texts(list(OOV_NAMES if names is None else names), encoder)
     out = {n: QueryPR(n) for n in names}
     for frame in _frames(seq, scans):
-        if "instances" not in frame.meta:
-            raise ValueError(f"scan {frame.scan_id!r}: no meta/{frame.scan_id}.json with per-instance "
-                             f"names (only synthetic sequences have them)")
+        _check_names(frame)
         instance, tokens = fn(frame)
         m = _frustum(frame) if frustum else None
         for n in names:
@@ -168,9 +172,7 @@ def query_coverage(seq: str | Path | KittiSequence, source: str | Path | LabelFn
     names = check_texts(list(OOV_NAMES if names is None else names), encoder)
     out = {n: {"objects": 0, "in_frustum": 0, "segmented": 0, "found": 0, "margins": []} for n in names}
     for frame in _frames(seq, scans):
-        if "instances" not in frame.meta:
-            raise ValueError(f"scan {frame.scan_id!r}: no meta/{frame.scan_id}.json with per-instance "
-                             f"names (only synthetic sequences have them)")
+        _check_names(frame)
         instance, tokens = fn(frame)
         scores = query_scores(tokens, names, encoder, background, templates) if len(tokens) else None
         fr = _frustum(frame)
@@ -188,9 +190,9 @@ def query_coverage(seq: str | Path | KittiSequence, source: str | Path | LabelFn
                 if not (iou > 0.5).any():
                     continue
                 k = int(ids[np.argmax(iou)]) - 1
-                margin = float(scores[k, j] - scores[k, len(names):].max())
+                margin = float(scores[k, j] - scores[k, len(names):].max())   # this text alone vs the background
                 o["segmented"] += 1
-                o["found"] += int(scores[k].argmax() == j)
+                o["found"] += int(margin >= 0)          # as query(): ties go to the text
                 o["margins"].append(margin)
     for o in out.values():
         m = o.pop("margins")
