@@ -55,6 +55,8 @@ ROWS: dict[str, tuple[str, int, tuple[int, ...], int]] = {
     "mix_q100": ("mix", 100, TRAIN_STREETS, SCALE_EPOCHS),
     "mix": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),            # = Table 1 mix (shipped)
     "bigtrain": ("mix", 300, BIG_STREETS, SCALE_EPOCHS // 2),    # twice the data, the same steps
+    "gt_long": ("gt", 300, TRAIN_STREETS, 2 * SCALE_EPOCHS),     # ours (not in the paper): twice the steps
+    "mix_long": ("mix", 300, TRAIN_STREETS, 2 * SCALE_EPOCHS),
 }
 
 
@@ -129,12 +131,12 @@ def run_table2(out_dir: str | Path = Path("runs/table2"), names=tuple(ROWS), job
                 "train_streets": len(seeds), "epochs": epochs,
                 "train_scans": len(samples.TRAIN_SCANS) + SCANS_PER_STREET * len(seeds),
                 "steps": len(json.loads(log.read_text())) if log.is_file() else None,
-                "paper_pq": TABLE2_PQ[name], **runs.get(name, {})}
+                "paper_pq": TABLE2_PQ.get(name), **runs.get(name, {})}
         rows.append(Row(name, flat(ev), info))
         r = rows[-1]
         print(f"{name:9s} {q:3d} queries, {info['train_scans']} scans: full PQ {r['full/pq_present']:.1f} "
               f"(things {r['full/pq_things']:.1f}, stuff {r['full/pq_stuff']:.1f}), "
-              f"frustum {r['frustum/pq_present']:.1f} (paper {TABLE2_PQ[name]})", flush=True)
+              f"frustum {r['frustum/pq_present']:.1f} (paper {TABLE2_PQ.get(name, '-')})", flush=True)
     t = Table("scaling", "Table 2", METRIC, tuple(rows))
     meta = {"preset": "classroom", "val_scans": [f.scan_id for f in frames], "paper_table": "Table 2 "
             "(tab:ablation_num_queries)", "streets_root": str(root)}

@@ -46,6 +46,8 @@ class DecoderLayer(nn.Module):
         is ``mem + mpos`` computed once for every layer)."""
         if isinstance(attn_mask, tuple):
             a = split_cross_attention(self.cross, q + qpos, mem + mpos if key is None else key, mem, *attn_mask)
+        elif attn_mask.dtype == torch.bool:
+            a = sparse_cross_attention(self.cross, q + qpos, mem + mpos if key is None else key, mem, attn_mask)
         else:
             a = self.cross(q + qpos, mem + mpos, mem, attn_mask=attn_mask, need_weights=False)[0]
         q = self.n1(q + a)
@@ -69,27 +71,50 @@ class Heads(nn.Module):
         """(Q, d) queries -> (Q, d) mask embeddings: ``masks = mask_embedding(q) @ mask_feats.T``."""
         return self.mask_embed(self.norm(q))
 
-    def forward(self, q: torch.Tensor, mask_feats: torch.Tensor, out: torch.Tensor | None = None) -> dict:
+    def forward(self, q: torch.Tensor, mask_feats: torch.Tensor, out: torch.Tensor | None = None,
+                lazy: bool = False) -> dict:
         """q: (Q, d); mask_feats: (V, d). Returns obj (Q,), masks (Q, V), tokens (Q, D) and
         embed (Q, d), the normalised query the heads read (the linear probe's features). ``out``:
-        a (Q, V) buffer the masks are written into (inference reuses the attention-mask buffer)."""
+        a (Q, V) buffer the masks are written into (inference reuses the attention-mask buffer).
+        ``lazy`` (training): instead of ``masks``, ``mask_embed`` (Q, d) and ``mask_feats`` (V, d),
+        whose product the loss takes at its sampled points only (:func:`mask_logits`)."""
         q = self.norm(q)
-        masks = torch.mm(self.mask_embed(q), mask_feats.T, out=out)         # (Q, V); into ``out`` if given
+        if lazy:
+            masks = {"mask_embed": self.mask_embed(q), "mask_feats": mask_feats}
+        else:
+            masks = {"masks": torch.mm(self.mask_embed(q), mask_feats.T, out=out)}   # (Q, V); into ``out``
         if self.token is None:
             tokens = q.new_zeros(len(q), 0)
         else:
             tokens = F.normalize(self.token(q), dim=-1)                     # (Q, D)
-        return {"obj": self.obj(q)[:, 0], "masks": masks, "tokens": tokens, "embed": q}
+        return {"obj": self.obj(q)[:, 0], **masks, "tokens": tokens, "embed": q}
 
 
-def attention_mask(mask_logits: torch.Tensor) -> torch.Tensor:
-    """(Q, V) logits -> (Q, V) float additive attention mask: -inf where sigmoid < 0.5 (blocked),
-    0 elsewhere; a query whose whole row would be blocked attends everywhere (Mask2Former). The
-    float form is what ``nn.MultiheadAttention`` turns a bool mask into; built here in one pass."""
+def mask_logits(pred: dict, cols: torch.Tensor | None = None) -> torch.Tensor:
+    """(Q, V) mask logits of one prediction, or (Q, len(cols)) at the voxels ``cols`` only; for a
+    lazy prediction (training) computed as ``mask_embed @ mask_feats[cols].T``, so the training
+    loss neither stores nor back-propagates the full (Q, V) product (the attention masks need it
+    without gradient only)."""
+    if "masks" in pred:
+        return pred["masks"] if cols is None else pred["masks"][:, cols]
+    f = pred["mask_feats"] if cols is None else pred["mask_feats"][cols]
+    return pred["mask_embed"] @ f.T
+
+
+def attention_blocked(mask_logits: torch.Tensor) -> torch.Tensor:
+    """(Q, V) logits -> (Q, V) bool, True = blocked: where sigmoid < 0.5, except that a query whose
+    whole row would be blocked attends everywhere (Mask2Former)."""
     logits = mask_logits.detach()
     blocked = logits < 0.0
     blocked &= ~(logits.amax(1) < 0.0)[:, None]                           # all-blocked rows open
-    return torch.zeros_like(logits).masked_fill_(blocked, float("-inf"))
+    return blocked
+
+
+def attention_mask(mask_logits: torch.Tensor) -> torch.Tensor:
+    """(Q, V) logits -> (Q, V) float additive attention mask of :func:`attention_blocked`: -inf
+    where blocked, 0 elsewhere. The float form is what ``nn.MultiheadAttention`` turns a bool
+    mask into; built here in one pass."""
+    return torch.zeros_like(mask_logits).masked_fill_(attention_blocked(mask_logits), float("-inf"))
 
 
 _OPEN, _BLOCKED = torch.tensor(0.0), torch.tensor(float("-inf"))
@@ -126,33 +151,117 @@ def attention_split(embed: torch.Tensor, mask_feats: torch.Tensor, out: torch.Te
     return out[:n], masked, torch.nonzero(is_open).flatten()
 
 
+def pair_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, allowed: torch.Tensor, heads: int
+                   ) -> torch.Tensor:
+    """Multi-head softmax attention over the allowed (query, key) pairs only: q (R, E), k and v
+    (V, E) projected, ``allowed`` (R, V) bool with ≥ 1 True per row. Returns (R, E), the heads'
+    outputs side by side (as ``scaled_dot_product_attention`` with the additive mask of
+    ``allowed``, to float rounding). Cost and memory grow with the number of allowed pairs."""
+    R, E = q.shape
+    hd = E // heads
+    r, j = torch.nonzero(allowed, as_tuple=True)                             # allowed pairs
+    score = (q.view(R, heads, hd)[r] * k.view(-1, heads, hd)[j]).sum(-1) * hd ** -0.5   # (n, H)
+    top = torch.full((R, heads), float("-inf"), dtype=q.dtype, device=q.device)
+    top = top.scatter_reduce(0, r[:, None].expand(-1, heads), score.detach(), "amax")
+    e = torch.exp(score - top[r])                                            # stable softmax numerators
+    w = e / e.new_zeros(R, heads).index_add(0, r, e)[r]
+    return q.new_zeros(R, heads, hd).index_add(0, r, w[..., None] * v.view(-1, heads, hd)[j]).view(R, E)
+
+
+#: rows of a masked cross-attention with at most this share of the keys open are computed pair by pair
+SPARSE_SHARE = 1 / 16
+
+
 def split_cross_attention(mha: nn.MultiheadAttention, query: torch.Tensor, key: torch.Tensor,
                           value: torch.Tensor, bias: torch.Tensor, masked: torch.Tensor,
-                          open_: torch.Tensor) -> torch.Tensor:
+                          open_: torch.Tensor, sparse_share: float | None = None) -> torch.Tensor:
     """``mha(query, key, value, attn_mask=M, need_weights=False)[0]`` for one scan (batch 1,
     ``batch_first``, key ≠ value, no dropout) with M in the split form of :func:`attention_split`:
     the ``open_`` queries attend without a mask, the ``masked`` ones with their ``bias`` rows. The
     same projections, head layout and ``scaled_dot_product_attention`` calls as
     ``F.multi_head_attention_forward``, so equal to it to the bit (each query row is computed on
-    its own); faster because open rows neither build nor read a mask row."""
+    its own); faster because open rows neither build nor read a mask row. Rows with at most
+    ``sparse_share`` · V open keys (a query on one object) are computed over those keys only
+    (:func:`pair_attention`; equal to float rounding); ``sparse_share`` None: :data:`SPARSE_SHARE`,
+    0: every masked row dense."""
     E, H = mha.embed_dim, mha.num_heads
     hd = E // H
+    sparse_share = SPARSE_SHARE if sparse_share is None else sparse_share
     w_q, w_k, w_v = mha.in_proj_weight.chunk(3)
     b_q, b_k, b_v = mha.in_proj_bias.chunk(3)
     q = F.linear(query.transpose(1, 0), w_q, b_q)                            # (Q, 1, E)
     k = F.linear(key.transpose(1, 0), w_k, b_k)                              # (V, 1, E)
     v = F.linear(value.transpose(1, 0), w_v, b_v)
     Q, S = q.shape[0], k.shape[0]
+    k2, v2, q2 = k.view(S, E), v.view(S, E), q.view(Q, E)                   # pair_attention's layout
     q = q.view(Q, H, hd).transpose(0, 1).view(1, H, Q, hd)
     k = k.view(S, H, hd).transpose(0, 1).reshape(1, H, S, hd).contiguous()   # contiguous: faster, same values
     v = v.view(S, H, hd).transpose(0, 1).reshape(1, H, S, hd).contiguous()
     out = q.new_empty(1, H, Q, hd)
     if len(open_):
         out[:, :, open_] = F.scaled_dot_product_attention(q[:, :, open_], k, v)
+    if len(masked) and sparse_share > 0:                                     # small masks: pair by pair
+        allowed = bias == 0
+        small = torch.count_nonzero(allowed, dim=1) <= max(1, int(sparse_share * S))
+        if bool(small.any()):
+            rows = torch.nonzero(small).flatten()
+            o = pair_attention(q2[masked[rows]], k2, v2, allowed[rows], H)      # (R, E)
+            out[0, :, masked[rows]] = o.view(len(rows), H, hd).transpose(0, 1)
+            keep = torch.nonzero(~small).flatten()
+            masked, bias = masked[keep], bias.index_select(0, keep)
     if len(masked):
         out[:, :, masked] = F.scaled_dot_product_attention(q[:, :, masked], k, v, bias[None, None])
     a = F.linear(out.permute(2, 0, 1, 3).reshape(Q, E), mha.out_proj.weight, mha.out_proj.bias)
     return a.view(Q, 1, E).transpose(1, 0)                                   # (1, Q, E)
+
+
+def sparse_cross_attention(mha: nn.MultiheadAttention, query: torch.Tensor, key: torch.Tensor,
+                           value: torch.Tensor, blocked: torch.Tensor, sparse_share: float | None = None
+                           ) -> torch.Tensor:
+    """``mha(query, key, value, attn_mask=blocked, need_weights=False)[0]`` for one scan (batch 1,
+    ``batch_first``, no dropout) with ``blocked`` (Q, V) bool, True = blocked, no row all blocked
+    (:func:`attention_mask`'s rule), computed for training with gradients and at lower cost.
+
+    Mask2Former's masked attention leaves a query whose mask is an object only that object's
+    voxels: on the classroom model's training clouds ≈ 1 % of the keys for the 150–200 such
+    queries (the others have an empty mask and attend everywhere). Rows with at most
+    ``sparse_share`` · V open keys are computed over their open (query, key) pairs only — scores,
+    a per-row softmax (``scatter_reduce`` max, ``index_add`` sums) and the weighted values — and
+    the other rows densely (``scaled_dot_product_attention``, with the mask only where a row
+    has blocked keys). The same function as the dense masked softmax; values agree to float
+    rounding (the tests: 1e-5), not to the bit."""
+    E, H = mha.embed_dim, mha.num_heads
+    hd = E // H
+    sparse_share = SPARSE_SHARE if sparse_share is None else sparse_share
+    w_q, w_k, w_v = mha.in_proj_weight.chunk(3)
+    b_q, b_k, b_v = mha.in_proj_bias.chunk(3)
+    q = F.linear(query[0], w_q, b_q)                                         # (Q, E)
+    k = F.linear(key[0], w_k, b_k)                                           # (V, E)
+    v = F.linear(value[0], w_v, b_v)
+    Q, V = blocked.shape
+    n_open = V - blocked.sum(1)                                              # (Q,) open keys per row
+    sparse = n_open <= max(1, int(sparse_share * V))
+    rows_s = torch.nonzero(sparse).flatten()
+    rows_full = torch.nonzero(~sparse & (n_open == V)).flatten()             # nothing blocked
+    rows_mask = torch.nonzero(~sparse & (n_open < V)).flatten()
+    parts, order = [], []
+    kh = k.view(V, H, hd).transpose(0, 1)[None]                              # (1, H, V, hd)
+    vh = v.view(V, H, hd).transpose(0, 1)[None]
+    for rows, bias in ((rows_full, None), (rows_mask, True)):
+        if len(rows):
+            qh = q[rows].view(len(rows), H, hd).transpose(0, 1)[None]      # (1, H, R, hd)
+            m = None
+            if bias is not None:
+                m = torch.zeros(len(rows), V, dtype=q.dtype).masked_fill_(blocked[rows], float("-inf"))[None, None]
+            o = F.scaled_dot_product_attention(qh, kh, vh, m)                # (1, H, R, hd)
+            parts.append(o[0].transpose(0, 1).reshape(len(rows), E))
+            order.append(rows)
+    if len(rows_s):
+        parts.append(pair_attention(q[rows_s], k, v, ~blocked[rows_s], H))
+        order.append(rows_s)
+    out = torch.cat(parts)[torch.argsort(torch.cat(order))]                  # back to query order
+    a = F.linear(out, mha.out_proj.weight, mha.out_proj.bias)
+    return a[None]                                                           # (1, Q, E)
 
 
 class QueryDecoder(nn.Module):
@@ -172,15 +281,17 @@ class QueryDecoder(nn.Module):
         attention masks only (:func:`attention_split`; the same last prediction, faster)."""
         q = self.query.weight[None]                                          # (1, Q, d)
         qpos = self.query_pos.weight[None]
-        preds = [] if final_only else [self.heads(q[0], mask_feats)]
+        lazy = self.training and not final_only                              # training: masks at sampled points
+        preds = [] if final_only else [self.heads(q[0], mask_feats, lazy=lazy)]
         buf = mask_feats.new_empty(q.shape[1], len(mask_feats)) if final_only else None
         key = (mem + mpos)[None] if final_only else None                     # the same keys in every layer
         for layer in self.layers:
             if final_only:
                 blocked = attention_split(self.heads.mask_embedding(q[0]), mask_feats, buf)
             else:
-                blocked = attention_mask(preds[-1]["masks"])                 # (Q, V)
+                with torch.no_grad():                                        # (Q, V) bool: sparse attention
+                    blocked = attention_blocked(mask_logits(preds[-1]))
             q = layer(q, qpos, mem[None], mpos[None], blocked, key)
             if not final_only:
-                preds.append(self.heads(q[0], mask_feats))
+                preds.append(self.heads(q[0], mask_feats, lazy=lazy))
         return [self.heads(q[0], mask_feats, buf)] if final_only else preds

@@ -15,7 +15,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from .matching import hungarian, matching_cost, pairwise_bce, pairwise_dice
+from .decoder import mask_logits
+from .matching import hungarian, matched_bce_dice, matching_cost
 
 NAMES = ("obj", "mask", "dice", "token", "token_aux")
 
@@ -69,19 +70,19 @@ def layer_loss(pred: dict, targets: torch.Tensor, pts_vox: torch.Tensor, tokens:
                weights: tuple) -> dict:
     """Unweighted loss terms of one prediction layer.
 
-    pred: obj (Q,), masks (Q, V), tokens (Q, D). targets: (T, P) one-hot at sampled points whose
+    pred: obj (Q,), masks (Q, V) (or lazy: mask_embed / mask_feats), tokens (Q, D). targets: (T, P) one-hot at sampled points whose
     voxels are ``pts_vox`` (P,). tokens: (T, D) unit target tokens or None.
     """
-    logits = pred["masks"][:, pts_vox]                                     # (Q, P)
-    rows, cols = hungarian(matching_cost(pred["obj"], logits, targets, weights[:3]))
+    logits = mask_logits(pred, pts_vox)                                    # (Q, P)
+    with torch.no_grad():                                                  # the matching is not differentiated
+        rows, cols = hungarian(matching_cost(pred["obj"].detach(), logits.detach(), targets, weights[:3]))
     r, c = (torch.from_numpy(a).to(logits.device) for a in (rows, cols))
     obj_t = torch.zeros_like(pred["obj"])
     obj_t[r] = 1.0
     out = {"obj": F.binary_cross_entropy_with_logits(pred["obj"], obj_t)}
     zero = pred["obj"].sum() * 0
     if len(r):
-        out["mask"] = pairwise_bce(logits[r], targets[c]).diagonal().mean()
-        out["dice"] = pairwise_dice(logits[r], targets[c]).diagonal().mean()
+        out["mask"], out["dice"] = matched_bce_dice(logits[r], targets[c])
     else:
         out["mask"] = out["dice"] = zero
     use_tok = tokens is not None and pred["tokens"].shape[1] and len(r)

@@ -35,6 +35,17 @@ def pairwise_dice(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
     return 1 - num / den
 
 
+def matched_bce_dice(logits: torch.Tensor, targets: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean over the M matched pairs of :func:`pairwise_bce` and :func:`pairwise_dice` of row m
+    of ``logits`` (M, P) against row m of ``targets`` (M, P) — the diagonals of the pairwise
+    matrices, computed pair by pair (O(M·P), not O(M²·P))."""
+    P = max(logits.shape[1], 1)
+    bce = (F.softplus(logits).sum(1) - (logits * targets).sum(1)) / P
+    p = logits.sigmoid()
+    dice = 1 - (2 * (p * targets).sum(1) + 1) / (p.sum(1) + targets.sum(1) + 1)
+    return bce.mean(), dice.mean()
+
+
 def matching_cost(obj_logits: torch.Tensor, mask_logits: torch.Tensor, targets: torch.Tensor,
                   weights: tuple[float, float, float]) -> torch.Tensor:
     """Class-agnostic cost (Q, T) = w_obj · BCE(obj, 1) + w_bce · mask BCE + w_dice · Dice.
