@@ -1,4 +1,5 @@
-"""The inference shortcuts of the SAL model give the slow, readable computation's result to the bit:
+"""The inference shortcuts of the SAL model give the slow, readable computation's result to the bit
+(the sparse attention rows: to float rounding):
 the half-searched kernel map, the decoder's ``final_only`` path (chunked split attention masks,
 reused buffers) and the vectorised query flattening (``bench model`` measures the speed)."""
 from __future__ import annotations
@@ -136,3 +137,68 @@ def test_flatten_queries_matches_its_definition():
         ids, kept = flatten_queries(obj, masks, InferConfig(thr, ov))
         ref_ids, ref_kept = _flatten_by_definition(obj, masks, InferConfig(thr, ov))
         assert torch.equal(ids, ref_ids) and torch.equal(kept, ref_kept), (trial, thr, ov)
+
+
+def _object_masks(Q: int, V: int, seed: int) -> torch.Tensor:
+    """Logits like a trained decoder's: a third of the rows all blocked (they attend everywhere),
+    most of the others open on a few keys only (one object), two rows open on most keys."""
+    g = torch.Generator().manual_seed(seed)
+    logits = -torch.rand(Q, V, generator=g) - 0.1
+    for r in range(Q):
+        if r % 3:
+            logits[r, torch.randperm(V, generator=g)[: 2 + r % 5]] = 1.0
+    logits[1, : V // 2] = logits[2, : V - 3] = 1.0
+    return logits
+
+
+def test_pair_attention_rows_equal_multihead_attention_to_float_rounding():
+    """The sparse rows (at most 1/16 of the keys open) are computed over their open pairs only: the
+    same attention as the dense masked softmax, forward and gradients, to float rounding; with
+    ``sparse_share=0`` the split path is the dense one and equal to the bit."""
+    from sal_lite.model.decoder import SPARSE_SHARE, attention_blocked, sparse_cross_attention, split_mask
+    torch.manual_seed(1)
+    Q, V, d = 30, 400, 16
+    mha = nn.MultiheadAttention(d, 4, batch_first=True)
+    logits = _object_masks(Q, V, 2)
+    blocked = attention_blocked(logits)
+    n_open = (~blocked).sum(1)
+    assert int((n_open <= SPARSE_SHARE * V).sum()) >= 15 and int((n_open == V).sum()) == 10   # all three kinds
+    q = torch.randn(1, Q, d, requires_grad=True)
+    key, value = torch.randn(1, V, d), torch.randn(1, V, d, requires_grad=True)
+    ref = mha(q, key, value, attn_mask=attention_mask(logits), need_weights=False)[0]
+    got = sparse_cross_attention(mha, q, key, value, blocked)
+    assert torch.allclose(got, ref, atol=1e-6) and not torch.equal(got, ref)
+    w = torch.randn_like(ref)
+    g_ref = torch.autograd.grad((ref * w).sum(), [q, value, mha.in_proj_weight])
+    g_got = torch.autograd.grad((got * w).sum(), [q, value, mha.in_proj_weight])
+    for a, b in zip(g_ref, g_got):
+        assert torch.allclose(a, b, atol=1e-5)
+    with torch.no_grad():
+        split = split_mask(logits)
+        assert torch.allclose(split_cross_attention(mha, q, key, value, *split), ref, atol=1e-6)
+        assert torch.equal(split_cross_attention(mha, q, key, value, *split, sparse_share=0), ref)
+
+
+def test_shipped_model_final_only_equals_its_plain_forward_to_the_bit():
+    """On the shipped checkpoint (whose masks are object masks, so the sparse rows are used) the
+    inference path and the plain forward of every layer agree to the bit, and the sparse rows change
+    no segment of the sample scan against the all-dense attention."""
+    from sal_lite.data import read_bin
+    from sal_lite.data.samples import checkpoint, kitti_sequence
+    from sal_lite.model import decoder
+    from sal_lite.model.infer import load_model
+    model, _ = load_model(checkpoint("pseudo"))
+    pts = read_bin(kitti_sequence() / "velodyne" / "000013.bin")
+    with torch.no_grad():
+        full = model([torch.from_numpy(pts)])[0]["preds"][-1]
+        last = model([torch.from_numpy(pts)], final_only=True)[0]["preds"][0]
+    for k in full:
+        assert torch.equal(last[k], full[k]), k
+    inst, tok = predict_points(model, pts)
+    old, decoder.SPARSE_SHARE = decoder.SPARSE_SHARE, 0.0
+    try:
+        inst0, tok0 = predict_points(model, pts)
+    finally:
+        decoder.SPARSE_SHARE = old
+    assert np.array_equal(inst, inst0) and len(tok) == len(tok0) > 5
+    assert np.allclose(tok, tok0, atol=1e-5)

@@ -41,6 +41,15 @@ def test_bigtrain_doubles_the_data_at_the_same_steps():
     assert _steps("mix") == 1020 and abs(_steps("bigtrain") - _steps("mix")) / _steps("mix") < 0.05
 
 
+def test_long_rows_train_twice_the_steps_with_the_lr_drop_at_three_quarters():
+    for name in ("gt_long", "mix_long"):
+        variant, queries, streets, epochs = scaling.ROWS[name]
+        assert (queries, streets, _steps(name)) == (300, TRAIN_STREETS, 2 * _steps(variant)) and _steps(name) == 2040
+        t = table1.variant_preset(variant, epochs=epochs).train
+        assert (t.epochs, t.lr_drop) == (20, 15) and scaling.row_queries(name) is None
+        assert table1.variant_preset(variant, epochs=table1.SCALE_EPOCHS).train.lr_drop == 7   # the shipped: 7 of 10
+
+
 def test_shipped_table2_holds_every_row_and_agrees_with_table1():
     """The shipped Table 2 file: every row, its recorded settings, and the 300-query rows equal to Table 1's
     (the same shipped checkpoints, evaluated on the same 12 validation scans)."""
@@ -56,6 +65,7 @@ def test_shipped_table2_holds_every_row_and_agrees_with_table1():
         for m in ("full/pq_present", "frustum/pq_present", "full/pq_all"):
             assert t2.value(name, m) == t1.value(name, m), (name, m)
     assert t2.row("bigtrain").info["steps"] == 990 and t2.row("mix").info["steps"] == 1020
+    assert t2.row("gt_long").info["steps"] == t2.row("mix_long").info["steps"] == 2040
     for name in scaling.ROWS:                 # things / stuff: means of the per-class values over the classes present
         cls = t2.row(name).nested("class_full")
         for key, ids in (("pq_things", THING_IDS), ("pq_stuff", STUFF_IDS)):

@@ -7,9 +7,10 @@ The model timed is the shipped pseudo-trained checkpoint by default (its preset 
 Scans: the shipped ``data_samples/kitti`` scan 000000 (~56k points) and, when present, the
 real KITTI scan ``../shared/real/kitti_raw_scans/000000.bin`` (~124k points), or ``--scan``.
 Baselines in the same process: (1) the model's plain forward (every decoder layer's heads and
-full attention masks, as in training) followed by the same flattening, which ``predict`` replaces
+full (Q, V) masks) followed by the same flattening, which ``predict`` replaces
 by its ``final_only`` path (chunked split attention masks, reused buffers; the same segments and
-tokens to the bit, checked here on every scan); (2) one 16-channel 3×3×3 submanifold convolution
+tokens to the bit, checked here on every scan); (2) training steps with every masked attention row
+dense (no :func:`~sal_lite.model.decoder.pair_attention`), from the same weights; (3) one 16-channel 3×3×3 submanifold convolution
 against dense ``torch.nn.functional.conv3d`` on the scan's occupied grid (cropped to |x|, |y| < 20 m
 so the dense grid fits in memory). Times are medians over ``--repeats`` runs after one warm-up.
 Bars: classroom inference < 1 s per scan on 2 cores (issue 6); ≤ 0.3 s on the real scan (issue 13).
@@ -80,12 +81,19 @@ def conv_baseline(xyz: np.ndarray, voxel: float, repeats: int) -> tuple[float, f
     return t_sparse, t_dense, len(coords)
 
 
-def train_speed(preset, token_dim: int, steps: int) -> float:
-    """Training steps per second (batch = preset batch size) on the sample scans' GT."""
+def train_speed(preset, token_dim: int, steps: int, init: dict | None = None, sparse: bool = True) -> float:
+    """Training steps per second (batch = preset batch size) on the sample scans' GT, from the
+    weights ``init`` (a trained model's: its masks are object masks, as for most of a training;
+    None: a fresh model). ``sparse`` False: every masked cross-attention row dense (the baseline
+    of :func:`~sal_lite.model.decoder.sparse_cross_attention`)."""
+    from ..model import decoder
     samples = load_samples(kitti_sequence(), "gt", limit=4)
     rng = np.random.default_rng(0)
     tok = [torch.nn.functional.normalize(torch.randn(int(s.instance.max()), token_dim), dim=1) for s in samples]
     model = SALModel(preset.model, token_dim).train()
+    if init is not None:
+        model.load_state_dict(init)
+    share, decoder.SPARSE_SHARE = decoder.SPARSE_SHARE, (decoder.SPARSE_SHARE if sparse else 0.0)
     opt = torch.optim.AdamW(model.parameters(), lr=preset.train.lr)
     bs = preset.train.batch_size
 
@@ -99,7 +107,10 @@ def train_speed(preset, token_dim: int, steps: int) -> float:
         opt.zero_grad()
         loss.backward()
         opt.step()
-    return 1.0 / _time(step, steps)
+    try:
+        return 1.0 / _time(step, steps)
+    finally:
+        decoder.SPARSE_SHARE = share
 
 
 def run(args: argparse.Namespace) -> int:
@@ -117,14 +128,15 @@ def run(args: argparse.Namespace) -> int:
         model, preset = load_model(checkpoint("pseudo") if args.ckpt == "shipped" else Path(args.ckpt))
         args.token_dim = model.token_dim
     with text_output(args.json):
-        rows, sps = _measure(args, preset, model, scans)
+        rows, sps, sps_dense = _measure(args, preset, model, scans)
     first = rows[0]
     figures = {"inference_s_per_scan": first["inference_s"], "sparse_conv_s": first["sparse_conv_s"],
                "train_steps_per_s": sps}
     on_real = [r for r in rows if Path(r["scan"]).resolve() == real.resolve()]
     if on_real:                                       # the issue-13 bar: <= 0.3 s on the real 124k-point scan
         figures["inference_s_real_scan"] = on_real[0]["inference_s"]
-    report("model", figures, {"dense_conv_s": first["dense_conv_s"], "plain_forward_s": first["plain_forward_s"]},
+    report("model", figures, {"dense_conv_s": first["dense_conv_s"], "plain_forward_s": first["plain_forward_s"],
+                              "train_steps_per_s_dense_attention": sps_dense},
            first["dense_conv_s"] / max(first["sparse_conv_s"], 1e-12), args.json,
            {"scans": rows, "preset": preset.name, "token_dim": args.token_dim, "ckpt": args.ckpt})
     return 0
@@ -153,7 +165,10 @@ def _measure(args, preset, model, scans) -> tuple[list[dict], float]:
               f"vs dense conv3d {td * 1e3:.1f} ms -> sparse/dense = {ts / td:.2f}")
         rows.append({"scan": str(path), "points": len(pts), "voxels": n_vox, "inference_s": t, "plain_forward_s": tp,
                      "sparse_conv_s": ts, "dense_conv_s": td, "conv_voxels": nv})
-    sps = train_speed(preset, args.token_dim, args.train_steps)
+    init = None if args.ckpt == "random" else model.state_dict()            # the timed model's weights
+    sps = train_speed(preset, args.token_dim, args.train_steps, init)
+    dense = train_speed(preset, args.token_dim, args.train_steps, init, sparse=False)
     print(f"training ({preset.name}, batch {preset.train.batch_size}, sample-scan GT, token_dim "
-          f"{args.token_dim}): {sps:.2f} steps/s  ({1 / sps:.2f} s/step)")
-    return rows, sps
+          f"{args.token_dim}, from {'a fresh model' if init is None else 'the timed weights'}): {sps:.2f} steps/s "
+          f"({1 / sps:.2f} s/step); every attention row dense: {dense:.2f} steps/s -> sparse/dense = {dense / sps:.2f}")
+    return rows, sps, dense

@@ -10,6 +10,12 @@ self-attention -> FFN. After the initial queries and after every layer the heads
 * CLIP token: 3-layer MLP, L2-normalised, dimension of the token encoder in use.
 
 The list of per-layer predictions feeds the auxiliary (deep-supervision) losses.
+
+Masked attention at the cost of what it reads: a query whose mask is one object attends to ≈ 1 %
+of the voxels, so such rows are computed over their open (query, key) pairs only
+(:func:`pair_attention`), in training (:func:`sparse_cross_attention`, with gradients) and in
+inference (:func:`split_cross_attention`); training takes the mask losses' logits at the sampled
+points only (:func:`mask_logits`). ``bench model`` measures both.
 """
 from __future__ import annotations
 
@@ -41,9 +47,10 @@ class DecoderLayer(nn.Module):
 
     def forward(self, q, qpos, mem, mpos, attn_mask, key=None):
         """q, qpos: (1, Q, d); mem, mpos: (1, V, d); attn_mask: (Q, V) float, -inf = blocked
-        (:func:`attention_mask`; a bool mask, True = blocked, gives the same result), or the
-        split form ``(bias, masked, open)`` of :func:`attention_split` (inference, where ``key``
-        is ``mem + mpos`` computed once for every layer)."""
+        (:func:`attention_mask`, through ``nn.MultiheadAttention``), (Q, V) bool, True = blocked
+        (:func:`attention_blocked`, training: :func:`sparse_cross_attention`), or the split form
+        ``(bias, masked, open)`` of :func:`attention_split` / :func:`split_mask` (inference, where
+        ``key`` is ``mem + mpos`` computed once for every layer)."""
         if isinstance(attn_mask, tuple):
             a = split_cross_attention(self.cross, q + qpos, mem + mpos if key is None else key, mem, *attn_mask)
         elif attn_mask.dtype == torch.bool:
@@ -115,6 +122,15 @@ def attention_mask(mask_logits: torch.Tensor) -> torch.Tensor:
     where blocked, 0 elsewhere. The float form is what ``nn.MultiheadAttention`` turns a bool
     mask into; built here in one pass."""
     return torch.zeros_like(mask_logits).masked_fill_(attention_blocked(mask_logits), float("-inf"))
+
+
+def split_mask(mask_logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The split form ``(bias, masked, open)`` of :func:`attention_mask` (see :func:`attention_split`)
+    from full (Q, V) logits: what the decoder's plain forward hands the attention, so that it and
+    the ``final_only`` path (which builds the same form chunk by chunk) agree to the bit."""
+    is_open = mask_logits.detach().amax(1) < 0.0                           # all blocked: attend everywhere
+    masked, open_ = torch.nonzero(~is_open).flatten(), torch.nonzero(is_open).flatten()
+    return attention_mask(mask_logits)[masked], masked, open_
 
 
 _OPEN, _BLOCKED = torch.tensor(0.0), torch.tensor(float("-inf"))
@@ -288,9 +304,11 @@ class QueryDecoder(nn.Module):
         for layer in self.layers:
             if final_only:
                 blocked = attention_split(self.heads.mask_embedding(q[0]), mask_feats, buf)
-            else:
+            elif lazy:
                 with torch.no_grad():                                        # (Q, V) bool: sparse attention
                     blocked = attention_blocked(mask_logits(preds[-1]))
+            else:                                                            # eval, every layer's prediction
+                blocked = split_mask(preds[-1]["masks"])
             q = layer(q, qpos, mem[None], mpos[None], blocked, key)
             if not final_only:
                 preds.append(self.heads(q[0], mask_feats, lazy=lazy))
