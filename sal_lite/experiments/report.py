@@ -113,7 +113,9 @@ WHY_NOT: dict[str, str] = {
     "SAL model > its pseudo-labels": "the student underfits: on 204 scans and 1020 steps it reaches 33 PQ in the "
                                      "frustum of the sample's val scans where its LiteSAM teacher has 45, and 32 vs 48 "
                                      "on its own training scans (0 on vegetation and fence there; notebook 06, "
-                                     "section 7; paper: ~19k scans, 30 epochs)",
+                                     "section 7; paper: ~19k scans, 30 epochs); twice the steps (Table 2's "
+                                     "mix_long) lifts it from 37 to 41 on the 12 val scans' frustum, where the "
+                                     "labels have 48",
     "frustum filter > naive": "one seed each on 12 scans; the naive model is the one the paper expects to fail",
     "+FrankenFrustum > frustum": "it fails when segments that are no target stay in the cloud as negatives of every "
                                  "mask (train --keep-non-targets): a stitched cloud holds four frusta of them "
@@ -123,7 +125,10 @@ WHY_NOT: dict[str, str] = {
     "pseudo-trained >= 80 % of GT-trained": "49 % on the means over three seeds (24.9 vs 50.6; the shipped seed-0 "
                                             "pair 50 %): the student now beats the GT-trained model on several "
                                             "thing classes but merges stuff into its neighbours — sidewalk into "
-                                            "parking, trees, trunks and poles into buildings (notebook 06, section 7)",
+                                            "parking, trees, trunks and poles into buildings (notebook 06, section 7); "
+                                            "twice the steps (Table 2's long rows) does not close it: 51 % on the val "
+                                            "scans, 44 % and 48 % on two never-tuned streets, as GT training gains more "
+                                            "from the extra steps than pseudo-label training",
     "SAL > lifted, frustum": "inside the frustum the baseline is the teacher itself (its segments and image tokens); "
                              "the model's segments there are weaker than its teacher's and its tokens share an "
                              "offset that biases every class score (notebook 07, section 7)",
@@ -138,7 +143,8 @@ WHY_NOT: dict[str, str] = {
     "queries help pseudo more than GT": "one seed per row; the GT-trained model's seed spread (5.2 PQ) is larger "
                                         "than either gain",
     "more pseudo-labelled data helps": "bigtrain doubles the scans at the same number of steps (the classroom "
-                                       "budget), so each scan is seen half as often; the paper trains longer on more data",
+                                       "budget), so each scan is seen half as often; the paper trains longer on more data "
+                                       "(twice the steps on the same data: +3.1, Table 2's mix_long)",
     "token loss helps the linear probe": "one seed each, and the probe of the model trained without the token loss "
                                          "scores higher (7.3 vs 10.9 PQ); the probe is fitted on the segments of "
                                          "only the sample's 12 training scans for both models",

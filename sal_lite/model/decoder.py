@@ -11,11 +11,11 @@ self-attention -> FFN. After the initial queries and after every layer the heads
 
 The list of per-layer predictions feeds the auxiliary (deep-supervision) losses.
 
-Masked attention at the cost of what it reads: a query whose mask is one object attends to ≈ 1 %
-of the voxels, so such rows are computed over their open (query, key) pairs only
-(:func:`pair_attention`), in training (:func:`sparse_cross_attention`, with gradients) and in
-inference (:func:`split_cross_attention`); training takes the mask losses' logits at the sampled
-points only (:func:`mask_logits`). ``bench model`` measures both.
+Training computes masked attention at the cost of what it reads: a query whose mask is one object
+attends to ≈ 1 % of the voxels, so such rows are computed over their open (query, key) pairs only
+(:func:`sparse_cross_attention`, :func:`pair_attention`), and the mask losses take their logits at
+the sampled points only (:func:`mask_logits`). ``bench model`` measures the training step against
+every row dense.
 """
 from __future__ import annotations
 
@@ -49,8 +49,8 @@ class DecoderLayer(nn.Module):
         """q, qpos: (1, Q, d); mem, mpos: (1, V, d); attn_mask: (Q, V) float, -inf = blocked
         (:func:`attention_mask`, through ``nn.MultiheadAttention``), (Q, V) bool, True = blocked
         (:func:`attention_blocked`, training: :func:`sparse_cross_attention`), or the split form
-        ``(bias, masked, open)`` of :func:`attention_split` / :func:`split_mask` (inference, where
-        ``key`` is ``mem + mpos`` computed once for every layer)."""
+        ``(bias, masked, open)`` of :func:`attention_split` (inference, where ``key`` is
+        ``mem + mpos`` computed once for every layer)."""
         if isinstance(attn_mask, tuple):
             a = split_cross_attention(self.cross, q + qpos, mem + mpos if key is None else key, mem, *attn_mask)
         elif attn_mask.dtype == torch.bool:
@@ -124,15 +124,6 @@ def attention_mask(mask_logits: torch.Tensor) -> torch.Tensor:
     return torch.zeros_like(mask_logits).masked_fill_(attention_blocked(mask_logits), float("-inf"))
 
 
-def split_mask(mask_logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The split form ``(bias, masked, open)`` of :func:`attention_mask` (see :func:`attention_split`)
-    from full (Q, V) logits: what the decoder's plain forward hands the attention, so that it and
-    the ``final_only`` path (which builds the same form chunk by chunk) agree to the bit."""
-    is_open = mask_logits.detach().amax(1) < 0.0                           # all blocked: attend everywhere
-    masked, open_ = torch.nonzero(~is_open).flatten(), torch.nonzero(is_open).flatten()
-    return attention_mask(mask_logits)[masked], masked, open_
-
-
 _OPEN, _BLOCKED = torch.tensor(0.0), torch.tensor(float("-inf"))
 
 
@@ -167,6 +158,36 @@ def attention_split(embed: torch.Tensor, mask_feats: torch.Tensor, out: torch.Te
     return out[:n], masked, torch.nonzero(is_open).flatten()
 
 
+def split_cross_attention(mha: nn.MultiheadAttention, query: torch.Tensor, key: torch.Tensor,
+                          value: torch.Tensor, bias: torch.Tensor, masked: torch.Tensor,
+                          open_: torch.Tensor) -> torch.Tensor:
+    """``mha(query, key, value, attn_mask=M, need_weights=False)[0]`` for one scan (batch 1,
+    ``batch_first``, key ≠ value, no dropout) with M in the split form of :func:`attention_split`:
+    the ``open_`` queries attend without a mask, the ``masked`` ones with their ``bias`` rows. The
+    same projections, head layout and ``scaled_dot_product_attention`` calls as
+    ``F.multi_head_attention_forward``, so equal to it to the bit (each query row is computed on
+    its own); faster because open rows neither build nor read a mask row. (Computing the one-object
+    rows pair by pair, as training does, measured no faster here: 1.03× the time on the real KITTI scan.)"""
+    E, H = mha.embed_dim, mha.num_heads
+    hd = E // H
+    w_q, w_k, w_v = mha.in_proj_weight.chunk(3)
+    b_q, b_k, b_v = mha.in_proj_bias.chunk(3)
+    q = F.linear(query.transpose(1, 0), w_q, b_q)                            # (Q, 1, E)
+    k = F.linear(key.transpose(1, 0), w_k, b_k)                              # (V, 1, E)
+    v = F.linear(value.transpose(1, 0), w_v, b_v)
+    Q, S = q.shape[0], k.shape[0]
+    q = q.view(Q, H, hd).transpose(0, 1).view(1, H, Q, hd)
+    k = k.view(S, H, hd).transpose(0, 1).reshape(1, H, S, hd).contiguous()   # contiguous: faster, same values
+    v = v.view(S, H, hd).transpose(0, 1).reshape(1, H, S, hd).contiguous()
+    out = q.new_empty(1, H, Q, hd)
+    if len(open_):
+        out[:, :, open_] = F.scaled_dot_product_attention(q[:, :, open_], k, v)
+    if len(masked):
+        out[:, :, masked] = F.scaled_dot_product_attention(q[:, :, masked], k, v, bias[None, None])
+    a = F.linear(out.permute(2, 0, 1, 3).reshape(Q, E), mha.out_proj.weight, mha.out_proj.bias)
+    return a.view(Q, 1, E).transpose(1, 0)                                   # (1, Q, E)
+
+
 def pair_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, allowed: torch.Tensor, heads: int
                    ) -> torch.Tensor:
     """Multi-head softmax attention over the allowed (query, key) pairs only: q (R, E), k and v
@@ -186,49 +207,6 @@ def pair_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, allowed: t
 
 #: rows of a masked cross-attention with at most this share of the keys open are computed pair by pair
 SPARSE_SHARE = 1 / 16
-
-
-def split_cross_attention(mha: nn.MultiheadAttention, query: torch.Tensor, key: torch.Tensor,
-                          value: torch.Tensor, bias: torch.Tensor, masked: torch.Tensor,
-                          open_: torch.Tensor, sparse_share: float | None = None) -> torch.Tensor:
-    """``mha(query, key, value, attn_mask=M, need_weights=False)[0]`` for one scan (batch 1,
-    ``batch_first``, key ≠ value, no dropout) with M in the split form of :func:`attention_split`:
-    the ``open_`` queries attend without a mask, the ``masked`` ones with their ``bias`` rows. The
-    same projections, head layout and ``scaled_dot_product_attention`` calls as
-    ``F.multi_head_attention_forward``, so equal to it to the bit (each query row is computed on
-    its own); faster because open rows neither build nor read a mask row. Rows with at most
-    ``sparse_share`` · V open keys (a query on one object) are computed over those keys only
-    (:func:`pair_attention`; equal to float rounding); ``sparse_share`` None: :data:`SPARSE_SHARE`,
-    0: every masked row dense."""
-    E, H = mha.embed_dim, mha.num_heads
-    hd = E // H
-    sparse_share = SPARSE_SHARE if sparse_share is None else sparse_share
-    w_q, w_k, w_v = mha.in_proj_weight.chunk(3)
-    b_q, b_k, b_v = mha.in_proj_bias.chunk(3)
-    q = F.linear(query.transpose(1, 0), w_q, b_q)                            # (Q, 1, E)
-    k = F.linear(key.transpose(1, 0), w_k, b_k)                              # (V, 1, E)
-    v = F.linear(value.transpose(1, 0), w_v, b_v)
-    Q, S = q.shape[0], k.shape[0]
-    k2, v2, q2 = k.view(S, E), v.view(S, E), q.view(Q, E)                   # pair_attention's layout
-    q = q.view(Q, H, hd).transpose(0, 1).view(1, H, Q, hd)
-    k = k.view(S, H, hd).transpose(0, 1).reshape(1, H, S, hd).contiguous()   # contiguous: faster, same values
-    v = v.view(S, H, hd).transpose(0, 1).reshape(1, H, S, hd).contiguous()
-    out = q.new_empty(1, H, Q, hd)
-    if len(open_):
-        out[:, :, open_] = F.scaled_dot_product_attention(q[:, :, open_], k, v)
-    if len(masked) and sparse_share > 0:                                     # small masks: pair by pair
-        allowed = bias == 0
-        small = torch.count_nonzero(allowed, dim=1) <= max(1, int(sparse_share * S))
-        if bool(small.any()):
-            rows = torch.nonzero(small).flatten()
-            o = pair_attention(q2[masked[rows]], k2, v2, allowed[rows], H)      # (R, E)
-            out[0, :, masked[rows]] = o.view(len(rows), H, hd).transpose(0, 1)
-            keep = torch.nonzero(~small).flatten()
-            masked, bias = masked[keep], bias.index_select(0, keep)
-    if len(masked):
-        out[:, :, masked] = F.scaled_dot_product_attention(q[:, :, masked], k, v, bias[None, None])
-    a = F.linear(out.permute(2, 0, 1, 3).reshape(Q, E), mha.out_proj.weight, mha.out_proj.bias)
-    return a.view(Q, 1, E).transpose(1, 0)                                   # (1, Q, E)
 
 
 def sparse_cross_attention(mha: nn.MultiheadAttention, query: torch.Tensor, key: torch.Tensor,
@@ -256,7 +234,7 @@ def sparse_cross_attention(mha: nn.MultiheadAttention, query: torch.Tensor, key:
     v = F.linear(value[0], w_v, b_v)
     Q, V = blocked.shape
     n_open = V - blocked.sum(1)                                              # (Q,) open keys per row
-    sparse = n_open <= max(1, int(sparse_share * V))
+    sparse = n_open <= int(sparse_share * V)                                # 0: every row dense
     rows_s = torch.nonzero(sparse).flatten()
     rows_full = torch.nonzero(~sparse & (n_open == V)).flatten()             # nothing blocked
     rows_mask = torch.nonzero(~sparse & (n_open < V)).flatten()
@@ -268,7 +246,7 @@ def sparse_cross_attention(mha: nn.MultiheadAttention, query: torch.Tensor, key:
             qh = q[rows].view(len(rows), H, hd).transpose(0, 1)[None]      # (1, H, R, hd)
             m = None
             if bias is not None:
-                m = torch.zeros(len(rows), V, dtype=q.dtype).masked_fill_(blocked[rows], float("-inf"))[None, None]
+                m = q.new_zeros(len(rows), V).masked_fill_(blocked[rows], float("-inf"))[None, None]
             o = F.scaled_dot_product_attention(qh, kh, vh, m)                # (1, H, R, hd)
             parts.append(o[0].transpose(0, 1).reshape(len(rows), E))
             order.append(rows)
@@ -308,7 +286,7 @@ class QueryDecoder(nn.Module):
                 with torch.no_grad():                                        # (Q, V) bool: sparse attention
                     blocked = attention_blocked(mask_logits(preds[-1]))
             else:                                                            # eval, every layer's prediction
-                blocked = split_mask(preds[-1]["masks"])
+                blocked = attention_mask(preds[-1]["masks"])                 # (Q, V)
             q = layer(q, qpos, mem[None], mpos[None], blocked, key)
             if not final_only:
                 preds.append(self.heads(q[0], mask_feats, lazy=lazy))
