@@ -71,3 +71,29 @@ def test_shipped_table2_holds_every_row_and_agrees_with_table1():
         for key, ids in (("pq_things", THING_IDS), ("pq_stuff", STUFF_IDS)):
             vals = [v for n, v in cls.items() if CLASS_NAMES.index(n) + 1 in ids]
             assert abs(t2.value(name, f"full/{key}") - sum(vals) / len(vals)) < 0.01, (name, key)
+
+
+def test_fresh_streets_scores_every_row_and_the_labels(tmp_path, monkeypatch):
+    """``table2 --fresh``: on a "street" (here the sample sequence and its shipped pseudo-labels) every
+    trained row is scored full-cloud and in the frustum, the labels in the frustum, and the file holds
+    what Table 1's evaluator gives for the same predictions."""
+    import json
+
+    from sal_lite.data import frustum_mask, load_sequence
+    from sal_lite.data import samples
+    d = tmp_path / "street7"
+    (d / "data" / "sequences").mkdir(parents=True)
+    (d / "pseudo" / "sequences" / "00").mkdir(parents=True)
+    (d / "data" / "sequences" / "00").symlink_to(samples.kitti_sequence().resolve())
+    (d / "pseudo" / "sequences" / "00" / "pseudo").symlink_to((samples.pseudo_root() / "sequences" / "00" / "pseudo").resolve())
+    monkeypatch.setattr(scaling, "street", lambda seed, root: d)
+    res = scaling.fresh_streets([7], tmp_path / "runs", tmp_path, names=("mix", "gt"))["scaling_fresh"]
+    assert res.variants == ["pseudo_labels", "mix", "gt"]
+    seq = load_sequence(samples.kitti_sequence())
+    frames = [seq.frame(s, images=False, labels=True) for s in seq.scan_ids]
+    preds = table1.predict_frames(scaling.checkpoint(tmp_path / "runs", "mix"), frames)
+    assert res.value("mix", "7/frustum") == table1.pq_dict(preds, frames, [frustum_mask(f) for f in frames])["pq_present"]
+    assert res.value("mix", "7/full") == table1.pq_dict(preds, frames)["pq_present"]
+    assert res.value("gt", "7/full") > res.value("mix", "7/full") > 0 and 0 < res.value("pseudo_labels", "7/frustum") <= 100
+    saved = json.loads((tmp_path / "runs" / "table2_fresh.json").read_text())
+    assert saved["meta"]["streets"] == [7]

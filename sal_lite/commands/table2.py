@@ -26,9 +26,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--streets-root", type=Path, default=Path("out/streets"),
                    help="where the rendered training / validation streets are built and reused")
     p.add_argument("--ship", action="store_true", help="also copy table2.json to sal_lite/assets/table2_classroom.json")
+    p.add_argument("--fresh", type=int, nargs="+", default=None, metavar="SEED",
+                   help="instead: evaluate every trained row on streets rendered with these seeds (built under "
+                        "--streets-root if absent, ~1-2 min each; e.g. 31415 77001, which nobody tuned on), full "
+                        "cloud and frustum, with the pseudo / GT ratios; writes out-dir/table2_fresh.json")
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..experiments.scaling import run_table2
+    from ..experiments.scaling import fresh_streets, run_table2
+    if args.fresh:
+        fresh_streets(args.fresh, args.out_dir, args.streets_root, args.rows)
+        return 0
     run_table2(args.out_dir, args.rows, args.jobs, args.evaluate_only, args.ship, args.streets_root)
     return 0

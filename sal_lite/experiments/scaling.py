@@ -24,6 +24,7 @@ The paper's 200-query rows are not trained (the issue asks for 100 vs 300). Stre
 
     python -m sal_lite table2 --jobs 2                   # trains gt_q100, mix_q100, bigtrain (2 at a time), evaluates
     python -m sal_lite table2 --evaluate-only --ship     # re-evaluates runs/table2/*.pt, copies the JSON to assets
+    python -m sal_lite table2 --fresh 31415 77001        # every row on two streets nobody tuned on
 
 Writes ``<out-dir>/table2.json`` (:mod:`.results` layout, table ``scaling``).
 """
@@ -42,7 +43,7 @@ from .paper import TABLE2_PQ
 from .partial_labels import (METRIC, SCALE_EPOCHS, SHIPPED, _agnostic, _class_pq, _pq, cli_command, flat, pq_dict,
                              predict_frames, run_jobs)
 from .results import Row, Table, results, write_results
-from .streets import DEFAULT_ROOT, SCANS_PER_STREET, TRAIN_STREETS, streets, val_street_frames
+from .streets import DEFAULT_ROOT, SCANS_PER_STREET, TRAIN_STREETS, street, streets, val_street_frames
 
 BIG_STREETS = tuple(range(TRAIN_STREETS[0], TRAIN_STREETS[0] + 2 * len(TRAIN_STREETS)))   # 60 000-60 031
 TABLE2_FILE = "table2_classroom.json"
@@ -100,6 +101,50 @@ def train_rows(names, out_dir: str | Path, root: str | Path = DEFAULT_ROOT, jobs
                          pseudo_root=str(samples.pseudo_root()), out=str(out_dir / f"{name}.pt"), epochs=epochs,
                          streets=tuple(map(str, street_dirs(name, root))), queries=row_queries(name)))
     return run_jobs(todo, jobs) if todo else {}
+
+
+#: the (pseudo-trained, GT-trained) pairs whose ratio :func:`fresh_streets` prints (paper: 0.91)
+PAIRS = (("mix", "gt"), ("mix_long", "gt_long"))
+
+
+def fresh_streets(seeds, out_dir: str | Path = Path("runs/table2"), root: str | Path = DEFAULT_ROOT,
+                  names=tuple(ROWS)):
+    """Every trained row on streets rendered with ``seeds`` (built under ``root`` if absent; use seeds
+    nobody tuned on, e.g. 31 415 and 77 001): class-agnostic PQ (Table 1's evaluation, classes present)
+    on the full cloud and in the frustum of all 12 scans of each street, beside the pseudo-labels'
+    frustum PQ; prints the pseudo / GT ratio of each of :data:`PAIRS`. Writes
+    ``out_dir/table2_fresh.json`` (table ``scaling_fresh``, one row per model plus ``pseudo_labels``)."""
+    from ..data import load_sequence
+    from ..model.sources import label_source
+    from .streets import pseudo_dir_of, sequence_of
+    torch.set_num_threads(1)
+    out_dir, vals = Path(out_dir), {}
+    for seed in seeds:
+        d = street(seed, root)
+        seq = load_sequence(sequence_of(d))
+        frames = [seq.frame(sid, images=False, labels=True) for sid in seq.scan_ids]
+        fr = [frustum_mask(f) for f in frames]
+        labels = label_source(pseudo_dir_of(d))
+        vals.setdefault("pseudo_labels", {})[f"{seed}/frustum"] = pq_dict([labels(f)[0] for f in frames], frames,
+                                                                          fr)["pq_present"]
+        print(f"street {seed} ({len(frames)} scans): pseudo-labels frustum {vals['pseudo_labels'][f'{seed}/frustum']:.1f}")
+        for name in names:
+            ck = checkpoint(out_dir, name)
+            if not ck.is_file():
+                continue
+            preds = predict_frames(ck, frames)
+            v = vals.setdefault(name, {})
+            v[f"{seed}/full"], v[f"{seed}/frustum"] = (pq_dict(preds, frames, m)["pq_present"] for m in (None, fr))
+            print(f"  {name:9s} full {v[f'{seed}/full']:5.1f}  frustum {v[f'{seed}/frustum']:5.1f}", flush=True)
+        for a, b in PAIRS:
+            if a in vals and b in vals:
+                print(f"  {a} / {b}, full cloud: {vals[a][f'{seed}/full'] / max(vals[b][f'{seed}/full'], 1e-9):.2f} "
+                      f"(paper 0.91)")
+    rows = tuple(Row(n, v, {"command": command(n) if n in ROWS else None}) for n, v in vals.items())
+    res = results(Table("scaling_fresh", "Table 2 rows on never-tuned streets", METRIC, rows),
+                  meta={"streets": [int(s) for s in seeds], "streets_root": str(root)})
+    write_results(out_dir / "table2_fresh.json", res)
+    return res
 
 
 def run_table2(out_dir: str | Path = Path("runs/table2"), names=tuple(ROWS), jobs: int = 2,
