@@ -72,3 +72,14 @@ def test_loss_point_sampling_covers_small_segments():
     assert len(torch.unique(sel)) == len(sel) and (inst[sel] > 0).all()
     assert int((inst[sel] == 2).sum()) == 10 and int((inst[sel] == 3).sum()) == 3
     assert 100 <= int((inst[sel] == 1).sum()) <= 200
+
+
+def test_matched_bce_dice_are_the_diagonals_of_the_pairwise_costs():
+    from sal_lite.model.matching import matched_bce_dice
+    g = torch.Generator().manual_seed(4)
+    x = torch.randn(9, 300, generator=g) * 4
+    y = (torch.rand(9, 300, generator=g) < 0.3).float()
+    bce, dice = matched_bce_dice(x, y)
+    assert torch.allclose(bce, pairwise_bce(x, y).diagonal().mean(), rtol=1e-6)
+    assert torch.allclose(dice, pairwise_dice(x, y).diagonal().mean(), rtol=1e-6)
+    assert 0 < float(dice) < 1 and float(bce) > 0

@@ -10,8 +10,8 @@ Baselines in the same process: (1) the model's plain forward (every decoder laye
 full (Q, V) masks) followed by the same flattening, which ``predict`` replaces
 by its ``final_only`` path (chunked split attention masks, reused buffers; the same segments and
 tokens to the bit, checked here on every scan); (2) training steps with every masked attention row
-dense (no :func:`~sal_lite.model.decoder.pair_attention`), from the same weights; (3) one 16-channel 3×3×3 submanifold convolution
-against dense ``torch.nn.functional.conv3d`` on the scan's occupied grid (cropped to |x|, |y| < 20 m
+dense (no :func:`~sal_lite.model.decoder.pair_attention`), from the same weights; (3) one 16-channel
+3×3×3 submanifold convolution against dense ``torch.nn.functional.conv3d`` on the scan's occupied grid (cropped to |x|, |y| < 20 m
 so the dense grid fits in memory). Times are medians over ``--repeats`` runs after one warm-up.
 Bars: classroom inference < 1 s per scan on 2 cores (issue 6); ≤ 0.3 s on the real scan (issue 13).
 """

@@ -18,6 +18,10 @@ class-agnostic PQ):
   (≤ 20 min on 2 cores) does not allow twice the steps, so this row measures more data at the same
   compute, not the paper's longer training on more data.
 
+* ``gt_long`` / ``mix_long`` (ours, not in the paper): the shipped recipes for twice the steps (20
+  epochs, 2040 steps): does more compute close the pseudo / GT gap? (Measured: no — both gain about a
+  seed spread, the GT-trained model more on never-tuned streets, :func:`fresh_streets`.)
+
 The paper's 200-query rows are not trained (the issue asks for 100 vs 300). Streets
 60 016-60 031 are the extra training streets (disjoint from every other seed in use, see
 :mod:`.streets`).

@@ -70,12 +70,12 @@ def layer_loss(pred: dict, targets: torch.Tensor, pts_vox: torch.Tensor, tokens:
                weights: tuple) -> dict:
     """Unweighted loss terms of one prediction layer.
 
-    pred: obj (Q,), masks (Q, V) (or lazy: mask_embed / mask_feats), tokens (Q, D). targets: (T, P) one-hot at sampled points whose
-    voxels are ``pts_vox`` (P,). tokens: (T, D) unit target tokens or None.
+    pred: obj (Q,), masks (Q, V) (or, lazy: mask_embed / mask_feats), tokens (Q, D). targets: (T, P)
+    one-hot at sampled points whose voxels are ``pts_vox`` (P,). tokens: (T, D) unit target tokens or None.
     """
     logits = mask_logits(pred, pts_vox)                                    # (Q, P)
     with torch.no_grad():                                                  # the matching is not differentiated
-        rows, cols = hungarian(matching_cost(pred["obj"].detach(), logits.detach(), targets, weights[:3]))
+        rows, cols = hungarian(matching_cost(pred["obj"], logits, targets, weights[:3]))
     r, c = (torch.from_numpy(a).to(logits.device) for a in (rows, cols))
     obj_t = torch.zeros_like(pred["obj"])
     obj_t[r] = 1.0
