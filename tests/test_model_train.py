@@ -223,3 +223,31 @@ def test_train_cli_guards_an_existing_checkpoint(tmp_path):
     train.check_out(ck, resume=False, overwrite=True)
     with pytest.raises(IsADirectoryError, match="expected a file path"):
         train.check_out(tmp_path, resume=False, overwrite=True)
+
+
+def test_lazy_training_masks_give_the_full_mask_loss_and_gradients():
+    """In training the heads return mask embeddings and the loss takes the logits at its sampled points
+    only; the loss and the gradients equal those of the full (Q, V) masks to float rounding."""
+    from sal_lite.model.decoder import mask_logits
+    from sal_lite.model.losses import scan_loss
+    torch.manual_seed(0)
+    g = np.random.default_rng(0)
+    pts = np.concatenate([g.uniform(-15, 15, (2500, 3)), g.uniform(0, 1, (2500, 1))], 1).astype(np.float32)
+    inst = torch.from_numpy((np.floor((pts[:, 0] + 15) / 5) + 1).astype(np.int64))     # 6 slabs of 5 m
+    tok = torch.nn.functional.normalize(torch.randn(int(inst.max()), 8), dim=1)
+    model = SALModel(replace(CLASSROOM.model, num_queries=20), 8).train()
+    out = model([torch.from_numpy(pts)])[0]
+    assert "masks" not in out["preds"][0] and "mask_embed" in out["preds"][0]
+    full = dict(out, preds=[{k: v for k, v in p.items() if k not in ("mask_embed", "mask_feats")}
+                            | {"masks": mask_logits(p)} for p in out["preds"]])
+    w = CLASSROOM.train.loss_weights
+    lazy_loss = scan_loss(out, inst, tok, w, 1000, torch.Generator().manual_seed(1))[0]
+    full_loss = scan_loss(full, inst, tok, w, 1000, torch.Generator().manual_seed(1))[0]
+    params = [p for p in model.parameters() if p.requires_grad]
+    ga = torch.autograd.grad(lazy_loss, params, retain_graph=True, allow_unused=True)
+    gb = torch.autograd.grad(full_loss, params, allow_unused=True)
+    assert float(lazy_loss.detach()) > 0 and torch.allclose(lazy_loss, full_loss, rtol=1e-6)
+    for a, b in zip(ga, gb):                 # per parameter, relative to its gradient's norm
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert float((a - b).norm()) <= 1e-4 * float(b.norm()) + 1e-7

@@ -93,7 +93,6 @@ def train_speed(preset, token_dim: int, steps: int, init: dict | None = None, sp
     model = SALModel(preset.model, token_dim).train()
     if init is not None:
         model.load_state_dict(init)
-    share, decoder.SPARSE_SHARE = decoder.SPARSE_SHARE, (decoder.SPARSE_SHARE if sparse else 0.0)
     opt = torch.optim.AdamW(model.parameters(), lr=preset.train.lr)
     bs = preset.train.batch_size
 
@@ -107,7 +106,9 @@ def train_speed(preset, token_dim: int, steps: int, init: dict | None = None, sp
         opt.zero_grad()
         loss.backward()
         opt.step()
+    share = decoder.SPARSE_SHARE
     try:
+        decoder.SPARSE_SHARE = share if sparse else 0.0
         return 1.0 / _time(step, steps)
     finally:
         decoder.SPARSE_SHARE = share

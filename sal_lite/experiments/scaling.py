@@ -16,8 +16,7 @@ class-agnostic PQ):
 * ``bigtrain``: ``mix`` on twice the rendered streets (32 instead of 16: 396 scans instead of 204)
   for half the epochs, i.e. the **same number of steps** (990 vs 1020) — the classroom budget
   (≤ 20 min on 2 cores) does not allow twice the steps, so this row measures more data at the same
-  compute, not the paper's longer training on more data.
-
+  compute, not the paper's longer training on more data;
 * ``gt_long`` / ``mix_long`` (ours, not in the paper): the shipped recipes for twice the steps (20
   epochs, 2040 steps): does more compute close the pseudo / GT gap? (Measured: no — both gain about a
   seed spread, the GT-trained model more on never-tuned streets, :func:`fresh_streets`.)
@@ -26,7 +25,7 @@ The paper's 200-query rows are not trained (the issue asks for 100 vs 300). Stre
 60 016-60 031 are the extra training streets (disjoint from every other seed in use, see
 :mod:`.streets`).
 
-    python -m sal_lite table2 --jobs 2                   # trains gt_q100, mix_q100, bigtrain (2 at a time), evaluates
+    python -m sal_lite table2 --jobs 2                   # trains every row but gt / mix (2 at a time), evaluates
     python -m sal_lite table2 --evaluate-only --ship     # re-evaluates runs/table2/*.pt, copies the JSON to assets
     python -m sal_lite table2 --fresh 31415 77001        # every row on two streets nobody tuned on
 

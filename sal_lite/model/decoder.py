@@ -241,12 +241,10 @@ def sparse_cross_attention(mha: nn.MultiheadAttention, query: torch.Tensor, key:
     parts, order = [], []
     kh = k.view(V, H, hd).transpose(0, 1)[None]                              # (1, H, V, hd)
     vh = v.view(V, H, hd).transpose(0, 1)[None]
-    for rows, bias in ((rows_full, None), (rows_mask, True)):
+    for rows, has_mask in ((rows_full, False), (rows_mask, True)):
         if len(rows):
             qh = q[rows].view(len(rows), H, hd).transpose(0, 1)[None]      # (1, H, R, hd)
-            m = None
-            if bias is not None:
-                m = q.new_zeros(len(rows), V).masked_fill_(blocked[rows], float("-inf"))[None, None]
+            m = q.new_zeros(len(rows), V).masked_fill_(blocked[rows], float("-inf"))[None, None] if has_mask else None
             o = F.scaled_dot_product_attention(qh, kh, vh, m)                # (1, H, R, hd)
             parts.append(o[0].transpose(0, 1).reshape(len(rows), E))
             order.append(rows)
