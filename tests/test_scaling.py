@@ -23,7 +23,8 @@ def test_rows_equal_their_train_commands():
         train.add_arguments(p)
         args = p.parse_args(cmd[1:])
         preset = train.preset_for_args(args)
-        assert preset == table1.variant_preset(variant, epochs=epochs, queries=scaling.row_queries(name)), name
+        assert preset == table1.variant_preset(variant, epochs=epochs, queries=scaling.row_queries(name),
+                                               extra=scaling.ROW_EXTRA.get(name)), name
         assert preset.model.num_queries == queries and args.labels == table1.VARIANTS[variant][0]
         assert len(args.streets) == len(streets)
     # the 300-query rows are Table 1's shipped rows, trained by Table 1's own command
@@ -48,6 +49,23 @@ def test_long_rows_train_twice_the_steps_with_the_lr_drop_at_three_quarters():
         t = table1.variant_preset(variant, epochs=epochs).train
         assert (t.epochs, t.lr_drop) == (20, 15) and scaling.row_queries(name) is None
         assert table1.variant_preset(variant, epochs=table1.SCALE_EPOCHS).train.lr_drop == 7   # the shipped: 7 of 10
+
+
+def test_dense_rows_change_only_the_supervision_of_their_variant():
+    """``gt_dense`` / ``mix_dense`` / ``mix_pts``: the shipped recipes (same steps, streets, queries) with
+    only the overrides of ROW_EXTRA; an override the train CLI cannot set is refused."""
+    import pytest
+    from dataclasses import replace
+    for name, extra in scaling.ROW_EXTRA.items():
+        variant, queries, streets, epochs = scaling.ROWS[name]
+        assert (queries, streets, _steps(name)) == (300, TRAIN_STREETS, 1020)
+        base = table1.variant_preset(variant, epochs=epochs)
+        assert table1.variant_preset(variant, epochs=epochs, extra=extra) == replace(base, train=replace(base.train, **extra))
+    t = table1.variant_preset("mix", extra=scaling.ROW_EXTRA["mix_dense"]).train
+    assert (t.loss_points, t.min_target_points, t.max_targets) == (16384, 10, 0)
+    assert table1.variant_preset("mix").train.max_targets == table1.FF_TARGETS == 100
+    with pytest.raises(ValueError, match="no train flag"):
+        table1.cli_command("mix", "x.pt", extra={"lr": 1e-3})
 
 
 def test_shipped_table2_holds_every_row_and_agrees_with_table1():

@@ -127,6 +127,14 @@ def test_ignore_non_targets_flag():
         train.preset_for_args(p.parse_args(base + ["--ignore-non-targets", "--keep-non-targets"]))
     assert train.preset_for_args(p.parse_args(base + ["--small-as-one"])).train.small_as_one
     assert not train.preset_for_args(p.parse_args(base)).train.small_as_one
+    t = train.preset_for_args(p.parse_args(base + ["--min-target-points", "20", "--token-temperature", "0.1"])).train
+    assert (t.min_target_points, t.token_temperature) == (20, 0.1)
+    t = train.preset_for_args(p.parse_args(base)).train
+    assert (t.min_target_points, t.token_temperature) == (50, 0.0)
+    m = train.preset_for_args(p.parse_args(base + ["--d-model", "128"])).model
+    assert (m.d_model, m.ffn_dim, m.heads) == (128, 256, 4)
+    with pytest.raises(ValueError, match="multiple of"):
+        train.preset_for_args(p.parse_args(base + ["--d-model", "66"]))
 
 
 def test_ignored_non_targets_are_neither_targets_nor_negatives():
@@ -256,3 +264,21 @@ def test_frankenfrustum_join_keeps_a_wide_segment_one_instance_around_the_cloud(
     apart_sizes, sizes = np.bincount(apart.instance)[1:], np.bincount(joined.instance)[1:]   # apart: road, car, road, ...
     assert len(sizes) == copies + 1                                     # one road, every car apart
     assert sizes.max() == apart_sizes[::2].sum() and sorted(sizes[sizes != sizes.max()]) == sorted(apart_sizes[1::2])
+
+
+def test_stuff_purity_tells_a_clean_road_from_one_that_takes_in_the_sidewalk():
+    from types import SimpleNamespace
+
+    from sal_lite.data.labels import STUFF_IDS
+    from sal_lite.experiments.partial_labels import stuff_purity
+    road, sidewalk = STUFF_IDS[0], STUFF_IDS[2]
+    sem = np.array([road] * 600 + [sidewalk] * 400)
+    pts = np.zeros((1000, 4), np.float32)
+    frame = SimpleNamespace(points=pts, labels=(sem, np.zeros_like(sem)), scan_id="x")
+    clean = stuff_purity([np.array([1] * 600 + [2] * 400)], [frame])
+    assert clean == {"segments_per_scan": 2.0, "purity": 1.0, "mixed": 0.0}
+    wedges = np.array([1] * 300 + [2] * 300 + [2] * 100 + [3] * 300)   # the second piece: 300 road + 100 sidewalk
+    w = stuff_purity([wedges], [frame])
+    assert w["segments_per_scan"] == 3.0 and w["mixed"] == pytest.approx(1 / 3, abs=1e-3)
+    assert w["purity"] == pytest.approx((1 + 0.75 + 1) / 3, abs=1e-3)
+    assert stuff_purity([wedges], [frame], min_points=500)["segments_per_scan"] == 0.0

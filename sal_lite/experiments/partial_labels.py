@@ -71,25 +71,41 @@ SCALE_EPOCHS = 10                                   # 10 epochs x 204 scans / ba
 
 
 def variant_preset(name: str, preset: str = "classroom", epochs: int | None = None, seed: int = SEED,
-                   queries: int | None = None):
+                   queries: int | None = None, extra: dict | None = None):
     """The preset a Table-1 variant trains with (``epochs`` also moves the lr drop to 3/4;
-    ``queries``: another number of decoder queries, paper Table 2)."""
+    ``queries``: another number of decoder queries, paper Table 2; ``extra``: more TrainConfig
+    overrides, over the variant's, of the keys in :data:`EXTRA_FLAGS`)."""
     from dataclasses import replace
 
     from ..model.presets import get_preset
     _, over = VARIANTS[name]
     p = get_preset(preset)
-    over = dict(over, seed=seed, **({"epochs": epochs, "lr_drop": max(1, 3 * epochs // 4)} if epochs else {}))
+    over = dict(over, **_check_extra(extra), seed=seed,
+                **({"epochs": epochs, "lr_drop": max(1, 3 * epochs // 4)} if epochs else {}))
     p = replace(p, model=replace(p.model, num_queries=queries)) if queries else p
     return replace(p, train=replace(p.train, **over))
+
+
+#: TrainConfig overrides a Table 2 row may add to its variant (``extra``) -> the ``train`` flag that sets them
+EXTRA_FLAGS = {"max_targets": "--max-targets", "min_target_points": "--min-target-points",
+               "loss_points": "--loss-points"}
+
+
+def _check_extra(extra: dict | None) -> dict:
+    bad = sorted(set(extra or {}) - set(EXTRA_FLAGS))
+    if bad:
+        raise ValueError(f"extra overrides {bad} have no train flag; expected some of {sorted(EXTRA_FLAGS)}")
+    return dict(extra or {})
 
 
 def cli_command(name: str, out: str | Path, data: str | Path = "data_samples/kitti/sequences/00",
                 labels_root: str | Path = "data_samples/pseudo/kitti", preset: str = "classroom",
                 streets: tuple = (), epochs: int | None = None, seed: int = SEED,
-                queries: int | None = None) -> list[str]:
-    """The ``python -m sal_lite train`` arguments that train variant ``name`` (same preset)."""
+                queries: int | None = None, extra: dict | None = None) -> list[str]:
+    """The ``python -m sal_lite train`` arguments that train variant ``name`` (same preset; ``extra``:
+    see :func:`variant_preset`)."""
     labels, over = VARIANTS[name]
+    over = dict(over, **_check_extra(extra))
     cmd = ["train", "--preset", preset, "--data", str(data), "--limit", str(TRAIN_IDS), "--seed", str(seed),
            "--threads", "1", "--labels", labels]
     cmd += ["--streets", *map(str, streets)] if streets else []
@@ -102,7 +118,7 @@ def cli_command(name: str, out: str | Path, data: str | Path = "data_samples/kit
     if franken != "off" and over.get("franken_p", FRANKEN[franken]["franken_p"]) != FRANKEN[franken]["franken_p"]:
         cmd += ["--franken-p", str(over["franken_p"])]
     cmd += ["--loss-weights", *map(str, over["loss_weights"])] if "loss_weights" in over else []
-    cmd += ["--max-targets", str(over["max_targets"])] if "max_targets" in over else []
+    cmd += [a for k in EXTRA_FLAGS if k in over for a in (EXTRA_FLAGS[k], str(over[k]))]
     cmd += ["--queries", str(queries)] if queries else []
     return cmd + ["--out", str(out)]
 
@@ -115,12 +131,12 @@ def scale_streets(root: str | Path | None = None) -> tuple[Path, ...]:
 
 def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None, out: str | Path,
                   preset: str = "classroom", epochs: int | None = None, progress: bool = False,
-                  streets: tuple = (), seed: int = SEED, queries: int | None = None) -> dict:
+                  streets: tuple = (), seed: int = SEED, queries: int | None = None, extra: dict | None = None) -> dict:
     """Train one variant on the first 12 scans of ``seq_dir`` plus every scan of the rendered
     ``streets`` folders (:mod:`sal_lite.experiments.streets`; in this process; the one code
     path of this module, :mod:`.scaling` and ``reproduce``) with training ``seed`` (and
-    ``queries`` decoder queries, default the preset's); returns wall seconds, steps, scans and
-    final loss."""
+    ``queries`` decoder queries, default the preset's; ``extra``: see :func:`variant_preset`); returns
+    wall seconds, steps, scans and final loss."""
     from ..model.data import load_samples, load_street
     from ..model.train import train
     labels, _ = VARIANTS[name]
@@ -128,7 +144,7 @@ def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None
     for st in streets:
         data += load_street(st, labels)
     t0 = time.perf_counter()
-    rows = train(variant_preset(name, preset, epochs, seed, queries), data, out, progress=progress)
+    rows = train(variant_preset(name, preset, epochs, seed, queries, extra), data, out, progress=progress)
     return {"wall_s": round(time.perf_counter() - t0, 1), "steps": len(rows), "scans": len(data),
             "final_loss": rows[-1].get("loss")}
 
@@ -291,6 +307,23 @@ def stuff_widths(preds: list[np.ndarray], frames, min_points: int = 200) -> np.n
     from ..model.augment import azimuth_extent
     return np.asarray([np.degrees(azimuth_extent(f.points[m, :3])[1])
                        for f, m, c, _, _ in _oracle_segments(preds, frames, min_points) if c in STUFF_IDS], np.float64)
+
+
+def stuff_purity(preds: list[np.ndarray], frames, min_points: int = 200) -> dict:
+    """How cleanly predicted stuff segments follow the classes: over every predicted segment of at
+    least ``min_points`` points that the semantic oracle names a stuff class, ``segments_per_scan``,
+    ``purity`` (mean share of its points in that class) and ``mixed`` (share of them holding a
+    second class on ≥ 10 % of their points). With stuff merged, a segment that takes in part of
+    the sidewalk next to a road gives those points to the road: many impure pieces cost PQ where
+    few clean ones would not."""
+    from ..data.labels import STUFF_IDS
+    shares = [np.sort(np.bincount(sem[m], minlength=2))[::-1][:2] / m.sum()      # (own class, the next one)
+              for _, m, c, sem, _ in _oracle_segments(preds, frames, min_points) if c in STUFF_IDS]
+    if not shares:
+        return {"segments_per_scan": 0.0, "purity": float("nan"), "mixed": float("nan")}
+    sh = np.asarray(shares)
+    return {"segments_per_scan": round(len(sh) / len(frames), 1), "purity": round(float(sh[:, 0].mean()), 3),
+            "mixed": round(float(np.mean(sh[:, 1] >= 0.1)), 3)}
 
 
 def thing_spans(preds: list[np.ndarray], frames, min_points: int = 50, min_overlap: int = 20) -> dict:

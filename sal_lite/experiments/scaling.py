@@ -20,13 +20,21 @@ class-agnostic PQ):
 * ``gt_long`` / ``mix_long`` (ours, not in the paper): the shipped recipes for twice the steps (20
   epochs, 2040 steps): does more compute close the pseudo / GT gap? (Measured: no — both gain about a
   seed spread, the GT-trained model more on never-tuned streets, :func:`fresh_streets`.)
+* ``gt_dense`` / ``mix_dense`` (ours): the shipped recipes with denser supervision
+  (:data:`ROW_EXTRA`): 4x the sampled loss points (16 384 per cloud), targets from 10 points up
+  instead of 50 and, in stitched clouds, no cap of 100 on them; ``mix_pts``: only the 4x loss
+  points; ``mix_small``: only the small, uncapped targets. The same 1020 steps. The student
+  underfits its own labels (on its training scans, inside the camera, it scores far below them);
+  these rows measure how much of that is supervision per step (measured: both changes together
+  lift ``mix`` 28.0 -> 34.9 and the ratio to 0.60; either alone does not).
 
 The paper's 200-query rows are not trained (the issue asks for 100 vs 300). Streets
 60 016-60 031 are the extra training streets (disjoint from every other seed in use, see
 :mod:`.streets`).
 
     python -m sal_lite table2 --jobs 2                   # trains every row but gt / mix (2 at a time), evaluates
-    python -m sal_lite table2 --evaluate-only --ship     # re-evaluates runs/table2/*.pt, copies the JSON to assets
+    python -m sal_lite table2 --evaluate-only --ship     # re-evaluates runs/table2/*.pt (rows without one: kept
+                                                         # from the shipped JSON), copies the JSON to assets
     python -m sal_lite table2 --fresh 31415 77001        # every row on two streets nobody tuned on
 
 Writes ``<out-dir>/table2.json`` (:mod:`.results` layout, table ``scaling``).
@@ -45,7 +53,7 @@ from ..utils import atomic_write
 from .paper import TABLE2_PQ
 from .partial_labels import (METRIC, SCALE_EPOCHS, SHIPPED, _agnostic, _class_pq, _pq, cli_command, flat, pq_dict,
                              predict_frames, run_jobs)
-from .results import Row, Table, results, write_results
+from .results import Row, Table, read_results, results, write_results
 from .streets import DEFAULT_ROOT, SCANS_PER_STREET, TRAIN_STREETS, street, streets, val_street_frames
 
 BIG_STREETS = tuple(range(TRAIN_STREETS[0], TRAIN_STREETS[0] + 2 * len(TRAIN_STREETS)))   # 60 000-60 031
@@ -61,7 +69,18 @@ ROWS: dict[str, tuple[str, int, tuple[int, ...], int]] = {
     "bigtrain": ("mix", 300, BIG_STREETS, SCALE_EPOCHS // 2),    # twice the data, the same steps
     "gt_long": ("gt", 300, TRAIN_STREETS, 2 * SCALE_EPOCHS),     # ours (not in the paper): twice the steps
     "mix_long": ("mix", 300, TRAIN_STREETS, 2 * SCALE_EPOCHS),
+    "gt_dense": ("gt", 300, TRAIN_STREETS, SCALE_EPOCHS),        # ours: denser supervision (ROW_EXTRA)
+    "mix_dense": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),
+    "mix_pts": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),         # ours: only the 4x loss points of mix_dense
+    "mix_small": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),       # ours: only the small, uncapped targets
 }
+
+#: TrainConfig overrides of a row over its Table 1 variant (ours, not in the paper): 4x the sampled
+#: loss points (16 384 per cloud), targets from 10 points up and, stitched, no cap on their number
+DENSE = {"loss_points": 16384, "min_target_points": 10}
+ROW_EXTRA: dict[str, dict] = {"gt_dense": DENSE, "mix_dense": dict(DENSE, max_targets=0),
+                              "mix_pts": {"loss_points": 16384},
+                              "mix_small": {"min_target_points": 10, "max_targets": 0}}
 
 
 def row_queries(name: str) -> int | None:
@@ -87,7 +106,7 @@ def command(name: str, out: str | Path | None = None, root: str | Path = DEFAULT
     variant, _, _, epochs = ROWS[name]
     out = out or Path("runs/table1" if name in SHIPPED else "runs/table2") / f"{name}.pt"
     return "python -m sal_lite " + " ".join(cli_command(variant, out, streets=street_dirs(name, root), epochs=epochs,
-                                                         queries=row_queries(name)))
+                                                         queries=row_queries(name), extra=ROW_EXTRA.get(name)))
 
 
 def train_rows(names, out_dir: str | Path, root: str | Path = DEFAULT_ROOT, jobs: int = 2) -> dict[str, dict]:
@@ -102,12 +121,13 @@ def train_rows(names, out_dir: str | Path, root: str | Path = DEFAULT_ROOT, jobs
         streets(seeds, root)
         todo.append(dict(key=name, name=variant, seq_dir=str(samples.kitti_sequence()),
                          pseudo_root=str(samples.pseudo_root()), out=str(out_dir / f"{name}.pt"), epochs=epochs,
-                         streets=tuple(map(str, street_dirs(name, root))), queries=row_queries(name)))
+                         streets=tuple(map(str, street_dirs(name, root))), queries=row_queries(name),
+                         extra=ROW_EXTRA.get(name)))
     return run_jobs(todo, jobs) if todo else {}
 
 
 #: the (pseudo-trained, GT-trained) pairs whose ratio :func:`fresh_streets` prints (paper: 0.91)
-PAIRS = (("mix", "gt"), ("mix_long", "gt_long"))
+PAIRS = (("mix", "gt"), ("mix_long", "gt_long"), ("mix_dense", "gt_dense"))
 
 
 def fresh_streets(seeds, out_dir: str | Path = Path("runs/table2"), root: str | Path = DEFAULT_ROOT,
@@ -150,6 +170,14 @@ def fresh_streets(seeds, out_dir: str | Path = Path("runs/table2"), root: str | 
     return res
 
 
+def _shipped_rows() -> dict[str, Row]:
+    """The rows of the shipped ``table2_classroom.json`` (none if it is absent)."""
+    path = samples.assets_dir() / TABLE2_FILE
+    if not path.is_file():
+        return {}
+    return {r.variant: r for r in read_results(path)["scaling"].rows}
+
+
 def run_table2(out_dir: str | Path = Path("runs/table2"), names=tuple(ROWS), jobs: int = 2,
                evaluate_only: bool = False, ship_assets: bool = False, streets_root: str | Path | None = None):
     """Train (unless ``evaluate_only``) and evaluate the rows on Table 1's 12 validation scans; write
@@ -163,10 +191,14 @@ def run_table2(out_dir: str | Path = Path("runs/table2"), names=tuple(ROWS), job
         atomic_write(runs_path, json.dumps(runs, indent=1).encode())
     torch.set_num_threads(1)
     frames = val_frames() + val_street_frames(root)
+    shipped = _shipped_rows()
     rows = []
     for name in ROWS:
         ck = checkpoint(out_dir, name)
         if not ck.is_file():
+            if name in shipped:                  # trained elsewhere and shipped: keep its measured row
+                rows.append(shipped[name])
+                print(f"{name:9s} no checkpoint in {out_dir}: row kept from the shipped {TABLE2_FILE}", flush=True)
             continue
         preds = predict_frames(ck, frames)
         full = _agnostic(preds, frames)  # Table 1's evaluation; things / stuff: present classes

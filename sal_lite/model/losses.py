@@ -66,12 +66,25 @@ def one_hot_targets(instance: torch.Tensor, k: int) -> torch.Tensor:
     return (instance[None, :] == torch.arange(1, k + 1, device=instance.device)[:, None]).float()
 
 
+def token_relation_loss(pred_tokens: torch.Tensor, tokens: torch.Tensor, cols: torch.Tensor,
+                        temperature: float) -> torch.Tensor:
+    """How each matched query's token relates to every target token of the cloud, against how its
+    own target token does (an experiment, ``TrainConfig.token_temperature``; not in the paper): the
+    mean over matched queries of KL(softmax(f_c · F / t) ‖ softmax(f̂ · F / t)), F the (T, D) target
+    tokens, f_c the query's target, f̂ its unit prediction. 1 − cos alone is met on average by the
+    mean token; this term is not, unless the teacher's tokens are all alike."""
+    teacher = torch.log_softmax(tokens[cols] @ tokens.T / temperature, dim=1)
+    student = torch.log_softmax(pred_tokens @ tokens.T / temperature, dim=1)
+    return F.kl_div(student, teacher, log_target=True, reduction="batchmean")
+
+
 def layer_loss(pred: dict, targets: torch.Tensor, pts_vox: torch.Tensor, tokens: torch.Tensor | None,
-               weights: tuple) -> dict:
+               weights: tuple, token_temperature: float = 0.0) -> dict:
     """Unweighted loss terms of one prediction layer.
 
     pred: obj (Q,), masks (Q, V) (or, lazy: mask_embed / mask_feats), tokens (Q, D). targets: (T, P)
     one-hot at sampled points whose voxels are ``pts_vox`` (P,). tokens: (T, D) unit target tokens or None.
+    ``token_temperature`` > 0 adds :func:`token_relation_loss` to the token term.
     """
     logits = mask_logits(pred, pts_vox)                                    # (Q, P)
     with torch.no_grad():                                                  # the matching is not differentiated
@@ -87,13 +100,15 @@ def layer_loss(pred: dict, targets: torch.Tensor, pts_vox: torch.Tensor, tokens:
         out["mask"] = out["dice"] = zero
     use_tok = tokens is not None and pred["tokens"].shape[1] and len(r)
     out["token"] = (1 - (pred["tokens"][r] * tokens[c]).sum(1)).mean() if use_tok else zero
+    if use_tok and token_temperature > 0:
+        out["token"] = out["token"] + token_relation_loss(pred["tokens"][r], tokens, c, token_temperature)
     return out
 
 
 def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, weights: tuple,
               n_points: int, gen: torch.Generator | None = None, min_points: int = 0,
-              background: bool = False, max_targets: int = 0, ignore_non_targets: bool = False
-              ) -> tuple[torch.Tensor, dict]:
+              background: bool = False, max_targets: int = 0, ignore_non_targets: bool = False,
+              token_temperature: float = 0.0) -> tuple[torch.Tensor, dict]:
     """Weighted loss of one scan summed over all decoder layers.
 
     out: a :class:`SALModel` output of the scan. instance: (N,) int64 ids (0 = unlabelled,
@@ -103,7 +118,7 @@ def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, we
     (total, final-layer terms as floats). ``background``: unlabelled points are negatives of every mask
     (see :func:`sample_points`). ``ignore_non_targets`` (an experiment): the points of segments that
     are no target stay in the cloud but are not sampled for the mask losses (neither a target nor a
-    negative of any mask).
+    negative of any mask). ``token_temperature``: see :func:`layer_loss`.
     """
     k = int(instance.max()) if len(instance) else 0
     size = torch.bincount(instance, minlength=k + 1)[1:]                    # (K,) points per segment
@@ -119,7 +134,7 @@ def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, we
     pts_vox = out["point2voxel"][sel]
     total, last = 0.0, {}
     for pred in out["preds"]:
-        terms = layer_loss(pred, targets, pts_vox, tok, weights)
+        terms = layer_loss(pred, targets, pts_vox, tok, weights, token_temperature)
         total = total + sum(w * terms[n] for w, n in zip(weights[:4], NAMES[:4]))
         last = terms
     aux = out.get("aux_tokens")

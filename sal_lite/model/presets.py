@@ -50,6 +50,10 @@ class TrainConfig:
     franken_mix_p: float = 0.5  # probability that copies come from other scans ("mix")
     franken_join: float = 0.0   # experiment (off in both presets): same-scan copies share the id of every segment at
                                 # least this share of the frustum wide (augment.frankenfrustum join_wide)
+    token_temperature: float = 0.0  # experiment (off in both presets): > 0 adds to L_token the KL between the teacher's
+                                    # and the prediction's softmax similarities to the cloud's target tokens at this
+                                    # temperature (losses.token_relation_loss; not in the paper; measured at 0.1 with
+                                    # the mix recipe: predicted tokens more alike, 0.74 vs 0.58 mean pairwise cosine)
     rot: bool = True         # random rotation about z
     flip: bool = True        # random x / y flips
     scale: tuple = (0.95, 1.05)   # uniform scale range

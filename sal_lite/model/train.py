@@ -70,7 +70,8 @@ def train_step(model, opt, batch: list[Sample], t: TrainConfig, gen: torch.Gener
         tok = torch.from_numpy(s.tokens).to(device) if s.tokens is not None else None
         loss, terms = scan_loss(o, torch.from_numpy(s.instance).to(device), tok, t.loss_weights, t.loss_points,
                                 gen, t.min_target_points, background=not t.frustum_filter,
-                                max_targets=t.max_targets, ignore_non_targets=t.ignore_non_targets)
+                                max_targets=t.max_targets, ignore_non_targets=t.ignore_non_targets,
+                                token_temperature=t.token_temperature)
         total = total + loss / len(batch)
         for n in NAMES:
             logs[n] += terms[n] / len(batch)
@@ -288,6 +289,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=None, help="override the preset's seed")
     p.add_argument("--lr", type=float, default=None, help="override the preset's learning rate")
     p.add_argument("--queries", type=int, default=None, help="override the preset's number of queries Q")
+    p.add_argument("--d-model", type=int, default=None, metavar="D",
+                   help="override the preset's decoder width (and so the mask-embedding size; the FFN is 2 x D; "
+                        "classroom: 64)")
     p.add_argument("--pos-freqs", type=int, default=None,
                    help="override the preset's Fourier position frequencies (0 = positions as xyz, the pre-2026-12 model)")
     p.add_argument("--lr-drop", type=int, default=None, help="override the preset's lr-drop epoch")
@@ -303,6 +307,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="override the preset's weight-average decay (e.g. 0.995; 0 = off, keep the last weights)")
     p.add_argument("--max-targets", type=int, default=None,
                    help="at most this many (largest) targets per cloud, 0 = all (paper: 100 with FrankenFrustum)")
+    p.add_argument("--min-target-points", type=int, default=None, metavar="N",
+                   help="segments with fewer points are no targets (and, unless --keep-non-targets, leave the cloud); "
+                        "default: the preset's (classroom, paper: 50)")
+    p.add_argument("--token-temperature", type=float, default=None, metavar="T",
+                   help="experiment: add to L_token the KL between the teacher's and the prediction's softmax "
+                        "similarities to the cloud's target tokens at temperature T (default 0 = off; measured at "
+                        "0.1: the tokens collapse more, not less)")
     p.add_argument("--keep-non-targets", action="store_true",
                    help="keep the points of segments that are not targets (< 50 points, beyond --max-targets) in the "
                         "cloud, as negatives of every mask (before 2026-12-15; the presets now remove them)")
@@ -335,6 +346,8 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
                                             ("lr_drop", getattr(args, "lr_drop", None)),
                                             ("lr", getattr(args, "lr", None)),
                                             ("max_targets", getattr(args, "max_targets", None)),
+                                            ("min_target_points", getattr(args, "min_target_points", None)),
+                                            ("token_temperature", getattr(args, "token_temperature", None)),
                                             ("loss_points", getattr(args, "loss_points", None)),
                                             ("ema", getattr(args, "ema", None))) if v is not None}
     if getattr(args, "loss_weights", None):
@@ -361,6 +374,10 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
         preset = replace(preset, model=replace(preset.model, num_queries=args.queries))
     if getattr(args, "pos_freqs", None) is not None:
         preset = replace(preset, model=replace(preset.model, pos_freqs=args.pos_freqs))
+    if getattr(args, "d_model", None):
+        if args.d_model % preset.model.heads:
+            raise ValueError(f"--d-model {args.d_model} must be a multiple of the preset's {preset.model.heads} heads")
+        preset = replace(preset, model=replace(preset.model, d_model=args.d_model, ffn_dim=2 * args.d_model))
     return replace(preset, train=replace(preset.train, **over)) if over else preset
 
 
