@@ -13,8 +13,8 @@ written last, after an atomic rename of the folder).
 Seeds (disjoint from the sample, seed 0, from LiteCLIP's 10 000-10 029 and 20 000+, LiteSAM's
 30 000-30 047, the bars' 40 000+, 45 000-45 005, 51 234, 52 000-52 001, 61 234, 70 001, 83 117,
 90 001-90 004, and from the tests' small seeds): training 60 000-60 015 (Table 2's ``bigtrain`` adds
-60 016-60 031, :mod:`.scaling`), validation 62 000-62 001; 31 415 and 77 001 are never-tuned check
-streets (``table2 --fresh``).
+60 016-60 031, :mod:`.scaling`), validation 62 000-62 001; 31 415, 77 001 and 88 001 are never-tuned
+check streets (``table2 --fresh``).
 """
 from __future__ import annotations
 
