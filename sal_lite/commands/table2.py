@@ -2,9 +2,10 @@
 
 Trains the rows that are not shipped (``gt_q100``, ``mix_q100``: 100 decoder queries instead of 300;
 ``bigtrain``: ``mix`` on 32 rendered streets instead of 16, the same number of steps; ours,
-``gt_long`` / ``mix_long``: twice the steps; ``gt_dense`` / ``mix_dense`` / ``mix_pts`` / ``mix_small``: denser supervision
-per step), evaluates them beside the shipped 300-query models on Table 1's 12 validation scans (a row
-without a checkpoint in ``--out-dir`` keeps its shipped values). The extra streets are built once under ``--streets-root`` (about 45 s
+``gt_long`` / ``mix_long``: twice the steps; ``gt_dense`` / ``mix_dense`` / ``mix_pts`` /
+``mix_small``: denser supervision per step), evaluates them beside the shipped 300-query models on
+Table 1's 12 validation scans (a row without a checkpoint in ``--out-dir`` keeps its shipped values).
+The extra streets are built once under ``--streets-root`` (about 45 s
 each on 2 cores); each training takes about as long as a Table 1 row (the long rows twice as long).
 ``--fresh SEED ...`` scores every trained row on streets nobody tuned on instead.
 

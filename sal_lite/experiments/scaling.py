@@ -76,11 +76,13 @@ ROWS: dict[str, tuple[str, int, tuple[int, ...], int]] = {
 }
 
 #: TrainConfig overrides of a row over its Table 1 variant (ours, not in the paper): 4x the sampled
-#: loss points (16 384 per cloud), targets from 10 points up and, stitched, no cap on their number
-DENSE = {"loss_points": 16384, "min_target_points": 10}
-ROW_EXTRA: dict[str, dict] = {"gt_dense": DENSE, "mix_dense": dict(DENSE, max_targets=0),
-                              "mix_pts": {"loss_points": 16384},
-                              "mix_small": {"min_target_points": 10, "max_targets": 0}}
+#: loss points (16 384 per cloud); targets from 10 points up and, stitched, no cap on their number
+#: (the GT variant has no cap to lift); the dense rows take both halves, mix_pts / mix_small one each
+MORE_POINTS = {"loss_points": 16384}
+SMALL_TARGETS = {"min_target_points": 10, "max_targets": 0}
+ROW_EXTRA: dict[str, dict] = {"gt_dense": MORE_POINTS | {"min_target_points": 10},
+                              "mix_dense": MORE_POINTS | SMALL_TARGETS,
+                              "mix_pts": MORE_POINTS, "mix_small": SMALL_TARGETS}
 
 
 def row_queries(name: str) -> int | None:
