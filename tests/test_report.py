@@ -147,7 +147,7 @@ def test_shipped_table1_file_reads_and_orders():
     for v in res["partial_labels"].variants[1:]:          # the per-class values average to the headline number
         per_class = res["partial_labels"].row(v).nested("class_full")
         assert np.mean(list(per_class.values())) == pytest.approx(res["partial_labels"].value(v, "full/pq_present"), abs=0.01)
-    assert res["partial_labels"].value("mix", "full/pq_present") == pytest.approx(27.96)   # the shipped pseudo-trained model (notebook 06 recomputes it live)
+    assert res["partial_labels"].value("mix", "full/pq_present") == pytest.approx(34.9)   # the shipped pseudo-trained model (notebook 06 recomputes it live)
     rows = ordering_rows(res, [o for o in ORDERINGS if o.group.startswith(("partial", "linear probe (Tab. 3)"))
                                and "zero-shot" not in o.name])
     assert [r["reproduced"] for r in rows] != [] and "not measured" not in [r["reproduced"] for r in rows]

@@ -51,19 +51,28 @@ def test_long_rows_train_twice_the_steps_with_the_lr_drop_at_three_quarters():
         assert table1.variant_preset(variant, epochs=table1.SCALE_EPOCHS).train.lr_drop == 7   # the shipped: 7 of 10
 
 
-def test_dense_rows_change_only_the_supervision_of_their_variant():
-    """``gt_dense`` / ``mix_dense`` / ``mix_pts``: the shipped recipes (same steps, streets, queries) with
-    only the overrides of ROW_EXTRA; an override the train CLI cannot set is refused."""
+def test_row_overrides_change_only_the_supervision_of_their_variant():
+    """Each row's ROW_EXTRA is a change of supervision only (``variant_preset`` applies exactly it); the
+    sparse rows are the recipe shipped until 2026-12-21, ``mix_pts`` / ``mix_small`` each one half of
+    today's denser supervision over it, and an override the train CLI cannot set is refused."""
     import pytest
     from dataclasses import replace
     for name, extra in scaling.ROW_EXTRA.items():
         variant, queries, streets, epochs = scaling.ROWS[name]
-        assert (queries, streets, _steps(name)) == (300, TRAIN_STREETS, 1020)
         base = table1.variant_preset(variant, epochs=epochs)
         assert table1.variant_preset(variant, epochs=epochs, extra=extra) == replace(base, train=replace(base.train, **extra))
-    t = table1.variant_preset("mix", extra=scaling.ROW_EXTRA["mix_dense"]).train
-    assert (t.loss_points, t.min_target_points, t.max_targets) == (16384, 10, 0)
-    assert table1.variant_preset("mix").train.max_targets == table1.FF_TARGETS == 100
+
+    def sup(name):
+        variant, _, _, epochs = scaling.ROWS[name]
+        t = table1.variant_preset(variant, epochs=epochs, extra=scaling.ROW_EXTRA.get(name)).train
+        return t.loss_points, t.min_target_points, t.max_targets
+    assert sup("mix") == (16384, 10, 0) and sup("gt") == (16384, 10, 0)                # the shipped: dense
+    assert sup("mix_sparse") == sup("mix_q100") == sup("bigtrain") == sup("mix_long") == (4096, 50, 100)
+    assert (table1.PAPER_FF_TARGETS, table1.FF_TARGETS) == (100, 0)        # paper Table 1 "300 / 100"; ours uncapped
+    assert sup("gt_sparse") == sup("gt_q100") == sup("gt_long") == (4096, 50, 0)
+    assert sup("mix_pts") == (16384, 50, 100) and sup("mix_small") == (4096, 10, 0)
+    for name in ("mix_sparse", "gt_sparse", "mix_pts", "mix_small", "mix", "gt"):
+        assert (scaling.ROWS[name][1:3], _steps(name)) == ((300, TRAIN_STREETS), 1020)
     with pytest.raises(ValueError, match="no train flag"):
         table1.cli_command("mix", "x.pt", extra={"lr": 1e-3})
 
@@ -115,3 +124,20 @@ def test_fresh_streets_scores_every_row_and_the_labels(tmp_path, monkeypatch):
     assert res.value("gt", "7/full") > res.value("mix", "7/full") > 0 and 0 < res.value("pseudo_labels", "7/frustum") <= 100
     saved = json.loads((tmp_path / "runs" / "table2_fresh.json").read_text())
     assert saved["meta"]["streets"] == [7]
+
+
+def test_table2_orderings_compare_rows_trained_with_one_supervision():
+    """The paper's Table 2 orderings (queries, data) compare rows of the same recipe: the query and data rows
+    were trained with the sparse recipe, so their 300-query side is ``*_sparse``, not today's shipped rows."""
+    from sal_lite.experiments.paper import ORDERINGS
+
+    def rows(ref):
+        return [ref.row] + (rows(ref.minus) if ref.minus is not None else [])
+    for o in (o for o in ORDERINGS if o.group.startswith("scaling")):
+        names = rows(o.a) + rows(o.b)
+        sup = set()
+        for name in names:
+            variant, _, _, epochs = scaling.ROWS[name]
+            t = table1.variant_preset(variant, epochs=epochs, extra=scaling.ROW_EXTRA.get(name)).train
+            sup.add((t.loss_points, t.min_target_points))
+        assert sup == {(4096, 50)}, (o.name, names)

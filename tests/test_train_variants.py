@@ -130,7 +130,7 @@ def test_ignore_non_targets_flag():
     t = train.preset_for_args(p.parse_args(base + ["--min-target-points", "20", "--token-temperature", "0.1"])).train
     assert (t.min_target_points, t.token_temperature) == (20, 0.1)
     t = train.preset_for_args(p.parse_args(base)).train
-    assert (t.min_target_points, t.token_temperature) == (50, 0.0)
+    assert (t.min_target_points, t.token_temperature) == (10, 0.0)          # the classroom defaults
     m = train.preset_for_args(p.parse_args(base + ["--d-model", "128"])).model
     assert (m.d_model, m.ffn_dim, m.heads) == (128, 256, 4)
     with pytest.raises(ValueError, match="multiple of"):
@@ -170,11 +170,12 @@ def test_non_targets_leave_the_cloud_when_asked():
     assert (small.tokens.argmax(1) == [0, 2, 3]).all()           # segments 1, 3, 4 keep their tokens, in order
     capped = unlabel_non_targets(s, min_points=50, max_targets=2)
     assert sorted(np.bincount(capped.instance)[1:]) == [80, 120]
-    t = train.preset_for_args(_args("--franken", "off")).train
+    t = train.preset_for_args(_args("--franken", "off", "--min-target-points", "50")).train
     assert t.drop_non_targets                                  # the presets' default
     kept = train.prepare(s, rng, [s], t)
     assert len(kept.points) == 260 and kept.instance.max() == 3
-    keep = train.preset_for_args(_args("--franken", "off", "--keep-non-targets")).train
+    assert len(train.prepare(s, rng, [s], replace(t, min_target_points=11)).points) == 290   # the 10-point one goes
+    keep = train.preset_for_args(_args("--franken", "off", "--min-target-points", "50", "--keep-non-targets")).train
     assert keep == replace(t, drop_non_targets=False)
     assert len(train.prepare(s, rng, [s], keep).points) == 300  # kept: small segments stay (as negatives)
 
@@ -210,7 +211,7 @@ def test_model_and_loss_overrides_reach_the_preset():
     p = train.preset_for_args(_args("--loss-points", "16384", "--pos-freqs", "0"))
     assert p.train.loss_points == 16384 and p.model.pos_freqs == 0
     q = train.preset_for_args(_args())
-    assert q.train.loss_points == 4096 and q.model.pos_freqs == 10          # the classroom defaults
+    assert q.train.loss_points == 16384 and q.model.pos_freqs == 10         # the classroom defaults
 
 
 def test_stuff_widths_measure_how_far_a_stuff_segment_reaches_around_the_sensor():

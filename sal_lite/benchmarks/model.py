@@ -154,13 +154,21 @@ def _measure(args, preset, model, scans) -> tuple[list[dict], float]:
         n_vox = len(voxelize(torch.from_numpy(pts[:, :3]), preset.model.voxel_size)[0])
         cfg = getattr(model, "infer_cfg", None) or preset.infer
         fast, plain = predict_points(model, pts, cfg), predict_points(model, pts, cfg, final_only=False)
-        if not (np.array_equal(fast[0], plain[0]) and np.array_equal(fast[1], plain[1])):
-            raise RuntimeError(f"{path}: predict_points and the plain forward disagree (a bug in the inference path)")
+        # the same segments to the bit; tokens to float rounding: the two paths split the attention rows into
+        # differently shaped matrix products (measured: bit-identical with the checkpoint shipped until
+        # 2026-12-21, a 6e-8 difference on the real scan with today's)
+        tok_diff = float(np.abs(fast[1] - plain[1]).max()) if fast[1].shape == plain[1].shape and fast[1].size else 0.0
+        if not (np.array_equal(fast[0], plain[0]) and fast[1].shape == plain[1].shape and tok_diff <= 1e-6):
+            raise RuntimeError(f"{path}: predict_points and the plain forward disagree (a bug in the inference path): "
+                               f"expected the same segments and tokens within 1e-6, got a token difference of "
+                               f"{tok_diff:.1e}" if np.array_equal(fast[0], plain[0]) else
+                               f"{path}: predict_points and the plain forward give different segments "
+                               f"(a bug in the inference path)")
         t = _time(lambda: predict_points(model, pts, cfg), args.repeats)
         tp = _time(lambda: predict_points(model, pts, cfg, final_only=False), args.repeats)
         print(f"inference {path.name} ({path.parent.parent.name}): {len(pts)} points, {n_vox} voxels: "
               f"{t:.3f} s/scan  ({t / 1.0:.2f} × the 1 s bar); plain forward {tp:.3f} s -> predict/plain = "
-              f"{t / tp:.2f} (identical segments and tokens)")
+              f"{t / tp:.2f} (identical segments, tokens within {tok_diff:.0e})")
         ts, td, nv = conv_baseline(pts[:, :3], preset.model.voxel_size, args.repeats)
         print(f"  one 16-ch submanifold conv on {nv} voxels (|x|,|y|<20 m): sparse {ts * 1e3:.1f} ms "
               f"vs dense conv3d {td * 1e3:.1f} ms -> sparse/dense = {ts / td:.2f}")

@@ -25,7 +25,8 @@ TABLE1_LABELS: dict[str, str] = {"naive": "naive", "filter": "frustum filter", "
 TABLE1_SHORT: dict[str, str] = {"naive": "naive", "filter": "frustum", "franken": "+FF", "mix": "+mix", "gt": "GT"}
 #: Table 2: class-agnostic PQ, full cloud, 100 / 300 queries with GT and pseudo-labels (+mix), and
 #: "bigtrain" (pseudo-labelled train + test sets, 300 queries); the 200-query rows (67.9, 60.8) are not run here
-TABLE2_PQ: dict[str, float] = {"gt_q100": 67.8, "gt": 69.0, "mix_q100": 53.9, "mix": 62.8, "bigtrain": 65.3}
+TABLE2_PQ: dict[str, float] = {"gt_q100": 67.8, "gt": 69.0, "mix_q100": 53.9, "mix": 62.8, "bigtrain": 65.3,
+                               "gt_sparse": 69.0, "mix_sparse": 62.8}   # ours *_sparse: 300 queries, as gt / mix
 #: Table 3: linear probe with / without the token loss L_token, full cloud
 TABLE3: dict[str, dict[str, float]] = {"with": {"pq": 33.1, "rq": 41.9, "sq": 68.3, "miou": 40.0},
                                        "without": {"pq": 20.0, "rq": 26.3, "sq": 55.2, "miou": 23.4}}
@@ -130,11 +131,13 @@ ORDERINGS: tuple[Ordering, ...] = (
     Ordering("prompt engineering helps (super)", "zero-shot (Tab. A.2)", _zs("SAL", "full", "super"),
              _zs("SAL", "full", "super", table="zero_shot_noeng"), TABLE_A2_SUPER_PQ["with"],
              TABLE_A2_SUPER_PQ["without"]),
-    Ordering("pseudo-labels: 300 queries > 100", _T2, _t2("mix"), _t2("mix_q100"), P2["mix"], P2["mix_q100"]),
-    Ordering("queries help pseudo more than GT", _T2, Ref("scaling", "mix", "full/pq_present", minus=_t2("mix_q100")),
-             Ref("scaling", "gt", "full/pq_present", minus=_t2("gt_q100")), P2["mix"] - P2["mix_q100"],
+    # Table 2's query and data rows were trained with the recipe shipped until 2026-12-21: they compare with
+    # its 300-query rows, mix_sparse / gt_sparse (scaling.ROWS)
+    Ordering("pseudo-labels: 300 queries > 100", _T2, _t2("mix_sparse"), _t2("mix_q100"), P2["mix"], P2["mix_q100"]),
+    Ordering("queries help pseudo more than GT", _T2, Ref("scaling", "mix_sparse", "full/pq_present", minus=_t2("mix_q100")),
+             Ref("scaling", "gt_sparse", "full/pq_present", minus=_t2("gt_q100")), P2["mix"] - P2["mix_q100"],
              P2["gt"] - P2["gt_q100"]),
-    Ordering("more pseudo-labelled data helps", _T2, _t2("bigtrain"), _t2("mix"), P2["bigtrain"], P2["mix"]),
+    Ordering("more pseudo-labelled data helps", _T2, _t2("bigtrain"), _t2("mix_sparse"), P2["bigtrain"], P2["mix"]),
     Ordering("token loss helps the linear probe", _LP, Ref("linear_probe", "with", "full/pq"),
              Ref("linear_probe", "without", "full/pq"), P3["with"]["pq"], P3["without"]["pq"]),
     Ordering("zero-shot beats the probe without token loss", _LP, _zs("SAL", "full"),

@@ -43,7 +43,13 @@ from .streets import SCANS_PER_STREET
 TRAIN_IDS = len(samples.TRAIN_SCANS)                # the first 12 scans of a sequence train
 SEED = 0
 NO_TOKEN = (2.0, 5.0, 5.0, 0.0, 0.0)                # loss weights without L_token, L_token_aux (Table 3)
-FF_TARGETS = 100                                    # paper Table 1, FrankenFrustum rows: "300 / 100" queries / instances
+FF_TARGETS = 0                                      # targets per stitched cloud, 0 = all. Paper Table 1, FrankenFrustum rows:
+                                                    # "300 / 100" queries / instances; ours uncapped (our assumption): with
+                                                    # targets from 10 points a stitched cloud of the sample holds 144-175
+                                                    # (notebook 05, section 5), and the cap would drop the small ones again.
+                                                    # The recipe before 2026-12-21
+                                                    # (Table 2 rows *_sparse) capped at PAPER_FF_TARGETS
+PAPER_FF_TARGETS = 100
 FF_P = 1.0                                          # our assumption (the paper is silent): FrankenFrustum on every
                                                     # partially labelled step; measured, +mix seeds 0 / 1 / 2 at p 0.5:
                                                     # 20.6 +- 1.8, at p 1.0: 24.9 +- 2.7 (sal_lite/assets/README.md)

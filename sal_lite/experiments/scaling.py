@@ -7,26 +7,28 @@ help the pseudo-trained model, mostly on stuff (PQ^St 47.8 -> 58.3), and hardly 
 
 Classroom rows (every one is a Table 1 variant of :mod:`.partial_labels`, trained by the same
 :func:`~.partial_labels.train_variant`, evaluated on the same 12 validation scans with the same
-class-agnostic PQ):
+class-agnostic PQ). The query and data rows were measured with the recipe shipped until 2026-12-21
+(*sparse* supervision, :data:`SPARSE_GT` / :data:`SPARSE_MIX`: 4096 sampled loss points, targets from 50
+points, stitched clouds capped at 100 targets), so they compare with the ``*_sparse`` rows:
 
-* ``gt_q100`` / ``gt``: GT labels, 100 / 300 queries (``gt`` is Table 1's row, the shipped
-  ``sal_classroom_gt.pt``);
-* ``mix_q100`` / ``mix``: pseudo-labels, +FrankenFrustum (mix), 100 / 300 queries (``mix`` is the
-  shipped ``sal_classroom_pseudo.pt``);
-* ``bigtrain``: ``mix`` on twice the rendered streets (32 instead of 16: 396 scans instead of 204)
+* ``gt_q100`` / ``gt_sparse``: GT labels, 100 / 300 queries (``gt_sparse`` is the GT model shipped
+  until 2026-12-21);
+* ``mix_q100`` / ``mix_sparse``: pseudo-labels, +FrankenFrustum (mix), 100 / 300 queries;
+* ``bigtrain``: ``mix_sparse`` on twice the rendered streets (32 instead of 16: 396 scans instead of 204)
   for half the epochs, i.e. the **same number of steps** (990 vs 1020) — the classroom budget
   (≤ 20 min on 2 cores) does not allow twice the steps, so this row measures more data at the same
   compute, not the paper's longer training on more data;
-* ``gt_long`` / ``mix_long`` (ours, not in the paper): the shipped recipes for twice the steps (20
+* ``gt_long`` / ``mix_long`` (ours, not in the paper): the sparse recipes for twice the steps (20
   epochs, 2040 steps): does more compute close the pseudo / GT gap? (Measured: no — both gain about a
   seed spread, the GT-trained model more on never-tuned streets, :func:`fresh_streets`.)
-* ``gt_dense`` / ``mix_dense`` (ours): the shipped recipes with denser supervision
-  (:data:`ROW_EXTRA`): 4x the sampled loss points (16 384 per cloud), targets from 10 points up
-  instead of 50 and, in stitched clouds, no cap of 100 on them; ``mix_pts``: only the 4x loss
-  points; ``mix_small``: only the small, uncapped targets. The same 1020 steps. The student
-  underfits its own labels (on its training scans, inside the camera, it scores far below them);
-  these rows measure how much of that is supervision per step (measured: both changes together
-  lift ``mix`` 28.0 -> 34.9 and the ratio to 0.60; either alone does not).
+* ``gt`` / ``mix`` (Table 1's rows, the shipped ``sal_classroom_gt.pt`` / ``sal_classroom_pseudo.pt``):
+  the classroom preset since 2026-12-21, i.e. the sparse recipes with denser supervision: 4x the sampled
+  loss points (16 384 per cloud), targets from 10 points up instead of 50 and, in stitched clouds, no cap
+  on them; ``mix_pts`` (ours): only the 4x loss points; ``mix_small``: only the small, uncapped targets.
+  The same 1020 steps. The student underfits its own labels (on its training scans, inside the camera,
+  it scores far below them); these rows measure how much of that is supervision per step (measured:
+  both changes together lift the student 28.0 -> 34.9 and the ratio 0.50 -> 0.60; either alone does
+  not).
 
 The paper's 200-query rows are not trained (the issue asks for 100 vs 300). Streets
 60 016-60 031 are the extra training streets (disjoint from every other seed in use, see
@@ -51,8 +53,8 @@ from ..data import frustum_mask, samples
 from ..data.samples import val_frames
 from ..utils import atomic_write
 from .paper import TABLE2_PQ
-from .partial_labels import (METRIC, SCALE_EPOCHS, SHIPPED, _agnostic, _class_pq, _pq, cli_command, flat, pq_dict,
-                             predict_frames, run_jobs)
+from .partial_labels import (METRIC, PAPER_FF_TARGETS, SCALE_EPOCHS, SHIPPED, _agnostic, _class_pq, _pq, cli_command,
+                             flat, pq_dict, predict_frames, run_jobs)
 from .results import Row, Table, read_results, results, write_results
 from .streets import DEFAULT_ROOT, SCANS_PER_STREET, TRAIN_STREETS, street, streets, val_street_frames
 
@@ -62,27 +64,31 @@ TABLE2_FILE = "table2_classroom.json"
 
 #: row -> (Table 1 variant, decoder queries, training streets, epochs); the one definition of the table
 ROWS: dict[str, tuple[str, int, tuple[int, ...], int]] = {
-    "gt_q100": ("gt", 100, TRAIN_STREETS, SCALE_EPOCHS),
-    "gt": ("gt", 300, TRAIN_STREETS, SCALE_EPOCHS),              # = Table 1 gt (shipped)
+    "gt_q100": ("gt", 100, TRAIN_STREETS, SCALE_EPOCHS),         # sparse recipe (ROW_EXTRA)
+    "gt_sparse": ("gt", 300, TRAIN_STREETS, SCALE_EPOCHS),       # = the GT model shipped until 2026-12-21
     "mix_q100": ("mix", 100, TRAIN_STREETS, SCALE_EPOCHS),
-    "mix": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),            # = Table 1 mix (shipped)
+    "mix_sparse": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),     # = the pseudo model shipped until 2026-12-21
     "bigtrain": ("mix", 300, BIG_STREETS, SCALE_EPOCHS // 2),    # twice the data, the same steps
     "gt_long": ("gt", 300, TRAIN_STREETS, 2 * SCALE_EPOCHS),     # ours (not in the paper): twice the steps
     "mix_long": ("mix", 300, TRAIN_STREETS, 2 * SCALE_EPOCHS),
-    "gt_dense": ("gt", 300, TRAIN_STREETS, SCALE_EPOCHS),        # ours: denser supervision (ROW_EXTRA)
-    "mix_dense": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),
-    "mix_pts": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),         # ours: only the 4x loss points of mix_dense
-    "mix_small": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),       # ours: only the small, uncapped targets
+    "mix_pts": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),        # ours: the sparse recipe with only the 4x loss points
+    "mix_small": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),      # ours: ... with only the small, uncapped targets
+    "gt": ("gt", 300, TRAIN_STREETS, SCALE_EPOCHS),              # = Table 1 gt (shipped; dense supervision)
+    "mix": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),            # = Table 1 mix (shipped; dense supervision)
 }
 
-#: TrainConfig overrides of a row over its Table 1 variant (ours, not in the paper): 4x the sampled
-#: loss points (16 384 per cloud); targets from 10 points up and, stitched, no cap on their number
-#: (the GT variant has no cap to lift); the dense rows take both halves, mix_pts / mix_small one each
+#: TrainConfig overrides of a row over its Table 1 variant: the recipe shipped until 2026-12-21 (4096
+#: sampled loss points, targets from 50 points, stitched clouds capped at the paper's 100 targets), and
+#: the two halves of the denser supervision the classroom preset has since (ours, not in the paper): 4x
+#: the loss points (16 384 per cloud), targets from 10 points up and, stitched, no cap on their number
+SPARSE_GT = {"loss_points": 4096, "min_target_points": 50}
+SPARSE_MIX = SPARSE_GT | {"max_targets": PAPER_FF_TARGETS}
 MORE_POINTS = {"loss_points": 16384}
 SMALL_TARGETS = {"min_target_points": 10, "max_targets": 0}
-ROW_EXTRA: dict[str, dict] = {"gt_dense": MORE_POINTS | {"min_target_points": 10},
-                              "mix_dense": MORE_POINTS | SMALL_TARGETS,
-                              "mix_pts": MORE_POINTS, "mix_small": SMALL_TARGETS}
+ROW_EXTRA: dict[str, dict] = {"gt_q100": SPARSE_GT, "gt_sparse": SPARSE_GT, "gt_long": SPARSE_GT,
+                              "mix_q100": SPARSE_MIX, "mix_sparse": SPARSE_MIX, "bigtrain": SPARSE_MIX,
+                              "mix_long": SPARSE_MIX, "mix_pts": SPARSE_MIX | MORE_POINTS,
+                              "mix_small": SPARSE_MIX | SMALL_TARGETS}
 
 
 def row_queries(name: str) -> int | None:
@@ -129,7 +135,7 @@ def train_rows(names, out_dir: str | Path, root: str | Path = DEFAULT_ROOT, jobs
 
 
 #: the (pseudo-trained, GT-trained) pairs whose ratio :func:`fresh_streets` prints (paper: 0.91)
-PAIRS = (("mix", "gt"), ("mix_long", "gt_long"), ("mix_dense", "gt_dense"))
+PAIRS = (("mix", "gt"), ("mix_sparse", "gt_sparse"), ("mix_long", "gt_long"))
 
 
 def fresh_streets(seeds, out_dir: str | Path = Path("runs/table2"), root: str | Path = DEFAULT_ROOT,
@@ -198,8 +204,9 @@ def run_table2(out_dir: str | Path = Path("runs/table2"), names=tuple(ROWS), job
     for name in ROWS:
         ck = checkpoint(out_dir, name)
         if not ck.is_file():
-            if name in shipped:                  # trained elsewhere and shipped: keep its measured row
-                rows.append(shipped[name])
+            if name in shipped:                  # trained elsewhere and shipped: keep its measured values; its
+                row = shipped[name]              # command in today's flags (ROW_EXTRA: the same training)
+                rows.append(Row(name, row.values, dict(row.info, command=command(name, None, root))))
                 print(f"{name:9s} no checkpoint in {out_dir}: row kept from the shipped {TABLE2_FILE}", flush=True)
             continue
         preds = predict_frames(ck, frames)

@@ -35,7 +35,8 @@ class TrainConfig:
     batch_size: int
     loss_weights: tuple      # (obj, mask BCE, dice, token, token_aux)
     loss_points: int         # points sampled per scan for mask BCE + Dice (MaskPLS)
-    min_target_points: int = 50  # segments with fewer points are not targets (SemanticKITTI evaluator min_points 50; not in Table A.1)
+    min_target_points: int = 50  # segments with fewer points are not targets (SemanticKITTI evaluator min_points 50; not in
+                                 # Table A.1; the classroom preset says 10)
     max_targets: int = 0         # at most this many targets per cloud, the largest (0 = all); paper Table 1
                                  # "# Queries / # Inst. 300 / 100" for the FrankenFrustum rows; which 100 is assumed
     drop_non_targets: bool = False  # segments that are not targets (min_target_points, max_targets) leave the
@@ -132,9 +133,14 @@ CLASSROOM = Preset(
         lr_drop=120,                # drop at 3/4 of training (paper drops at 1/2)
         batch_size=2,               # CPU memory / speed
         loss_weights=(2.0, 5.0, 5.0, 5.0, 2.0),  # same as the paper (Table A.1)
-        loss_points=4096,           # fewer sampled points per scan than the paper's setup
-        drop_non_targets=True,      # our assumption (the paper is silent): segments that are not targets (< 50 points,
-                                    # beyond FrankenFrustum's 100) leave the cloud instead of being negatives of every
+        loss_points=16384,          # our assumption, 4x the 4096 of the recipe until 2026-12-21: with min_target_points 10
+                                    # (Table 2 rows mix_sparse -> mix) +mix full-cloud PQ, seeds 0 / 1 / 2, 24.9 +- 2.6 ->
+                                    # 32.4 +- 2.2; either change alone gave no gain (rows mix_pts, mix_small; assets README)
+        min_target_points=10,       # our assumption: targets from 10 points (the evaluator counts segments from 50): below
+                                    # 50 sit 60 % of the pseudo-labelled vegetation and 84 % of the poles, below 10 4 % /
+                                    # 12 % (the sample's 12 training scans; notebook 06, section 7)
+        drop_non_targets=True,      # our assumption (the paper is silent): segments that are not targets (below
+                                    # min_target_points, beyond max_targets) leave the cloud instead of being negatives of every
                                     # mask; measured, +mix seeds 0 / 1: full-cloud PQ 20.9 / 10.1 -> 20.7 / 22.4
         franken_p=1.0,              # our assumption (the paper is silent on how often): FrankenFrustum on every partially
                                     # labelled step; measured, +mix seeds 0 / 1 / 2: 20.6 +- 1.8 at 0.5, 24.9 +- 2.7 at 1.0

@@ -302,21 +302,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-frustum-filter", action="store_true",
                    help="keep unlabelled points as background (paper Table 1 'naive')")
     p.add_argument("--loss-points", type=int, default=None,
-                   help="override the preset's points sampled per cloud for the mask losses (classroom: 4096)")
+                   help="override the preset's points sampled per cloud for the mask losses (classroom: 16384; "
+                        "until 2026-12-21 4096)")
     p.add_argument("--ema", type=float, default=None,
                    help="override the preset's weight-average decay (e.g. 0.995; 0 = off, keep the last weights)")
     p.add_argument("--max-targets", type=int, default=None,
-                   help="at most this many (largest) targets per cloud, 0 = all (paper: 100 with FrankenFrustum)")
+                   help="at most this many (largest) targets per cloud, 0 = all (the classroom rows; paper: 100 with "
+                        "FrankenFrustum)")
     p.add_argument("--min-target-points", type=int, default=None, metavar="N",
                    help="segments with fewer points are no targets (and, unless --keep-non-targets, leave the cloud); "
-                        "default: the preset's (classroom, paper: 50)")
+                        "default: the preset's (classroom 10, paper preset 50)")
     p.add_argument("--token-temperature", type=float, default=None, metavar="T",
                    help="experiment: add to L_token the KL between the teacher's and the prediction's softmax "
                         "similarities to the cloud's target tokens at temperature T (default 0 = off; measured at "
                         "0.1: the tokens collapse more, not less)")
     p.add_argument("--keep-non-targets", action="store_true",
-                   help="keep the points of segments that are not targets (< 50 points, beyond --max-targets) in the "
-                        "cloud, as negatives of every mask (before 2026-12-15; the presets now remove them)")
+                   help="keep the points of segments that are not targets (< --min-target-points, beyond --max-targets) "
+                        "in the cloud, as negatives of every mask (before 2026-12-15; the presets now remove them)")
     p.add_argument("--ignore-non-targets", action="store_true",
                    help="experiment: keep the points of non-target segments in the cloud but leave them out of the "
                         "mask losses (neither target nor negative); measured worse than the presets' removal")
