@@ -110,31 +110,31 @@ WHY_NOT: dict[str, str] = {
     "DBS filter: things up": "the filter keeps only masks some DBSCAN cluster matches at IoU > 0.5, and many correct "
                              "LiteSAM thing masks have no such cluster, so they go with the wrong ones (notebook 04)",
     "DBS replace > NMS area": "few of our masks are replaced (notebook 04), so replace changes little",
-    "SAL model > its pseudo-labels": "the student underfits: on 204 scans and 1020 steps it reaches 33 PQ in the "
-                                     "frustum of the sample's val scans where its LiteSAM teacher has 45, and 32 vs 48 "
-                                     "on its own training scans (0 on vegetation and fence there; notebook 06, "
-                                     "section 7; paper: ~19k scans, 30 epochs); twice the steps (Table 2's "
-                                     "mix_long) lifts it from 37 to 41 on the 12 val scans' frustum, where the "
-                                     "labels have 48",
+    "SAL model > its pseudo-labels": "seed 0 beats them (53.5 vs 45.4 on the sample's val scans, 51.0 vs 48.3 on the "
+                                     "12 val scans' frustum), the three seeds do not (44.8 +- 5.5 there): seeds 1 and 2 "
+                                     "fit their labels less well (notebook 08, section 2); the paper trains on ~19k "
+                                     "scans for 30 epochs, we on 204 for 1020 steps",
     "frustum filter > naive": "one seed each on 12 scans; the naive model is the one the paper expects to fail",
     "+FrankenFrustum > frustum": "it fails when segments that are no target stay in the cloud as negatives of every "
                                  "mask (train --keep-non-targets): a stitched cloud holds four frusta of them "
                                  "(notebook 05, section 6)",
     "+mix > +FrankenFrustum": "the paper's own gap is 0.3 PQ, less than our seed spread of either row",
     "GT-trained > pseudo-trained": "unexpected: GT labels are complete and exact; check the Table 1 file",
-    "pseudo-trained >= 80 % of GT-trained": "49 % on the means over three seeds (24.9 vs 50.6; the shipped seed-0 "
-                                            "pair 50 %): the student now beats the GT-trained model on several "
-                                            "thing classes but merges stuff into its neighbours — sidewalk into "
-                                            "parking, trees, trunks and poles into buildings (notebook 06, section 7); "
-                                            "twice the steps (Table 2's long rows) does not close it: 51 % on the val "
-                                            "scans, 44 % and 48 % on two never-tuned streets, as GT training gains more "
-                                            "from the extra steps than pseudo-label training",
+    "pseudo-trained >= 80 % of GT-trained": "59 % on the means over three seeds (32.4 vs 55.1; the shipped seed-0 "
+                                            "pair 60 %, 53-60 % on four never-tuned streets); denser supervision "
+                                            "(targets from 10 points, 4x the loss points) lifted it from 49 %. The "
+                                            "student now equals the GT-trained model on things but not on stuff "
+                                            "(27.5 vs 65.0 on the sample's val scans): it merges sidewalk and parking "
+                                            "into their neighbours and scores 0 on fence, trunk and pole (notebook 06, "
+                                            "section 7), whose labels exist only in the frustum and come in pieces",
     "SAL > lifted, frustum": "inside the frustum the baseline is the teacher itself (its segments and image tokens); "
                              "the model's segments there are weaker than its teacher's and its tokens share an "
                              "offset that biases every class score (notebook 07, section 7)",
-    "SAL > lifted, full cloud": "the model's segments outside the camera rarely reach the 0.5-IoU match, so "
-                                "covering the full cloud does not pay off yet",
-    "gap grows on the full cloud": "SAL stays below the baseline in both settings: there is no gap in its favour to grow",
+    "SAL > lifted, full cloud": "seeds 0 and 2 beat the baseline (10.4, 9.1 vs 5.9), seed 1 does not (4.6): the "
+                                "model's class tokens share an offset that biases every class score (notebook 07, "
+                                "section 7), so its full-cloud segments are often named wrong",
+    "gap grows on the full cloud": "it grows only as far as SAL beats the baseline on the full cloud, which one seed "
+                                   "of three does not",
     "super-classes > default": "unexpected: coarser classes are easier for any token; check the super-class GT mapping",
     "prompt engineering helps (super)": "LiteCLIP learnt from captions that use the class and super-class names "
                                         "themselves, so Table E.1's extra prompts add little (notebook 02)",
@@ -145,9 +145,9 @@ WHY_NOT: dict[str, str] = {
     "more pseudo-labelled data helps": "bigtrain doubles the scans at the same number of steps (the classroom "
                                        "budget), so each scan is seen half as often; the paper trains longer on more data "
                                        "(twice the steps on the same data: +3.1, Table 2's mix_long)",
-    "token loss helps the linear probe": "one seed each, and the probe of the model trained without the token loss "
-                                         "scores higher (7.3 vs 10.9 PQ); the probe is fitted on the segments of "
-                                         "only the sample's 12 training scans for both models",
+    "token loss helps the linear probe": "one seed each, and it has flipped with the recipe before (7.3 vs 10.9 PQ "
+                                         "with FrankenFrustum on half the steps); the probe is fitted on the segments "
+                                         "of only the sample's 12 training scans for both models",
     "zero-shot beats the probe without token loss": "the probe is fitted on only ~500-800 segments of 12 scans, and "
                                                     "LiteCLIP's tokens are weaker than CLIP's",
 }
