@@ -157,13 +157,13 @@ def _measure(args, preset, model, scans) -> tuple[list[dict], float]:
         # the same segments to the bit; tokens to float rounding: the two paths split the attention rows into
         # differently shaped matrix products (measured: bit-identical with the checkpoint shipped until
         # 2026-12-21, a 6e-8 difference on the real scan with today's)
-        tok_diff = float(np.abs(fast[1] - plain[1]).max()) if fast[1].shape == plain[1].shape and fast[1].size else 0.0
-        if not (np.array_equal(fast[0], plain[0]) and fast[1].shape == plain[1].shape and tok_diff <= 1e-6):
-            raise RuntimeError(f"{path}: predict_points and the plain forward disagree (a bug in the inference path): "
-                               f"expected the same segments and tokens within 1e-6, got a token difference of "
-                               f"{tok_diff:.1e}" if np.array_equal(fast[0], plain[0]) else
-                               f"{path}: predict_points and the plain forward give different segments "
+        if not np.array_equal(fast[0], plain[0]) or fast[1].shape != plain[1].shape:
+            raise RuntimeError(f"{path}: predict_points and the plain forward give different segments "
                                f"(a bug in the inference path)")
+        tok_diff = float(np.abs(fast[1] - plain[1]).max(initial=0.0))
+        if tok_diff > 1e-6:
+            raise RuntimeError(f"{path}: predict_points and the plain forward disagree (a bug in the inference path): "
+                               f"expected tokens within 1e-6, got a difference of {tok_diff:.1e}")
         t = _time(lambda: predict_points(model, pts, cfg), args.repeats)
         tp = _time(lambda: predict_points(model, pts, cfg, final_only=False), args.repeats)
         print(f"inference {path.name} ({path.parent.parent.name}): {len(pts)} points, {n_vox} voxels: "

@@ -25,8 +25,8 @@ TABLE1_LABELS: dict[str, str] = {"naive": "naive", "filter": "frustum filter", "
 TABLE1_SHORT: dict[str, str] = {"naive": "naive", "filter": "frustum", "franken": "+FF", "mix": "+mix", "gt": "GT"}
 #: Table 2: class-agnostic PQ, full cloud, 100 / 300 queries with GT and pseudo-labels (+mix), and
 #: "bigtrain" (pseudo-labelled train + test sets, 300 queries); the 200-query rows (67.9, 60.8) are not run here
-TABLE2_PQ: dict[str, float] = {"gt_q100": 67.8, "gt": 69.0, "mix_q100": 53.9, "mix": 62.8, "bigtrain": 65.3,
-                               "gt_sparse": 69.0, "mix_sparse": 62.8}   # ours *_sparse: 300 queries, as gt / mix
+TABLE2_PQ: dict[str, float] = {"gt_q100": 67.8, "gt": 69.0, "mix_q100": 53.9, "mix": 62.8, "bigtrain": 65.3}
+TABLE2_PQ |= {f"{k}_sparse": TABLE2_PQ[k] for k in ("gt", "mix")}   # our *_sparse rows: 300 queries, as gt / mix
 #: Table 3: linear probe with / without the token loss L_token, full cloud
 TABLE3: dict[str, dict[str, float]] = {"with": {"pq": 33.1, "rq": 41.9, "sq": 68.3, "miou": 40.0},
                                        "without": {"pq": 20.0, "rq": 26.3, "sq": 55.2, "miou": 23.4}}

@@ -47,8 +47,8 @@ FF_TARGETS = 0                                      # targets per stitched cloud
                                                     # "300 / 100" queries / instances; ours uncapped (our assumption): with
                                                     # targets from 10 points a stitched cloud of the sample holds 144-175
                                                     # (notebook 05, section 5), and the cap would drop the small ones again.
-                                                    # The recipe before 2026-12-21
-                                                    # (Table 2 rows *_sparse) capped at PAPER_FF_TARGETS
+                                                    # The recipe before 2026-12-21 (Table 2 rows *_sparse) capped at
+                                                    # PAPER_FF_TARGETS
 PAPER_FF_TARGETS = 100
 FF_P = 1.0                                          # our assumption (the paper is silent): FrankenFrustum on every
                                                     # partially labelled step; measured, +mix seeds 0 / 1 / 2 at p 0.5:

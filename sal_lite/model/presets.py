@@ -140,8 +140,8 @@ CLASSROOM = Preset(
                                     # 50 sit 60 % of the pseudo-labelled vegetation and 84 % of the poles, below 10 4 % /
                                     # 12 % (the sample's 12 training scans; notebook 06, section 7)
         drop_non_targets=True,      # our assumption (the paper is silent): segments that are not targets (below
-                                    # min_target_points, beyond max_targets) leave the cloud instead of being negatives of every
-                                    # mask; measured, +mix seeds 0 / 1: full-cloud PQ 20.9 / 10.1 -> 20.7 / 22.4
+                                    # min_target_points, beyond max_targets) leave the cloud instead of being negatives
+                                    # of every mask; measured, +mix seeds 0 / 1: full-cloud PQ 20.9 / 10.1 -> 20.7 / 22.4
         franken_p=1.0,              # our assumption (the paper is silent on how often): FrankenFrustum on every partially
                                     # labelled step; measured, +mix seeds 0 / 1 / 2: 20.6 +- 1.8 at 0.5, 24.9 +- 2.7 at 1.0
     ),
