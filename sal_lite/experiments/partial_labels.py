@@ -308,11 +308,14 @@ def stuff_widths(preds: list[np.ndarray], frames, min_points: int = 200) -> np.n
     """Azimuth width (degrees, about the sensor's z axis) of every predicted segment of at least
     ``min_points`` points that the semantic oracle names a stuff class: how far around the scan one
     stuff segment reaches (a road or building of a full scan spans most of 360°; a FrankenFrustum
-    training cloud never holds a segment wider than one camera frustum)."""
+    training cloud never holds a segment wider than one camera frustum). Rounded to 0.1°: the last
+    digits of numpy's arctan2 differ between CPUs' vector units (a road of the sample measured
+    179.99999 on one machine, above 180 on another)."""
     from ..data.labels import STUFF_IDS
     from ..model.augment import azimuth_extent
-    return np.asarray([np.degrees(azimuth_extent(f.points[m, :3])[1])
-                       for f, m, c, _, _ in _oracle_segments(preds, frames, min_points) if c in STUFF_IDS], np.float64)
+    return np.round([np.degrees(azimuth_extent(f.points[m, :3])[1])
+                     for f, m, c, _, _ in _oracle_segments(preds, frames, min_points) if c in STUFF_IDS], 1
+                    ).astype(np.float64)
 
 
 def stuff_purity(preds: list[np.ndarray], frames, min_points: int = 200) -> dict:
