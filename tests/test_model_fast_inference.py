@@ -1,7 +1,8 @@
-"""The inference shortcuts of the SAL model give the slow, readable computation's result to the bit
-(training's sparse attention rows: to float rounding):
-the half-searched kernel map, the decoder's ``final_only`` path (chunked split attention masks,
-reused buffers) and the vectorised query flattening (``bench model`` measures the speed)."""
+"""The shortcuts of the SAL model give the slow, readable computation's result: the half-searched
+kernel map and the vectorised query flattening to the bit, the decoder's ``final_only`` path
+(chunked split attention masks, one-object rows over their open pairs, masks of the kept queries
+only) and training's sparse attention rows to float rounding, with the same segments (``bench
+model`` measures the speed and checks the segments on every scan it times)."""
 from __future__ import annotations
 
 import itertools
@@ -11,7 +12,7 @@ import pytest
 import torch
 from torch import nn
 
-from sal_lite.model.decoder import attention_mask, attention_split, split_cross_attention
+from sal_lite.model.decoder import attention_mask, attention_split, mask_logits, split_cross_attention
 from sal_lite.model.infer import flatten_queries, predict_points
 from sal_lite.model.network import SALModel
 from sal_lite.model.presets import InferConfig, get_preset
@@ -57,24 +58,52 @@ def _masks_with_blocked_rows(Q: int, V: int, seed: int) -> torch.Tensor:
 
 
 def test_split_cross_attention_equals_multihead_attention_with_the_full_mask():
+    """All three kinds of rows (all blocked, open on a few keys, open on many) and a NaN logit
+    (open, as in attention_mask): the split holds every row once, its pairs and bias rows are the
+    full mask's, and the attention equals nn.MultiheadAttention with the full mask to float
+    rounding (with no pair rows: to the bit)."""
     torch.manual_seed(0)
     Q, V, d = 19, 157, 16
     mha = nn.MultiheadAttention(d, 4, batch_first=True).eval()
     q, key, value = torch.randn(1, Q, d), torch.randn(1, V, d), torch.randn(1, V, d)
     feats = torch.randn(V, d)
+    feats[:, 0] = 1.0                                                         # a bias channel
+    feats[:3, 1] = 100.0
     embed = torch.randn(Q, d)
     embed[::4] = 0.0
-    embed[::4, 0] = -1.0
-    feats[:, 0] = feats[:, 0].abs() + 0.1                                     # rows 0, 4, 8, ...: all logits < 0
-    full = attention_mask(embed @ feats.T)
+    embed[::4, 0] = -1.0                                                      # rows 0, 4, 8, ...: all logits < 0
+    embed[1::4] = 0.0
+    embed[1::4, 0], embed[1::4, 1] = -50.0, 1.0                               # rows 1, 5, ...: keys 0-2 open
+    logits = embed @ feats.T
+    full = attention_mask(logits)
     with torch.no_grad():
         ref = mha(q, key, value, attn_mask=full, need_weights=False)[0]
-        for chunk in (1, 5, 64):
-            bias, masked, open_ = attention_split(embed, feats, chunk=chunk)
-            assert len(open_) >= 5 and torch.equal(torch.sort(torch.cat([masked, open_]))[0], torch.arange(Q))
-            assert torch.equal(bias, full[masked]) and bool((full[open_] == 0).all())
-            got = split_cross_attention(mha, q, key, value, bias, masked, open_)
-            assert torch.equal(got, ref)
+        for chunk, share in itertools.product((1, 5, 64), (0.0, 0.1, 1.0)):
+            sp = attention_split(embed, feats, chunk=chunk, sparse_share=share)
+            rows = torch.cat([sp.open, sp.sparse, sp.dense])
+            assert torch.equal(torch.sort(rows)[0], torch.arange(Q)) and len(sp.open) == 5
+            assert bool((full[sp.open] == 0).all()) and torch.equal(sp.bias, full[sp.dense])
+            opened = torch.zeros(len(sp.sparse), V, dtype=torch.bool)
+            opened[sp.pair_row, sp.pair_key] = True
+            assert len(sp.pair_row) == int(opened.sum()) and torch.equal(opened, full[sp.sparse] == 0)
+            assert (len(sp.sparse) > 0) == (share > 0) and (len(sp.dense) > 0) == (share < 1)
+            got = split_cross_attention(mha, q, key, value, sp)
+            assert torch.allclose(got, ref, atol=1e-6), (chunk, share)
+            if share == 0:
+                assert torch.equal(got, ref)
+
+
+def test_split_opens_nan_and_zero_logits_like_attention_mask():
+    g = torch.Generator().manual_seed(1)
+    embed = -torch.rand(12, 8, generator=g) - 0.1                              # logits < 0 with positive feats
+    feats = torch.rand(40, 8, generator=g) + 0.1
+    embed[0] = 0.0                                                            # row 0: every logit 0: all open
+    feats[3] = float("nan")                                                   # key 3: NaN in every row: open
+    full = attention_mask(embed @ feats.T)
+    sp = attention_split(embed, feats, sparse_share=0.1, chunk=7)
+    assert len(sp.open) == 0 and sp.dense.tolist() == [0] and torch.equal(sp.bias, full[:1])
+    assert sp.sparse.tolist() == list(range(1, 12)) and sp.pair_key.tolist() == [3] * 11
+    assert sp.pair_row.tolist() == list(range(11)) and bool((full[1:, 3] == 0).all())
 
 
 def test_attention_mask_opens_all_blocked_rows_like_the_bool_form():
@@ -87,7 +116,15 @@ def test_attention_mask_opens_all_blocked_rows_like_the_bool_form():
     assert bool((attention_mask(logits)[::3] == 0).all())
 
 
-def test_final_only_prediction_equals_the_full_decoder_to_the_bit():
+def _same_last_prediction(last: dict, full: dict) -> None:
+    """The final_only (lazy) prediction equals the plain forward's last one to float rounding."""
+    assert set(last) == {"obj", "mask_embed", "mask_feats", "tokens", "embed"} and "masks" in full
+    for k in ("obj", "tokens", "embed"):
+        assert torch.allclose(last[k], full[k], atol=1e-5), k
+    assert torch.allclose(mask_logits(last), full["masks"], atol=1e-4)
+
+
+def test_final_only_prediction_equals_the_full_decoder():
     torch.manual_seed(0)
     model = SALModel(get_preset("classroom").model, 8).eval()
     g = np.random.default_rng(0)
@@ -96,13 +133,12 @@ def test_final_only_prediction_equals_the_full_decoder_to_the_bit():
         full = model([torch.from_numpy(pts)])[0]["preds"]
         last = model([torch.from_numpy(pts)], final_only=True)[0]["preds"]
     assert len(full) == get_preset("classroom").model.num_layers + 1 and len(last) == 1
-    assert set(last[0]) == set(full[-1])
-    for k in full[-1]:
-        assert torch.equal(last[0][k], full[-1][k]), k
+    _same_last_prediction(last[0], full[-1])
     inst, tok = predict_points(model, pts)                                   # the path predict takes
     ids, kept = flatten_queries(full[-1]["obj"], full[-1]["masks"], InferConfig(0.5, 0.0))
     p2v = model.voxel_input([torch.from_numpy(pts)])[1][0]
-    assert np.array_equal(inst, ids[p2v].numpy()) and np.array_equal(tok, full[-1]["tokens"][kept].numpy())
+    assert np.array_equal(inst, ids[p2v].numpy()) and inst.max() == len(tok) > 0
+    assert np.allclose(tok, full[-1]["tokens"][kept].numpy(), atol=1e-5)
 
 
 def _flatten_by_definition(obj, masks, cfg):
@@ -177,9 +213,10 @@ def test_pair_attention_rows_equal_multihead_attention_to_float_rounding():
     assert torch.allclose(dense, ref, atol=1e-6)
 
 
-def test_shipped_model_final_only_equals_its_plain_forward_to_the_bit():
-    """On the shipped checkpoint (object masks: most masked rows open on a few voxels) the inference
-    path and the plain forward of every layer agree to the bit."""
+def test_shipped_model_final_only_equals_its_plain_forward():
+    """On the shipped checkpoint (object masks: most masked rows open on a few voxels, computed
+    pair by pair) the inference path and the plain forward of every layer give the same segments,
+    the rest to float rounding."""
     from sal_lite.data import read_bin
     from sal_lite.data.samples import checkpoint, kitti_sequence
     from sal_lite.model.infer import load_model
@@ -188,7 +225,8 @@ def test_shipped_model_final_only_equals_its_plain_forward_to_the_bit():
     with torch.no_grad():
         full = model([torch.from_numpy(pts)])[0]["preds"][-1]
         last = model([torch.from_numpy(pts)], final_only=True)[0]["preds"][0]
-    for k in full:
-        assert torch.equal(last[k], full[k]), k
+    _same_last_prediction(last, full)
     inst, tok = predict_points(model, pts)
-    assert inst.max() == len(tok) > 5
+    inst_plain, tok_plain = predict_points(model, pts, final_only=False)
+    assert np.array_equal(inst, inst_plain) and inst.max() == len(tok) > 5
+    assert np.abs(tok - tok_plain).max() < 1e-6

@@ -31,15 +31,29 @@ def _at(dense: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
     return dense[0][:, coords[:, 1], coords[:, 2], coords[:, 3]].T
 
 
-def test_submanifold_conv_equals_dense_conv3d_at_occupied_voxels():
+@pytest.mark.parametrize("grad", [True, False])
+@pytest.mark.parametrize("density", [0.3, 0.02])
+def test_submanifold_conv_equals_dense_conv3d_at_occupied_voxels(grad, density):
+    """With autograd (training: one index_add_ per offset) and without (CPU inference: one sparse
+    sum, pair_sum_matrix); at density 0.02 most voxels have no neighbour."""
     torch.manual_seed(0)
-    x, dense = _grid()
+    x, dense = _grid(density=density)
     conv = SubMConv3d(CIN, COUT)
     w = torch.zeros(COUT, CIN, 3, 3, 3)
     for k, (dx, dy, dz) in enumerate(OFFSETS_3.tolist()):
         w[:, :, dx + 1, dy + 1, dz + 1] = conv.weight[k].detach().T
     ref = _at(F.conv3d(dense, w, padding=1), x.coords)
-    assert torch.allclose(conv(x).feats, ref, atol=1e-5)
+    with torch.set_grad_enabled(grad):
+        got = conv(x).feats
+    assert torch.allclose(got, ref, atol=1e-5) and got.requires_grad == grad
+    assert (("subm_sum", 1) in x.cache) == (not grad)
+
+
+def test_submanifold_conv_without_any_neighbour_pair():
+    x = SparseTensor(torch.randn(3, CIN), torch.tensor([[0, 0, 0, 0], [0, 4, 4, 4], [1, 0, 0, 0]]))
+    conv = SubMConv3d(CIN, COUT)
+    with torch.no_grad():
+        assert torch.allclose(conv(x).feats, x.feats @ conv.weight[13])
 
 
 def test_strided_down_and_transposed_up_conv_equal_dense():

@@ -1,15 +1,18 @@
 """SAL model speed: inference seconds per KITTI-like scan and training steps per second.
 
-    python -m sal_lite bench model [--threads 1] [--scan FILE.bin ...] [--ckpt shipped|PATH|random]
+    python -m sal_lite bench model [--threads 2] [--scan FILE.bin ...] [--ckpt shipped|PATH|random]
 
-The model timed is the shipped pseudo-trained checkpoint by default (its preset and token dimension).
+The model timed is the shipped pseudo-trained checkpoint by default (its preset and token dimension),
+on torch's default thread count (one per core, as ``predict`` runs) unless ``--threads`` says.
 
 Scans: the shipped ``data_samples/kitti`` scan 000000 (~56k points) and, when present, the
 real KITTI scan ``../shared/real/kitti_raw_scans/000000.bin`` (~124k points), or ``--scan``.
 Baselines in the same process: (1) the model's plain forward (every decoder layer's heads and
-full (Q, V) masks) followed by the same flattening, which ``predict`` replaces
-by its ``final_only`` path (chunked split attention masks, reused buffers; the same segments and
-tokens to the bit, checked here on every scan); (2) training steps with every masked attention row
+full (Q, V) masks through ``nn.MultiheadAttention``) followed by the same flattening, which
+``predict`` replaces by its ``final_only`` path (attention masks built chunk by chunk, a query whose
+mask is one object attending over its open voxels only, the last layer's masks for the kept queries
+only; the same segments to the bit and the tokens within 1e-6, checked here on every scan);
+(2) training steps with every masked attention row
 dense (no :func:`~sal_lite.model.decoder.pair_attention`), from the same weights; (3) one 16-channel
 3×3×3 submanifold convolution against dense ``torch.nn.functional.conv3d`` on the scan's occupied grid (cropped to |x|, |y| < 20 m
 so the dense grid fits in memory). Times are medians over ``--repeats`` runs after one warm-up.
@@ -39,7 +42,9 @@ from . import add_json_argument, report, text_output
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 beats 2 on a shared 2-core box)")
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch CPU threads (0 = torch's default, one per core, as predict runs; measured on a "
+                        "2-core box: 2 threads 0.78x the inference time of 1 on the real scan, 1.7x the training steps)")
     p.add_argument("--scan", nargs="*", default=None, help="velodyne .bin files (default: sample + real)")
     p.add_argument("--preset", default="classroom", help="preset of the 'random' model (a checkpoint brings its own)")
     p.add_argument("--ckpt", default="shipped",
@@ -115,7 +120,9 @@ def train_speed(preset, token_dim: int, steps: int, init: dict | None = None, sp
 
 
 def run(args: argparse.Namespace) -> int:
-    torch.set_num_threads(args.threads)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    args.threads = torch.get_num_threads()
     torch.manual_seed(0)
     preset = get_preset(args.preset)
     real = real_kitti_scan()
@@ -154,9 +161,9 @@ def _measure(args, preset, model, scans) -> tuple[list[dict], float]:
         n_vox = len(voxelize(torch.from_numpy(pts[:, :3]), preset.model.voxel_size)[0])
         cfg = getattr(model, "infer_cfg", None) or preset.infer
         fast, plain = predict_points(model, pts, cfg), predict_points(model, pts, cfg, final_only=False)
-        # the same segments to the bit; tokens to float rounding: the two paths split the attention rows into
-        # differently shaped matrix products (measured: bit-identical with the checkpoint shipped until
-        # 2026-12-21, a 6e-8 difference on the real scan with today's)
+        # the same segments to the bit; tokens to float rounding: the fast path computes the one-object attention
+        # rows over their open pairs and the last masks in voxel-major order (measured: 6e-8 / 9e-8 on the
+        # sample / real scan with the shipped checkpoint)
         if not np.array_equal(fast[0], plain[0]) or fast[1].shape != plain[1].shape:
             raise RuntimeError(f"{path}: predict_points and the plain forward give different segments "
                                f"(a bug in the inference path)")

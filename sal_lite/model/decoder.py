@@ -11,14 +11,18 @@ self-attention -> FFN. After the initial queries and after every layer the heads
 
 The list of per-layer predictions feeds the auxiliary (deep-supervision) losses.
 
-Training computes masked attention at the cost of what it reads: a query whose mask is one object
-attends to ≈ 1 % of the voxels, so such rows are computed over their open (query, key) pairs only
-(:func:`sparse_cross_attention`, :func:`pair_attention`), and the mask losses take their logits at
-the sampled points only (:func:`mask_logits`). ``bench model`` measures the training step against
-every row dense.
+Training and inference compute masked attention at the cost of what it reads: a query whose mask
+is one object attends to ≈ 1 % of the voxels, so such rows are computed over their open (query,
+key) pairs only (:func:`sparse_cross_attention` and :func:`split_cross_attention`, both through
+:func:`pairs_attention`); the mask losses take their logits at the sampled points only and
+inference the last masks of the queries it keeps only (:func:`mask_logits`). ``bench model``
+measures both against the dense computation.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -48,11 +52,11 @@ class DecoderLayer(nn.Module):
     def forward(self, q, qpos, mem, mpos, attn_mask, key=None):
         """q, qpos: (1, Q, d); mem, mpos: (1, V, d); attn_mask: (Q, V) float, -inf = blocked
         (:func:`attention_mask`, through ``nn.MultiheadAttention``), (Q, V) bool, True = blocked
-        (:func:`attention_blocked`, training: :func:`sparse_cross_attention`), or the split form
-        ``(bias, masked, open)`` of :func:`attention_split` (inference, where ``key`` is
+        (:func:`attention_blocked`, training: :func:`sparse_cross_attention`), or an
+        :class:`AttentionSplit` (inference, :func:`attention_split`, where ``key`` is
         ``mem + mpos`` computed once for every layer)."""
-        if isinstance(attn_mask, tuple):
-            a = split_cross_attention(self.cross, q + qpos, mem + mpos if key is None else key, mem, *attn_mask)
+        if isinstance(attn_mask, AttentionSplit):
+            a = split_cross_attention(self.cross, q + qpos, mem + mpos if key is None else key, mem, attn_mask)
         elif attn_mask.dtype == torch.bool:
             a = sparse_cross_attention(self.cross, q + qpos, mem + mpos if key is None else key, mem, attn_mask)
         else:
@@ -78,18 +82,17 @@ class Heads(nn.Module):
         """(Q, d) queries -> (Q, d) mask embeddings: ``masks = mask_embedding(q) @ mask_feats.T``."""
         return self.mask_embed(self.norm(q))
 
-    def forward(self, q: torch.Tensor, mask_feats: torch.Tensor, out: torch.Tensor | None = None,
-                lazy: bool = False) -> dict:
+    def forward(self, q: torch.Tensor, mask_feats: torch.Tensor, lazy: bool = False) -> dict:
         """q: (Q, d); mask_feats: (V, d). Returns obj (Q,), masks (Q, V), tokens (Q, D) and
-        embed (Q, d), the normalised query the heads read (the linear probe's features). ``out``:
-        a (Q, V) buffer the masks are written into (inference reuses the attention-mask buffer).
-        ``lazy`` (training): instead of ``masks``, ``mask_embed`` (Q, d) and ``mask_feats`` (V, d),
-        whose product the loss takes at its sampled points only (:func:`mask_logits`)."""
+        embed (Q, d), the normalised query the heads read (the linear probe's features).
+        ``lazy`` (training; the last layer of ``final_only`` inference): instead of ``masks``,
+        ``mask_embed`` (Q, d) and ``mask_feats`` (V, d), whose product the loss takes at its sampled
+        points only and inference for the queries it keeps only (:func:`mask_logits`)."""
         q = self.norm(q)
         if lazy:
             masks = {"mask_embed": self.mask_embed(q), "mask_feats": mask_feats}
         else:
-            masks = {"masks": torch.mm(self.mask_embed(q), mask_feats.T, out=out)}   # (Q, V); into ``out``
+            masks = {"masks": self.mask_embed(q) @ mask_feats.T}            # (Q, V)
         if self.token is None:
             tokens = q.new_zeros(len(q), 0)
         else:
@@ -99,9 +102,9 @@ class Heads(nn.Module):
 
 def mask_logits(pred: dict, cols: torch.Tensor | None = None) -> torch.Tensor:
     """(Q, V) mask logits of one prediction, or (Q, len(cols)) at the voxels ``cols`` only; for a
-    lazy prediction (training) computed as ``mask_embed @ mask_feats[cols].T``, so the training
-    loss neither stores nor back-propagates the full (Q, V) product (the attention masks need it
-    without gradient only)."""
+    lazy prediction (training; ``final_only`` inference) computed as ``mask_embed @ mask_feats[cols].T``,
+    so the training loss neither stores nor back-propagates the full (Q, V) product (the attention
+    masks need it without gradient only)."""
     if "masks" in pred:
         return pred["masks"] if cols is None else pred["masks"][:, cols]
     f = pred["mask_feats"] if cols is None else pred["mask_feats"][cols]
@@ -127,65 +130,96 @@ def attention_mask(mask_logits: torch.Tensor) -> torch.Tensor:
 _OPEN, _BLOCKED = torch.tensor(0.0), torch.tensor(float("-inf"))
 
 
-def attention_split(embed: torch.Tensor, mask_feats: torch.Tensor, out: torch.Tensor | None = None,
-                    chunk: int = 64) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """:func:`attention_mask` of the logits ``embed @ mask_feats.T`` (Q, V) in split form, for
-    inference: ``(bias, masked, open)`` with ``open`` the queries whose whole row would be blocked
-    (they attend everywhere: their mask row is all zero and is not stored), ``masked`` the others
-    and ``bias`` (len(masked), V) their rows of the mask, in that order. Computed ``chunk`` queries
-    at a time into reused buffers (a fresh multi-MB tensor costs page faults on every first touch);
-    ``bias`` is a view of ``out`` (Q, V) when given (one buffer for every layer). The full logits
-    are never stored. Row for row equal to ``attention_mask(embed @ mask_feats.T)`` to the bit."""
-    if out is None:
-        out = embed.new_empty(len(embed), len(mask_feats))
-    ft = mask_feats.T
-    logits = embed.new_empty(min(chunk, len(embed)), len(mask_feats))
-    blocked = torch.empty(logits.shape, dtype=torch.bool, device=embed.device)
-    zero, ninf = _OPEN.to(embed), _BLOCKED.to(embed)
-    masked, n = [], 0
-    for a in range(0, len(embed), chunk):
-        e = embed[a:a + chunk]
-        lg = torch.mm(e, ft, out=logits[:len(e)])
-        rows = torch.nonzero(~(lg.amax(1) < 0.0)).flatten()               # not all-blocked (NaN stays masked)
-        if len(rows) < len(e):
-            lg = lg.index_select(0, rows)
-        torch.where(torch.lt(lg, 0.0, out=blocked[:len(rows)]), ninf, zero, out=out[n:n + len(rows)])
-        masked.append(rows + a)
-        n += len(rows)
-    masked = torch.cat(masked)
-    is_open = torch.ones(len(embed), dtype=torch.bool, device=embed.device)
-    is_open[masked] = False
-    return out[:n], masked, torch.nonzero(is_open).flatten()
+class AttentionSplit(NamedTuple):
+    """:func:`attention_mask` of one layer in the form inference computes with (:func:`attention_split`).
+
+    ``open`` (R_o,): queries whose whole row would be blocked (they attend everywhere; no row stored).
+    ``sparse`` (R_s,): queries with at most ``SPARSE_SHARE`` of the keys open, given as their open
+    (query, key) pairs ``pair_row`` (positions into ``sparse``) and ``pair_key``, voxel-major (each
+    row's keys in increasing order, the order a row-major listing gives them).
+    ``dense`` (R_d,): the other queries, with ``bias`` (R_d, V) their rows of the float mask."""
+    open: torch.Tensor
+    sparse: torch.Tensor
+    pair_row: torch.Tensor
+    pair_key: torch.Tensor
+    dense: torch.Tensor
+    bias: torch.Tensor
+
+
+def attention_split(embed: torch.Tensor, mask_feats: torch.Tensor, chunk: int = 4096,
+                    sparse_share: float | None = None) -> AttentionSplit:
+    """:func:`attention_mask` of the logits ``embed @ mask_feats.T`` (Q, V), split for inference
+    (:class:`AttentionSplit`): rows all blocked (attend everywhere), rows open on at most
+    ``sparse_share`` · V keys (default :data:`SPARSE_SHARE`; as pairs) and the others (as float mask
+    rows; on a trained model's scans there are few or none). The logits are computed
+    ``chunk`` voxels at a time, voxel-major (``mask_feats[a:b] @ embed.T``: measured 1.8× faster than
+    query-major chunks on two threads) into one reused buffer, and only which of them are open is kept
+    ((V, Q) bool); on CPU the open entries are found with numpy's ``flatnonzero`` (measured ~10× faster
+    than ``torch.nonzero`` on such a mask). A key is open where the logit is not < 0 (NaN is open), as
+    in :func:`attention_blocked`; every row equals ``attention_mask(embed @ mask_feats.T)`` (the tests)."""
+    Q, V = len(embed), len(mask_feats)
+    dev = embed.device
+    lim = int((SPARSE_SHARE if sparse_share is None else sparse_share) * V)
+    et = embed.T
+    logits = embed.new_empty(min(chunk, V), Q)
+    cpu = dev.type == "cpu"
+    is_open = np.empty((V, Q), bool) if cpu else torch.empty(V, Q, dtype=torch.bool, device=dev)
+    for a in range(0, V, chunk):
+        with torch.no_grad():                                             # a mask: never differentiated
+            lg = torch.mm(mask_feats[a:a + chunk].detach(), et.detach(), out=logits[:min(chunk, V - a)])
+        if cpu:
+            np.logical_not(np.less(lg.numpy(), 0.0, out=is_open[a:a + len(lg)]), out=is_open[a:a + len(lg)])
+        else:
+            torch.logical_not(torch.lt(lg, 0.0), out=is_open[a:a + len(lg)])
+    if cpu:                                                               # (voxel, query) of every open entry
+        key, row = (torch.from_numpy(x) for x in np.divmod(np.flatnonzero(is_open), Q))
+    else:
+        key, row = torch.nonzero(is_open, as_tuple=True)
+    n_open = torch.bincount(row, minlength=Q)
+    dense = n_open > lim
+    sparse = (n_open > 0) & ~dense
+    pick = sparse[row]                                                    # pairs of the sparse rows, voxel-major:
+    pair_row = (torch.cumsum(sparse, 0) - 1)[row[pick]]                   # each row's keys in increasing order
+    dense_i = torch.nonzero(dense).flatten()
+    bias = embed.new_empty(len(dense_i), V)
+    if len(dense_i):
+        cols = torch.from_numpy(is_open[:, dense_i.numpy()]) if cpu else is_open[:, dense_i]
+        torch.where(cols.T, _OPEN.to(embed), _BLOCKED.to(embed), out=bias)
+    return AttentionSplit(torch.nonzero(n_open == 0).flatten(), torch.nonzero(sparse).flatten(), pair_row,
+                          key[pick], dense_i, bias)
 
 
 def split_cross_attention(mha: nn.MultiheadAttention, query: torch.Tensor, key: torch.Tensor,
-                          value: torch.Tensor, bias: torch.Tensor, masked: torch.Tensor,
-                          open_: torch.Tensor) -> torch.Tensor:
+                          value: torch.Tensor, split: AttentionSplit) -> torch.Tensor:
     """``mha(query, key, value, attn_mask=M, need_weights=False)[0]`` for one scan (batch 1,
     ``batch_first``, key ≠ value, no dropout) with M in the split form of :func:`attention_split`:
-    the ``open_`` queries attend without a mask, the ``masked`` ones with their ``bias`` rows. The
-    same projections, head layout and ``scaled_dot_product_attention`` calls as
-    ``F.multi_head_attention_forward``, so equal to it to the bit (each query row is computed on
-    its own); faster because open rows neither build nor read a mask row. (Computing the one-object
-    rows pair by pair, as training does, measured no faster here: 1.03× the time on the real KITTI scan.)"""
+    the ``open`` queries attend without a mask, the ``dense`` ones with their ``bias`` rows (the same
+    projections, head layout and ``scaled_dot_product_attention`` calls as
+    ``F.multi_head_attention_forward``), the ``sparse`` ones over their open pairs only
+    (:func:`pairs_attention`: a query whose mask is one object reads ≈ 1 % of the keys). Equal to the
+    full masked attention to float rounding (the tests: 1e-6)."""
     E, H = mha.embed_dim, mha.num_heads
     hd = E // H
     w_q, w_k, w_v = mha.in_proj_weight.chunk(3)
     b_q, b_k, b_v = mha.in_proj_bias.chunk(3)
-    q = F.linear(query.transpose(1, 0), w_q, b_q)                            # (Q, 1, E)
-    k = F.linear(key.transpose(1, 0), w_k, b_k)                              # (V, 1, E)
-    v = F.linear(value.transpose(1, 0), w_v, b_v)
+    q = F.linear(query[0], w_q, b_q)                                         # (Q, E)
+    k = F.linear(key[0], w_k, b_k)                                           # (V, E)
+    v = F.linear(value[0], w_v, b_v)
     Q, S = q.shape[0], k.shape[0]
-    q = q.view(Q, H, hd).transpose(0, 1).view(1, H, Q, hd)
-    k = k.view(S, H, hd).transpose(0, 1).reshape(1, H, S, hd).contiguous()   # contiguous: faster, same values
-    v = v.view(S, H, hd).transpose(0, 1).reshape(1, H, S, hd).contiguous()
-    out = q.new_empty(1, H, Q, hd)
-    if len(open_):
-        out[:, :, open_] = F.scaled_dot_product_attention(q[:, :, open_], k, v)
-    if len(masked):
-        out[:, :, masked] = F.scaled_dot_product_attention(q[:, :, masked], k, v, bias[None, None])
-    a = F.linear(out.permute(2, 0, 1, 3).reshape(Q, E), mha.out_proj.weight, mha.out_proj.bias)
-    return a.view(Q, 1, E).transpose(1, 0)                                   # (1, Q, E)
+    out = q.new_empty(Q, E)
+    if len(split.open) or len(split.dense):
+        kh = k.view(S, H, hd).transpose(0, 1)[None].contiguous()             # (1, H, S, hd); contiguous: faster
+        vh = v.view(S, H, hd).transpose(0, 1)[None].contiguous()
+        for rows, bias in ((split.open, None), (split.dense, split.bias)):
+            if len(rows):
+                qh = q.index_select(0, rows).view(len(rows), H, hd).transpose(0, 1)[None]
+                o = F.scaled_dot_product_attention(qh, kh, vh, None if bias is None else bias[None, None])
+                out[rows] = o[0].transpose(0, 1).reshape(len(rows), E)
+    if len(split.sparse):
+        out[split.sparse] = pairs_attention(q.index_select(0, split.sparse), k, v, split.pair_row,
+                                            split.pair_key, H)
+    a = F.linear(out, mha.out_proj.weight, mha.out_proj.bias)
+    return a[None]                                                           # (1, Q, E)
 
 
 def pair_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, allowed: torch.Tensor, heads: int
@@ -194,15 +228,24 @@ def pair_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, allowed: t
     (V, E) projected, ``allowed`` (R, V) bool with ≥ 1 True per row. Returns (R, E), the heads'
     outputs side by side (as ``scaled_dot_product_attention`` with the additive mask of
     ``allowed``, to float rounding). Cost and memory grow with the number of allowed pairs."""
-    R, E = q.shape
-    hd = E // heads
     r, j = torch.nonzero(allowed, as_tuple=True)                             # allowed pairs
-    score = (q.view(R, heads, hd)[r] * k.view(-1, heads, hd)[j]).sum(-1) * hd ** -0.5   # (n, H)
+    return pairs_attention(q, k, v, r, j, heads)
+
+
+def pairs_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, r: torch.Tensor, j: torch.Tensor,
+                    heads: int) -> torch.Tensor:
+    """:func:`pair_attention` given the pairs: query ``r`` (n,) reads key ``j`` (n,), every row of q
+    in ``r`` at least once."""
+    R, E = q.shape
+    hd, n = E // heads, len(r)
+    score = (q.index_select(0, r).view(n, heads, hd) * k.index_select(0, j).view(n, heads, hd)).sum(-1)
+    score = score * hd ** -0.5                                               # (n, H)
     top = torch.full((R, heads), float("-inf"), dtype=q.dtype, device=q.device)
     top = top.scatter_reduce(0, r[:, None].expand(-1, heads), score.detach(), "amax")
-    e = torch.exp(score - top[r])                                            # stable softmax numerators
-    w = e / e.new_zeros(R, heads).index_add(0, r, e)[r]
-    return q.new_zeros(R, heads, hd).index_add(0, r, w[..., None] * v.view(-1, heads, hd)[j]).view(R, E)
+    e = torch.exp(score - top.index_select(0, r))                            # stable softmax numerators
+    w = e / e.new_zeros(R, heads).index_add(0, r, e).index_select(0, r)
+    wv = (w[..., None] * v.index_select(0, j).view(n, heads, hd)).view(n, E)
+    return q.new_zeros(R, E).index_add(0, r, wv)
 
 
 #: rows of a masked cross-attention with at most this share of the keys open are computed pair by pair
@@ -269,17 +312,17 @@ class QueryDecoder(nn.Module):
     def forward(self, mem: torch.Tensor, mpos: torch.Tensor, mask_feats: torch.Tensor,
                 final_only: bool = False) -> list[dict]:
         """mem, mpos, mask_feats: (V, d) voxel features of one scan. Returns L+1 prediction dicts;
-        ``final_only`` (inference): only the last, the earlier layers' masks computed as
-        attention masks only (:func:`attention_split`; the same last prediction, faster)."""
+        ``final_only`` (inference): only the last, in lazy form (``mask_embed`` / ``mask_feats``: the
+        caller takes :func:`mask_logits` of the queries it keeps), the earlier layers' masks computed as
+        attention masks only (:func:`attention_split`; the same last prediction to float rounding, faster)."""
         q = self.query.weight[None]                                          # (1, Q, d)
         qpos = self.query_pos.weight[None]
         lazy = self.training and not final_only                              # training: masks at sampled points
         preds = [] if final_only else [self.heads(q[0], mask_feats, lazy=lazy)]
-        buf = mask_feats.new_empty(q.shape[1], len(mask_feats)) if final_only else None
         key = (mem + mpos)[None] if final_only else None                     # the same keys in every layer
         for layer in self.layers:
             if final_only:
-                blocked = attention_split(self.heads.mask_embedding(q[0]), mask_feats, buf)
+                blocked = attention_split(self.heads.mask_embedding(q[0]), mask_feats)
             elif lazy:
                 with torch.no_grad():                                        # (Q, V) bool: sparse attention
                     blocked = attention_blocked(mask_logits(preds[-1]))
@@ -288,4 +331,4 @@ class QueryDecoder(nn.Module):
             q = layer(q, qpos, mem[None], mpos[None], blocked, key)
             if not final_only:
                 preds.append(self.heads(q[0], mask_feats, lazy=lazy))
-        return [self.heads(q[0], mask_feats, buf)] if final_only else preds
+        return [self.heads(q[0], mask_feats, lazy=True)] if final_only else preds    # masks: for kept queries

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -111,28 +112,34 @@ def submanifold_map(coords: torch.Tensor) -> list[tuple[int, torch.Tensor, torch
     its pairs are offset k's with in and out swapped. The queries ``sorted_keys + delta`` are
     sorted, and on CPU numpy's ``searchsorted`` (which exploits sorted queries) runs them ~2×
     faster than torch's. When ``coords`` are already sorted by key (as :func:`voxelize` and
-    :func:`downsample_map` return them) every ``out_idx`` is increasing."""
+    :func:`downsample_map` return them) every ``out_idx`` is increasing, and on CPU the whole map
+    is built in numpy."""
     keys = pack_keys(coords)
     V = len(keys)
     if V == 0:
         return []
-    if V == 1 or bool((keys[1:] > keys[:-1]).all()):                    # already sorted (voxelize, downsample_map)
-        order, sorted_keys = torch.arange(V, device=keys.device), keys
+    deltas = _key_delta(OFFSETS_3.to(keys.device))
+    half: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+    if keys.device.type == "cpu" and (V == 1 or bool((keys[1:] > keys[:-1]).all())):
+        # already sorted (voxelize, downsample_map): every step in numpy, whose searchsorted exploits the
+        # sorted queries (measured ~2× faster than torch's; the whole map 1.7× faster than in torch ops)
+        sk, dk = keys.numpy(), deltas.numpy()
+        for k in range(CENTER):
+            query = sk + dk[k]                                           # sorted
+            pos = np.searchsorted(sk, query)
+            np.minimum(pos, V - 1, out=pos)
+            here = np.flatnonzero(sk[pos] == query)                      # voxels with a neighbour at d_k
+            if len(here):
+                half[k] = (torch.from_numpy(pos[here]), torch.from_numpy(here))   # (in, out)
     else:
         order = torch.argsort(keys)
         sorted_keys = keys[order]
-    deltas = _key_delta(OFFSETS_3.to(keys.device))
-    half: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
-    for k in range(CENTER):
-        query = sorted_keys + deltas[k]                                  # sorted
-        if keys.device.type == "cpu":
-            pos = torch.from_numpy(np.searchsorted(sorted_keys.numpy(), query.numpy()))
-        else:
-            pos = torch.searchsorted(sorted_keys, query)
-        pos = pos.clamp_max_(V - 1)
-        here = torch.nonzero(sorted_keys[pos] == query).flatten()     # sorted positions with a neighbour
-        if len(here):
-            half[k] = (order[pos[here]], order[here])                   # (in, out): coords[in] = coords[out] + d_k
+        for k in range(CENTER):
+            query = sorted_keys + deltas[k]                              # sorted
+            pos = torch.searchsorted(sorted_keys, query).clamp_max_(V - 1)
+            here = torch.nonzero(sorted_keys[pos] == query).flatten()    # sorted positions with a neighbour
+            if len(here):
+                half[k] = (order[pos[here]], order[here])               # (in, out): coords[in] = coords[out] + d_k
     maps = [(k, i, o) for k, (i, o) in half.items()]
     maps += [(26 - k, o, i) for k, (i, o) in reversed(half.items())]   # -d_k: the same pairs, swapped
     return maps
@@ -171,10 +178,55 @@ class SubMConv3d(nn.Module):
         key = ("subm", x.stride)
         if key not in x.cache:
             x.cache[key] = submanifold_map(x.coords)
-        out = x.feats @ self.weight[CENTER]                             # (V, Cout), fresh tensor
-        for k, i, o in x.cache[key]:
-            out.index_add_(0, o, x.feats.index_select(0, i) @ self.weight[k])   # in place: no copy of out
+        maps = x.cache[key]
+        if torch.is_grad_enabled() or x.feats.device.type != "cpu":
+            out = x.feats @ self.weight[CENTER]                         # (V, Cout), fresh tensor
+            for k, i, o in maps:
+                out.index_add_(0, o, x.feats.index_select(0, i) @ self.weight[k])   # in place: no copy of out
+        else:                                                           # CPU inference: one sparse sum
+            if ("subm_sum", x.stride) not in x.cache:
+                x.cache[("subm_sum", x.stride)] = pair_sum_matrix(maps, len(x.coords))
+            out = _gather_gemm_sum(x.feats, self.weight, maps, *x.cache[("subm_sum", x.stride)])
         return x.replace(out if self.bias is None else out + self.bias)
+
+
+def pair_sum_matrix(maps: list[tuple[int, torch.Tensor, torch.Tensor]], n: int) -> tuple[torch.Tensor, list[int]]:
+    """The scatter of a kernel map as one sparse matrix: (S, starts) with S (n, M) CSR, M the pairs of
+    ``maps`` (:func:`submanifold_map`) stacked offset after offset from ``starts[j]`` on, and
+    ``S[o, m] = 1`` where pair m writes output voxel o. ``S @ Y`` adds every pair's row of Y (M, C)
+    into its output: the sums of ``index_add_`` (per output, in the order of increasing offset), as
+    one row-parallel product. Built once per level without sorting: each output has at most one pair
+    per offset, so its pairs' slots are counted offset by offset."""
+    sizes = [len(o) for _, _, o in maps]
+    starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    outs = [o.numpy() for _, _, o in maps]
+    count = np.zeros(n, np.int64)
+    for o in outs:
+        count[o] += 1
+    crow = np.concatenate([[0], np.cumsum(count)])
+    col = np.empty(int(starts[-1]), np.int64)
+    fill = crow[:-1].copy()
+    for j, o in enumerate(outs):                                        # outputs of one offset are distinct
+        col[fill[o]] = np.arange(starts[j], starts[j + 1])
+        fill[o] += 1
+    with warnings.catch_warnings():                                     # CSR support is "beta" in torch
+        warnings.simplefilter("ignore", UserWarning)
+        S = torch.sparse_csr_tensor(torch.from_numpy(crow), torch.from_numpy(col), torch.ones(len(col)),
+                                    (n, len(col)), check_invariants=False)
+    return S, starts.tolist()
+
+
+def _gather_gemm_sum(feats: torch.Tensor, weight: torch.Tensor, maps: list, S: torch.Tensor,
+                     starts: list[int]) -> torch.Tensor:
+    """The submanifold conv of :class:`SubMConv3d` without autograd: every pair's product
+    ``feats[in] @ weight[k]`` into one (M, Cout) buffer, then one sparse product ``S @ Y``
+    (:func:`pair_sum_matrix`) in place of 26 ``index_add_`` — measured ~1.7× faster on two threads
+    (``index_add_`` runs on one), the same sums to float rounding."""
+    y = feats.new_empty(starts[-1], weight.shape[2])
+    for (k, i, _), a, b in zip(maps, starts[:-1], starts[1:]):
+        torch.mm(feats.index_select(0, i), weight[k], out=y[a:b])
+    out = feats @ weight[CENTER]
+    return out.add_(torch.sparse.mm(S, y)) if len(y) else out
 
 
 class DownConv3d(nn.Module):
