@@ -44,7 +44,8 @@ from . import add_json_argument, report, text_output
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=0,
                    help="torch CPU threads (0 = torch's default, one per core, as predict runs; measured on a "
-                        "2-core box: 2 threads 0.78x the inference time of 1 on the real scan, 1.7x the training steps)")
+                        "2-core box on 2026-12-23: two threads take ~0.6x the inference time of one on the real "
+                        "scan and train ~1.5x as many steps per second)")
     p.add_argument("--scan", nargs="*", default=None, help="velodyne .bin files (default: sample + real)")
     p.add_argument("--preset", default="classroom", help="preset of the 'random' model (a checkpoint brings its own)")
     p.add_argument("--ckpt", default="shipped",
