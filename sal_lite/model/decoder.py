@@ -164,18 +164,23 @@ def attention_split(embed: torch.Tensor, mask_feats: torch.Tensor, chunk: int = 
     logits = embed.new_empty(min(chunk, V), Q)
     cpu = dev.type == "cpu"
     is_open = np.empty((V, Q), bool) if cpu else torch.empty(V, Q, dtype=torch.bool, device=dev)
+    n_open = torch.zeros(Q, dtype=torch.int64, device=dev)
+    keys, rows = [], []
     for a in range(0, V, chunk):
+        op = is_open[a:a + chunk]
         with torch.no_grad():                                             # a mask: never differentiated
-            lg = torch.mm(mask_feats[a:a + chunk].detach(), et.detach(), out=logits[:min(chunk, V - a)])
+            lg = torch.mm(mask_feats[a:a + chunk].detach(), et.detach(), out=logits[:len(op)])
         if cpu:
-            np.logical_not(np.less(lg.numpy(), 0.0, out=is_open[a:a + len(lg)]), out=is_open[a:a + len(lg)])
+            np.logical_not(np.less(lg.numpy(), 0.0, out=op), out=op)
+            k, r = (torch.from_numpy(x) for x in np.divmod(np.flatnonzero(op), Q))   # (voxel, query), voxel-major
         else:
-            torch.logical_not(torch.lt(lg, 0.0), out=is_open[a:a + len(lg)])
-    if cpu:                                                               # (voxel, query) of every open entry
-        key, row = (torch.from_numpy(x) for x in np.divmod(np.flatnonzero(is_open), Q))
-    else:
-        key, row = torch.nonzero(is_open, as_tuple=True)
-    n_open = torch.bincount(row, minlength=Q)
+            torch.logical_not(torch.lt(lg, 0.0), out=op)
+            k, r = torch.nonzero(op, as_tuple=True)
+        alive = n_open[r] <= lim                                          # rows not yet known dense: at most lim
+        keys.append(k[alive] + a)                                         # pairs each are kept (bounded memory)
+        rows.append(r[alive])
+        n_open += torch.bincount(r, minlength=Q)
+    key, row = torch.cat(keys), torch.cat(rows)
     dense = n_open > lim
     sparse = (n_open > 0) & ~dense
     pick = sparse[row]                                                    # pairs of the sparse rows, voxel-major:
