@@ -58,10 +58,9 @@ def _masks_with_blocked_rows(Q: int, V: int, seed: int) -> torch.Tensor:
 
 
 def test_split_cross_attention_equals_multihead_attention_with_the_full_mask():
-    """All three kinds of rows (all blocked, open on a few keys, open on many) and a NaN logit
-    (open, as in attention_mask): the split holds every row once, its pairs and bias rows are the
-    full mask's, and the attention equals nn.MultiheadAttention with the full mask to float
-    rounding (with no pair rows: to the bit)."""
+    """All three kinds of rows (all blocked, open on a few keys, open on many): the split holds every
+    row once, its pairs and bias rows are the full mask's, and the attention equals
+    nn.MultiheadAttention with the full mask to float rounding (with no pair rows: to the bit)."""
     torch.manual_seed(0)
     Q, V, d = 19, 157, 16
     mha = nn.MultiheadAttention(d, 4, batch_first=True).eval()

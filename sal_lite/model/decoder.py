@@ -146,6 +146,7 @@ class AttentionSplit(NamedTuple):
     bias: torch.Tensor
 
 
+@torch.no_grad()                                                          # a mask: never differentiated
 def attention_split(embed: torch.Tensor, mask_feats: torch.Tensor, chunk: int = 4096,
                     sparse_share: float | None = None) -> AttentionSplit:
     """:func:`attention_mask` of the logits ``embed @ mask_feats.T`` (Q, V), split for inference
@@ -168,16 +169,15 @@ def attention_split(embed: torch.Tensor, mask_feats: torch.Tensor, chunk: int = 
     keys, rows = [], []
     for a in range(0, V, chunk):
         op = is_open[a:a + chunk]
-        with torch.no_grad():                                             # a mask: never differentiated
-            lg = torch.mm(mask_feats[a:a + chunk].detach(), et.detach(), out=logits[:len(op)])
+        lg = torch.mm(mask_feats[a:a + chunk], et, out=logits[:len(op)])
         if cpu:
             np.logical_not(np.less(lg.numpy(), 0.0, out=op), out=op)
             k, r = (torch.from_numpy(x) for x in np.divmod(np.flatnonzero(op), Q))   # (voxel, query), voxel-major
         else:
             torch.logical_not(torch.lt(lg, 0.0), out=op)
             k, r = torch.nonzero(op, as_tuple=True)
-        alive = n_open[r] <= lim                                          # rows not yet known dense: at most lim
-        keys.append(k[alive] + a)                                         # pairs each are kept (bounded memory)
+        alive = n_open[r] <= lim                      # drop the pairs of rows already known dense (bounded memory)
+        keys.append(k[alive] + a)
         rows.append(r[alive])
         n_open += torch.bincount(r, minlength=Q)
     key, row = torch.cat(keys), torch.cat(rows)

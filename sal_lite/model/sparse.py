@@ -200,9 +200,7 @@ def pair_sum_matrix(maps: list[tuple[int, torch.Tensor, torch.Tensor]], n: int) 
     sizes = [len(o) for _, _, o in maps]
     starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     outs = [o.numpy() for _, _, o in maps]
-    count = np.zeros(n, np.int64)
-    for o in outs:
-        count[o] += 1
+    count = np.bincount(np.concatenate(outs), minlength=n) if outs else np.zeros(n, np.int64)   # pairs per output
     crow = np.concatenate([[0], np.cumsum(count)])
     col = np.empty(int(starts[-1]), np.int64)
     fill = crow[:-1].copy()
