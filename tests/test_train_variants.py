@@ -114,7 +114,7 @@ def test_small_segments_merge_into_one_rest_segment():
     assert merge_small_segments(Sample(s.points, np.array([1] * 100 + [2] * 10), tok[:2], "x", True), 50).instance.max() == 2
 
 
-def test_ignore_non_targets_flag():
+def test_experiment_flags():
     from sal_lite.model import train
     p = argparse.ArgumentParser()
     train.add_arguments(p)
@@ -127,6 +127,12 @@ def test_ignore_non_targets_flag():
         train.preset_for_args(p.parse_args(base + ["--ignore-non-targets", "--keep-non-targets"]))
     assert train.preset_for_args(p.parse_args(base + ["--small-as-one"])).train.small_as_one
     assert not train.preset_for_args(p.parse_args(base)).train.small_as_one
+    t = train.preset_for_args(p.parse_args(base + ["--franken-inward", "0.5", "--franken-slide", "1"])).train
+    assert (t.franken_inward, t.franken_slide) == (0.5, 1.0)
+    t = train.preset_for_args(p.parse_args(base)).train
+    assert (t.franken_inward, t.franken_slide) == (0.0, 0.0)                 # off in the presets
+    with pytest.raises(ValueError, match="franken-slide"):
+        train.preset_for_args(p.parse_args(base + ["--franken-slide", "2"]))
     t = train.preset_for_args(p.parse_args(base + ["--min-target-points", "20", "--token-temperature", "0.1"])).train
     assert (t.min_target_points, t.token_temperature) == (20, 0.1)
     t = train.preset_for_args(p.parse_args(base)).train
@@ -283,3 +289,24 @@ def test_stuff_purity_tells_a_clean_road_from_one_that_takes_in_the_sidewalk():
     assert w["segments_per_scan"] == 3.0 and w["mixed"] == pytest.approx(1 / 3, abs=1e-3)
     assert w["purity"] == pytest.approx((1 + 0.75 + 1) / 3, abs=1e-3)
     assert stuff_purity([wedges], [frame], min_points=500)["segments_per_scan"] == 0.0
+
+
+def test_sector_pq_finds_where_around_the_sensor_a_prediction_fails():
+    from types import SimpleNamespace
+
+    from sal_lite.data.labels import STUFF_IDS
+    from sal_lite.experiments.partial_labels import sector_pq
+    road, sidewalk = STUFF_IDS[0], STUFF_IDS[2]
+    az = np.radians(np.arange(0, 360, 0.25))                                   # 1440 points, 360 per sector
+    pts = np.stack([10 * np.cos(az), 10 * np.sin(az), np.zeros_like(az), np.zeros_like(az)], 1).astype(np.float32)
+    deg = np.degrees(az)
+    sem = np.where((deg % 90) < 45, road, sidewalk)                            # road and sidewalk in every sector
+    frame = SimpleNamespace(points=pts, labels=(sem, np.zeros_like(sem)), scan_id="x")
+    exact = np.where(sem == road, 1, 2)
+    assert sector_pq([exact], [frame]) == {"front": 100.0, "left": 100.0, "back": 100.0, "right": 100.0}
+    right = (deg >= 225) & (deg < 315)
+    wedge = np.where(right, 3, exact)                                          # one wedge takes both classes on the right
+    got = sector_pq([wedge], [frame])
+    assert got["front"] == got["left"] == got["back"] == 100.0
+    # on the right the wedge goes to one class (IoU 0.5 with it: no match) and the other class is missed
+    assert got["right"] == 0.0

@@ -289,6 +289,24 @@ def class_pq(preds: list[np.ndarray], frames) -> dict[str, float]:
     return _class_pq(_agnostic(preds, frames))
 
 
+#: azimuth sectors about the sensor for :func:`sector_pq`, degrees counter-clockwise from +x (forward), as
+#: (start, end): the camera looks forward (KITTI: about ±40°); the car drives on the right, so +y is the far side
+SECTORS = {"front": (-45.0, 45.0), "left": (45.0, 135.0), "back": (135.0, 225.0), "right": (225.0, 315.0)}
+
+
+def sector_pq(preds: list[np.ndarray], frames, sectors: dict | None = None) -> dict[str, float]:
+    """Class-agnostic PQ ×100 (present-class mean; semantic oracle, stuff merged, min 50 points) of the
+    points in each azimuth sector about the sensor (:data:`SECTORS`: front, left, back, right), each
+    evaluated as if the scan held only those points: where around the sensor a model fails. Inside the
+    frustum the strips of a street (road, kerb, sidewalk, facades) run along the line of sight; beside
+    the sensor they run across it, which a stitched training cloud never shows (notebook 05)."""
+    out = {}
+    for name, (lo, hi) in (sectors or SECTORS).items():
+        masks = [np.mod(np.degrees(np.arctan2(f.points[:, 1], f.points[:, 0])) - lo, 360.0) < (hi - lo) for f in frames]
+        out[name] = _pq(_agnostic(preds, frames, masks))["pq_present"]
+    return out
+
+
 def _oracle_segments(preds: list[np.ndarray], frames, min_points: int):
     """Every predicted segment of at least ``min_points`` points: yields (frame, point mask, the
     semantic oracle's class for it, GT learning classes, GT instance ids) — what :func:`stuff_widths`

@@ -110,6 +110,24 @@ def _place(s: Sample, at: float, room: float) -> tuple[Sample, float]:
     return Sample(p[keep], s.instance[keep], s.tokens, s.scan_id, s.partial), min(width, room)
 
 
+def shift_inward(s: Sample, at: float, width: float, near_quantile: float = 0.01) -> Sample:
+    """Slide a placed copy (sector ``at`` .. ``at + width`` radians) toward the sensor along the
+    sector's bisector by its near range (the ``near_quantile`` of its points' horizontal range:
+    where the camera's view of the ground begins, 4-7 m for the KITTI-like rig), then keep the points
+    inside the sector again. The stitched cloud then holds labelled points down to the sensor, where
+    a real 360° scan has half its points (within 8 m), instead of an empty ring. Heights unchanged; an
+    experiment (``TrainConfig.franken_inward``; not in the paper)."""
+    if len(s.points) < 2:
+        return s
+    r0 = float(np.quantile(np.hypot(s.points[:, 0], s.points[:, 1]), near_quantile))
+    c = at + width / 2
+    p = s.points.copy()
+    p[:, 0] -= r0 * np.cos(c)
+    p[:, 1] -= r0 * np.sin(c)
+    keep = np.mod(np.arctan2(p[:, 1], p[:, 0]) - at + 1e-9, TWO_PI) <= width
+    return Sample(p[keep], s.instance[keep], s.tokens, s.scan_id, s.partial)
+
+
 def concat_samples(parts: list[Sample], shared=()) -> Sample:
     """Concatenate samples, offsetting instance ids so every part's instances stay distinct —
     except ids in ``shared``, which in every part keep the first part's id (one instance across
@@ -141,7 +159,8 @@ def wide_segments(s: Sample, share: float) -> set[int]:
 
 
 def frankenfrustum(base: Sample, rng: np.random.Generator, pool: list[Sample] | None = None,
-                   mix: bool = False, max_copies: int = 16, join_wide: float = 0.0) -> Sample:
+                   mix: bool = False, max_copies: int = 16, join_wide: float = 0.0,
+                   inward: float = 0.0) -> Sample:
     """FrankenFrustum (App. A.4): tile labelled frusta around z until 360° are covered.
 
     base: a sample with unlabelled points already removed. pool: candidate samples for "mix"
@@ -151,14 +170,16 @@ def frankenfrustum(base: Sample, rng: np.random.Generator, pool: list[Sample] | 
     A base already covering ≥ 270° (or with < 2 points) is returned unchanged. ``join_wide`` > 0
     (an experiment, off in the presets): without ``mix``, a segment at least that share of the
     frustum wide keeps one id in every copy, so a road continues around the stitched cloud
-    instead of ending at each seam.
+    instead of ending at each seam. ``inward`` > 0 (an experiment, off in the presets): with that
+    probability per copy (``base`` included) the copy slides toward the sensor (:func:`shift_inward`).
     """
     if len(base.points) < 2:
         return base
     start, width = azimuth_extent(base.points)
     if width >= 1.5 * np.pi or width <= 1e-3:
         return base
-    parts, cursor = [base], width
+    first = shift_inward(base, start, width) if inward > 0 and rng.random() < inward else base
+    parts, cursor = [first], width
     while cursor < TWO_PI - 1e-6 and len(parts) < max_copies:
         src = pool[rng.integers(len(pool))] if mix and pool else base
         if (src.instance == 0).any():
@@ -166,9 +187,51 @@ def frankenfrustum(base: Sample, rng: np.random.Generator, pool: list[Sample] | 
         if len(src.points) < 2 or azimuth_extent(src.points)[1] <= 1e-3:
             break
         placed, used = _place(src, start + cursor, TWO_PI - cursor)
+        if inward > 0 and rng.random() < inward:
+            placed = shift_inward(placed, start + cursor, used)
         parts.append(placed)
         cursor += used
     return concat_samples(parts, wide_segments(base, join_wide) if join_wide > 0 and not mix else ())
+
+
+def _to_bisector(s: Sample) -> Sample:
+    """``s`` rotated about z so its labelled sector's bisector points along +x (copy)."""
+    start, width = azimuth_extent(s.points)
+    return Sample(rotate_z(s.points, -(start + width / 2)), s.instance, s.tokens, s.scan_id, s.partial)
+
+
+def frankenslide(base: Sample, rng: np.random.Generator, pool: list[Sample] | None = None, mix: bool = False,
+                 slide: tuple = (4.0, 12.0), cut: float = 2.0) -> Sample:
+    """A 360° training cloud from two frusta by sliding instead of rotating (an experiment,
+    ``TrainConfig.franken_slide``; not in the paper). The frustum looks along the street, so the
+    strips of a street (road, kerb, sidewalk, terrain, facades) run radially through it; rotated copies
+    keep them radial, while beside a real sensor they run tangentially. Here ``base`` is turned to face
+    +x and slid back by d ~ U(``slide``) metres: the sensor then stands inside the scene the camera saw,
+    with the street's strips passing beside it as in a real scan; it keeps x ≥ c (c ~ U(±``cut``)).
+    The half x < c is a second frustum (``base``, or with ``mix`` a scan of ``pool``) turned to face
+    +x, mirrored to face −x (the right side stays right, as behind a real car) and slid forward by its
+    own d. Heights unchanged (a flat street). Labels and tokens as :func:`frankenfrustum` (fresh ids per
+    half). A base already covering ≥ 270° (or with < 2 points) is returned unchanged."""
+    if len(base.points) < 2:
+        return base
+    start, width = azimuth_extent(base.points)
+    if width >= 1.5 * np.pi or width <= 1e-3:
+        return base
+    src = pool[rng.integers(len(pool))] if mix and pool else base
+    if (src.instance == 0).any():
+        src = remove_unlabelled(src)
+    if len(src.points) < 2:
+        return base
+    c = rng.uniform(-cut, cut)
+    front = _to_bisector(base)
+    front.points[:, 0] -= rng.uniform(*slide)
+    back = _to_bisector(src)
+    back.points[:, 0] = rng.uniform(*slide) - back.points[:, 0]         # mirrored (x -> -x), slid forward
+    keep_f, keep_b = front.points[:, 0] >= c, back.points[:, 0] < c
+    parts = [Sample(h.points[k], h.instance[k], h.tokens, h.scan_id, h.partial)
+             for h, k in ((front, keep_f), (back, keep_b))]
+    out = concat_samples(parts)
+    return Sample(rotate_z(out.points, start + width / 2), out.instance, out.tokens, out.scan_id, False)
 
 
 def sector_coverage(xyz: np.ndarray, n_sectors: int = 36, min_points: int = 1) -> np.ndarray:

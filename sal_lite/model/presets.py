@@ -51,6 +51,10 @@ class TrainConfig:
     franken_mix_p: float = 0.5  # probability that copies come from other scans ("mix")
     franken_join: float = 0.0   # experiment (off in both presets): same-scan copies share the id of every segment at
                                 # least this share of the frustum wide (augment.frankenfrustum join_wide)
+    franken_inward: float = 0.0  # experiment (off in both presets): probability that a stitched copy slides toward the
+                                 # sensor so the cloud is labelled down to it (augment.shift_inward)
+    franken_slide: float = 0.0   # experiment (off in both presets): probability that a FrankenFrustum step slides two frusta
+                                 # past the sensor instead of rotating copies about it (augment.frankenslide)
     token_temperature: float = 0.0  # experiment (off in both presets): > 0 adds to L_token the KL between the teacher's
                                     # and the prediction's softmax similarities to the cloud's target tokens at this
                                     # temperature (losses.token_relation_loss; not in the paper; measured at 0.1 with

@@ -27,7 +27,8 @@ import torch
 
 from ..errors import UserError
 from ..utils import atomic_write, ensure_writable_file, positive_int, seed_everything
-from .augment import frankenfrustum, merge_small_segments, remove_unlabelled, standard_augment, unlabel_non_targets
+from .augment import (frankenfrustum, frankenslide, merge_small_segments, remove_unlabelled, standard_augment,
+                      unlabel_non_targets)
 from .data import LABELS, Sample, load_samples, load_street
 from .infer import load_checkpoint
 from .losses import NAMES, scan_loss
@@ -45,7 +46,11 @@ def prepare(s: Sample, rng: np.random.Generator, pool: list[Sample], t: TrainCon
         return standard_augment(s, rng, t.rot, t.flip, t.scale, t.translate)
     s = remove_unlabelled(s)
     if s.partial and rng.random() < t.franken_p:
-        s = frankenfrustum(s, rng, pool, mix=rng.random() < t.franken_mix_p, join_wide=t.franken_join)
+        if t.franken_slide > 0 and rng.random() < t.franken_slide:
+            s = frankenslide(s, rng, pool, mix=rng.random() < t.franken_mix_p)
+        else:
+            s = frankenfrustum(s, rng, pool, mix=rng.random() < t.franken_mix_p, join_wide=t.franken_join,
+                               inward=t.franken_inward)
     if t.drop_non_targets:
         s = remove_unlabelled(unlabel_non_targets(s, t.min_target_points, t.max_targets))
     return standard_augment(s, rng, t.rot, t.flip, t.scale, t.translate)
@@ -334,6 +339,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--franken-p", type=float, default=None, metavar="P",
                    help="probability of FrankenFrustum on a partially labelled step (with --franken same|mix or the "
                         "preset's; presets: 1.0; 0.5 is what rows measured before 2026-12-15 trained with)")
+    p.add_argument("--franken-inward", type=float, default=None, metavar="P",
+                   help="experiment: probability that a stitched copy slides toward the sensor along its bisector so the "
+                        "cloud is labelled down to the sensor (augment.shift_inward; default 0 = off; measured 2026-12-23, "
+                        "+mix seed 0: full-cloud PQ 34.9 -> 31.1; GT-frustum labels 36.6 -> 41.6)")
+    p.add_argument("--franken-slide", type=float, default=None, metavar="P",
+                   help="experiment: probability that a FrankenFrustum step slides two frusta past the sensor (the back "
+                        "one mirrored) instead of rotating copies about it (augment.frankenslide; default 0 = off; "
+                        "measured 2026-12-23, +mix seed 0: full-cloud PQ 34.9 -> 29.5 at 1.0, 24.3 at 0.5)")
 
 
 FRANKEN = {"off": {"franken_p": 0.0}, "same": {"franken_p": 1.0, "franken_mix_p": 0.0},
@@ -372,6 +385,12 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
         if getattr(args, "franken", None) == "off" and args.franken_p > 0:
             raise ValueError("--franken off and --franken-p > 0 contradict each other")
         over["franken_p"] = args.franken_p
+    for flag in ("franken_inward", "franken_slide"):
+        v = getattr(args, flag, None)
+        if v is not None:
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"--{flag.replace('_', '-')} must be a probability in [0, 1], got {v}")
+            over[flag] = v
     if getattr(args, "queries", None):
         preset = replace(preset, model=replace(preset.model, num_queries=args.queries))
     if getattr(args, "pos_freqs", None) is not None:
