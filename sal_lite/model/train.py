@@ -342,7 +342,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--franken-inward", type=float, default=None, metavar="P",
                    help="experiment: probability that a stitched copy slides toward the sensor along its bisector so the "
                         "cloud is labelled down to the sensor (augment.shift_inward; default 0 = off; measured 2026-12-23, "
-                        "+mix seed 0: full-cloud PQ 34.9 -> 31.1; GT-frustum labels 36.6 -> 41.6)")
+                        "+mix seeds 0 / 1: full-cloud PQ 31.1 / 34.6 vs 34.9 / 30.9 without; GT-frustum labels 41.6 / 42.0 "
+                        "vs 36.6)")
     p.add_argument("--franken-slide", type=float, default=None, metavar="P",
                    help="experiment: probability that a FrankenFrustum step slides two frusta past the sensor (the back "
                         "one mirrored) instead of rotating copies about it (augment.frankenslide; default 0 = off; "
