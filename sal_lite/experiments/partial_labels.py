@@ -300,11 +300,9 @@ def sector_pq(preds: list[np.ndarray], frames, sectors: dict | None = None) -> d
     evaluated as if the scan held only those points: where around the sensor a model fails. Inside the
     frustum the strips of a street (road, kerb, sidewalk, facades) run along the line of sight; beside
     the sensor they run across it, which a stitched training cloud never shows (notebook 05)."""
-    out = {}
-    for name, (lo, hi) in (sectors or SECTORS).items():
-        masks = [np.mod(np.degrees(np.arctan2(f.points[:, 1], f.points[:, 0])) - lo, 360.0) < (hi - lo) for f in frames]
-        out[name] = _pq(_agnostic(preds, frames, masks))["pq_present"]
-    return out
+    az = [np.degrees(np.arctan2(f.points[:, 1], f.points[:, 0])) for f in frames]
+    return {name: _pq(_agnostic(preds, frames, [np.mod(a - lo, 360.0) < hi - lo for a in az]))["pq_present"]
+            for name, (lo, hi) in (sectors or SECTORS).items()}
 
 
 def _oracle_segments(preds: list[np.ndarray], frames, min_points: int):

@@ -101,12 +101,16 @@ def azimuth_extent(xyz: np.ndarray) -> tuple[float, float]:
     return float(centre + rel.min()), float(rel.max() - rel.min())
 
 
+def _in_sector(p: np.ndarray, at: float, width: float) -> np.ndarray:
+    """(N,) bool: which points of ``p`` (N, ≥2) lie in the azimuth sector ``at`` .. ``at + width`` radians."""
+    return np.mod(np.arctan2(p[:, 1], p[:, 0]) - at + 1e-9, TWO_PI) < width
+
+
 def _place(s: Sample, at: float, room: float) -> tuple[Sample, float]:
     """Rotate ``s`` so its sector starts at angle ``at``; crop to ``room`` radians."""
     start, width = azimuth_extent(s.points)
     p = rotate_z(s.points, at - start)
-    rel = np.mod(np.arctan2(p[:, 1], p[:, 0]) - at + 1e-9, TWO_PI)
-    keep = rel < room if width > room else np.ones(len(p), bool)
+    keep = _in_sector(p, at, room) if width > room else np.ones(len(p), bool)
     return Sample(p[keep], s.instance[keep], s.tokens, s.scan_id, s.partial), min(width, room)
 
 
@@ -124,7 +128,7 @@ def shift_inward(s: Sample, at: float, width: float, near_quantile: float = 0.01
     p = s.points.copy()
     p[:, 0] -= r0 * np.cos(c)
     p[:, 1] -= r0 * np.sin(c)
-    keep = np.mod(np.arctan2(p[:, 1], p[:, 0]) - at + 1e-9, TWO_PI) <= width
+    keep = _in_sector(p, at, width)
     return Sample(p[keep], s.instance[keep], s.tokens, s.scan_id, s.partial)
 
 
@@ -194,9 +198,9 @@ def frankenfrustum(base: Sample, rng: np.random.Generator, pool: list[Sample] | 
     return concat_samples(parts, wide_segments(base, join_wide) if join_wide > 0 and not mix else ())
 
 
-def _to_bisector(s: Sample) -> Sample:
-    """``s`` rotated about z so its labelled sector's bisector points along +x (copy)."""
-    start, width = azimuth_extent(s.points)
+def _to_bisector(s: Sample, start: float, width: float) -> Sample:
+    """``s``, whose sector is ``start`` .. ``start + width`` radians, rotated about z so the sector's
+    bisector points along +x (copy)."""
     return Sample(rotate_z(s.points, -(start + width / 2)), s.instance, s.tokens, s.scan_id, s.partial)
 
 
@@ -223,9 +227,9 @@ def frankenslide(base: Sample, rng: np.random.Generator, pool: list[Sample] | No
     if len(src.points) < 2:
         return base
     c = rng.uniform(-cut, cut)
-    front = _to_bisector(base)
+    front = _to_bisector(base, start, width)
     front.points[:, 0] -= rng.uniform(*slide)
-    back = _to_bisector(src)
+    back = _to_bisector(src, *azimuth_extent(src.points))
     back.points[:, 0] = rng.uniform(*slide) - back.points[:, 0]         # mirrored (x -> -x), slid forward
     keep_f, keep_b = front.points[:, 0] >= c, back.points[:, 0] < c
     parts = [Sample(h.points[k], h.instance[k], h.tokens, h.scan_id, h.partial)
