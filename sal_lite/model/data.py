@@ -31,13 +31,17 @@ LABELS = ("gt", "pseudo", "gt-frustum")
 class Sample:
     """points (N, 4) float32 lidar frame (x, y, z metres, remission); instance (N,) int64,
     0 = unlabelled, ids 1..K; tokens (K, D) float32 unit rows (row i-1 = instance i) or None;
-    partial: labels cover only part of the cloud (FrankenFrustum applies)."""
+    partial: labels cover only part of the cloud (FrankenFrustum applies); pose (4, 4) lidar -> world
+    or None; sequence: the scan's sequence folder ("" if unknown) — both for sequence labels
+    (:mod:`sal_lite.model.propagate`)."""
 
     points: np.ndarray
     instance: np.ndarray
     tokens: np.ndarray | None
     scan_id: str = ""
     partial: bool = False
+    pose: np.ndarray | None = None
+    sequence: str = ""
 
 
 def compact_ids(instance: np.ndarray, tokens: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -107,12 +111,12 @@ def _load_one(seq, sid: str, labels: str, lab_dir: Path) -> Sample:
             raise FileNotFoundError(f"{seq.root / 'labels' / (sid + '.label')}: GT labels requested but missing")
         inst = gt_instances(fr.labels, f"{seq.root}/labels/{sid}.label")
         if labels == "gt":
-            return Sample(fr.points, inst, None, sid, False)
+            return Sample(fr.points, inst, None, sid, False, fr.pose, str(seq.root))
         inst, _ = compact_ids(np.where(frustum_mask(fr), inst, 0), None)
-        return Sample(fr.points, inst, None, sid, True)
+        return Sample(fr.points, inst, None, sid, True, fr.pose, str(seq.root))
     path = lab_dir / f"{sid}.npz"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: pseudo-label file missing for scan {sid}")
     inst, tok, _ = read_pseudo(path, len(fr.points))
     tok = tok / np.maximum(np.linalg.norm(tok, axis=1, keepdims=True), 1e-12)
-    return Sample(fr.points, inst.astype(np.int64), tok.astype(np.float32), sid, True)
+    return Sample(fr.points, inst.astype(np.int64), tok.astype(np.float32), sid, True, fr.pose, str(seq.root))

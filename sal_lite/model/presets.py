@@ -55,6 +55,12 @@ class TrainConfig:
                                  # sensor so the cloud is labelled down to it (augment.shift_inward)
     franken_slide: float = 0.0   # experiment (off in both presets): probability that a FrankenFrustum step slides two frusta
                                  # past the sensor instead of rotating copies about it (augment.frankenslide)
+    seq_labels: int = 0          # our addition (off in both presets): > 0 labels each partially labelled scan's
+                                 # unlabelled points from the frustum labels of the scans up to this many before / after
+                                 # it, moved by the poses (model.propagate; 0 = off)
+    seq_radius: float = 0.5      # metres: a carried-over label reaches points this close to a labelled one
+    seq_p: float = 1.0           # with seq_labels: probability that a step trains on a scan's sequence labels (else on
+                                 # its frustum labels, FrankenFrustum as without seq_labels)
     token_temperature: float = 0.0  # experiment (off in both presets): > 0 adds to L_token the KL between the teacher's
                                     # and the prediction's softmax similarities to the cloud's target tokens at this
                                     # temperature (losses.token_relation_loss; not in the paper; measured at 0.1 with

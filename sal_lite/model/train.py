@@ -34,6 +34,7 @@ from .infer import load_checkpoint
 from .losses import NAMES, scan_loss
 from .network import SALModel
 from .presets import Preset, TrainConfig, get_preset
+from .propagate import propagate_samples
 
 
 def prepare(s: Sample, rng: np.random.Generator, pool: list[Sample], t: TrainConfig) -> Sample:
@@ -231,7 +232,11 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
     rank, world = _dist()
     if t.small_as_one:
         samples = [merge_small_segments(s, t.min_target_points) if s.partial else s for s in samples]
+    seq = propagate_samples(samples, t.seq_labels, t.seq_radius) if t.seq_labels > 0 else None
+    if seq is not None and t.seq_p >= 1:
+        samples, seq = seq, None                     # every step on sequence labels
     local = samples[rank::world]
+    local_seq = seq[rank::world] if seq is not None else None
     if not local:
         raise ValueError(f"no training scans for rank {rank} of {world} ({len(samples)} scans in total)")
     per_rank = -(-len(samples) // world)             # same step count on every rank (DDP)
@@ -263,7 +268,11 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
         for i in range(spe):
             t0 = time.perf_counter()
             picks = [order[j % len(local)] for j in range(i * t.batch_size, min((i + 1) * t.batch_size, per_rank))]
-            batch = [prepare(local[j], rng, samples, t) for j in picks]
+            if local_seq is None:
+                batch = [prepare(local[j], rng, samples, t) for j in picks]
+            else:                                    # sequence labels (their pool) with probability seq_p
+                batch = [prepare(local_seq[j], rng, seq, t) if rng.random() < t.seq_p else
+                         prepare(local[j], rng, samples, t) for j in picks]
             logs = train_step(model, opt, batch, t, gen, device)
             sched.step()
             if ema is not None:
@@ -348,6 +357,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="experiment: probability that a FrankenFrustum step slides two frusta past the sensor (the back "
                         "one mirrored) instead of rotating copies about it (augment.frankenslide; default 0 = off; "
                         "measured 2026-12-23, +mix seed 0: full-cloud PQ 34.9 -> 29.5 at 1.0, 24.3 at 0.5)")
+    p.add_argument("--seq-labels", type=int, default=None, metavar="K",
+                   help="our addition (not in the paper): label each partially labelled scan's unlabelled points (beside "
+                        "and behind the sensor) from the frustum labels of the K scans before and after it, moved by the "
+                        "sequence's poses.txt (model.propagate; default 0 = off; FrankenFrustum then only fills scans "
+                        "still under 270 deg)")
+    p.add_argument("--seq-radius", type=float, default=None, metavar="M",
+                   help="with --seq-labels: a carried-over label reaches points within M metres of a labelled one "
+                        "(default 0.5)")
+    p.add_argument("--seq-p", type=float, default=None, metavar="P",
+                   help="with --seq-labels: probability that a step trains on a scan's sequence labels, else on its "
+                        "frustum labels with FrankenFrustum (default 1.0)")
 
 
 FRANKEN = {"off": {"franken_p": 0.0}, "same": {"franken_p": 1.0, "franken_mix_p": 0.0},
@@ -392,6 +412,18 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"--{flag.replace('_', '-')} must be a probability in [0, 1], got {v}")
             over[flag] = v
+    if getattr(args, "seq_labels", None) is not None:
+        if args.seq_labels < 0:
+            raise ValueError(f"--seq-labels must be a number of scans >= 0, got {args.seq_labels}")
+        over["seq_labels"] = args.seq_labels
+    if getattr(args, "seq_radius", None) is not None:
+        if not args.seq_radius > 0:
+            raise ValueError(f"--seq-radius must be a distance > 0 metres, got {args.seq_radius}")
+        over["seq_radius"] = args.seq_radius
+    if getattr(args, "seq_p", None) is not None:
+        if not 0.0 <= args.seq_p <= 1.0:
+            raise ValueError(f"--seq-p must be a probability in [0, 1], got {args.seq_p}")
+        over["seq_p"] = args.seq_p
     if getattr(args, "queries", None):
         preset = replace(preset, model=replace(preset.model, num_queries=args.queries))
     if getattr(args, "pos_freqs", None) is not None:

@@ -1,0 +1,150 @@
+"""Sequence labels: pseudo-labels of neighbouring scans, moved by the poses, label the rest of a scan
+(our addition; not in the paper, whose partial labels cover the camera frustum and which fills the
+rest of the 360° cloud with FrankenFrustum, App. A.4).
+
+The camera looks ahead, so the ground beside and behind the sensor at scan t was in the camera's view
+a few scans earlier. With the scans' poses (``poses.txt``, lidar -> world) the frustum labels of scans
+t ± k (k ≤ ``window``) are moved into scan t's frame and each of scan t's unlabelled points takes the
+label of its nearest labelled neighbour within ``radius`` metres, nearest scan in time first. A street's
+strips then run beside the sensor in the training cloud as they do at test time, which rotated frustum
+copies cannot show (notebook 05 §7).
+
+Instance ids must agree across scans (one road, not one road per scan): :func:`link_segments` links
+segment a of scan i and segment b of scan j when, on the points of j labelled by both, each is the
+other's most frequent partner (mutual best, at least ``min_link`` points); the links are merged
+largest first, never joining two segments of one scan (the teacher's own split stays). A merged
+segment's token is the normalised mean of its members'. Scans without a pose are left unchanged.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .data import Sample, compact_ids
+
+
+def to_world(s: Sample) -> np.ndarray:
+    """(N, 3) float64 points of ``s`` in the world frame (its ``pose``: lidar -> world)."""
+    xyz = np.asarray(s.points[:, :3], np.float64)
+    return xyz @ s.pose[:3, :3].T + s.pose[:3, 3]
+
+
+def transfer(src_xyz: np.ndarray, src_ids: np.ndarray, dst_xyz: np.ndarray, radius: float) -> np.ndarray:
+    """(M,) int64: for each point of ``dst_xyz`` the id of its nearest point of ``src_xyz`` within
+    ``radius`` metres (``src_ids``), 0 where none is that close."""
+    out = np.zeros(len(dst_xyz), np.int64)
+    if len(src_xyz) == 0 or len(dst_xyz) == 0:
+        return out
+    d, j = cKDTree(src_xyz).query(dst_xyz, distance_upper_bound=radius)
+    hit = np.isfinite(d)
+    out[hit] = src_ids[j[hit]]
+    return out
+
+
+def link_segments(moved: np.ndarray, own: np.ndarray, min_link: int = 20) -> list[tuple[int, int, int]]:
+    """Links (a, b, count) between ids ``moved`` (N,) carried over from another scan and ``own`` (N,)
+    ids of the same points: a and b are each other's most frequent partner on the points both label,
+    with at least ``min_link`` points. Ids 0 are no segment."""
+    both = (moved > 0) & (own > 0)
+    if not both.any():
+        return []
+    pairs, count = np.unique(np.stack([moved[both], own[both]], 1), axis=0, return_counts=True)
+    best_b, best_a = {}, {}
+    for (a, b), c in zip(pairs.tolist(), count.tolist()):
+        if c > best_b.get(a, (0, 0))[1]:
+            best_b[a] = (b, c)
+        if c > best_a.get(b, (0, 0))[1]:
+            best_a[b] = (a, c)
+    return [(a, b, c) for a, (b, c) in best_b.items() if c >= min_link and best_a[b][0] == a]
+
+
+class _Groups:
+    """Union-find over (scan, id) nodes that never joins two ids of one scan."""
+
+    def __init__(self):
+        self.parent, self.scans = {}, {}
+
+    def find(self, x):
+        self.parent.setdefault(x, x)
+        self.scans.setdefault(x, {x[0]})
+        while self.parent[x] != x:
+            self.parent[x] = self.parent[self.parent[x]]
+            x = self.parent[x]
+        return x
+
+    def union(self, x, y) -> bool:
+        rx, ry = self.find(x), self.find(y)
+        if rx == ry or self.scans[rx] & self.scans[ry]:
+            return False
+        self.parent[ry] = rx
+        self.scans[rx] |= self.scans.pop(ry)
+        return True
+
+
+def propagate_sequence(samples: list[Sample], window: int = 6, radius: float = 0.5,
+                       min_link: int = 20) -> list[Sample]:
+    """Sequence labels for the scans of one sequence, in time order, each with a ``pose`` (see the
+    module docstring). Returns new Samples: own labels kept, unlabelled points labelled from scans
+    t ± 1 .. t ± ``window`` (nearest in time first; points no labelled neighbour is within ``radius``
+    metres of stay unlabelled), ids global over the sequence and compacted per scan, tokens merged."""
+    if any(s.pose is None for s in samples) or len(samples) < 2:
+        return list(samples)
+    world = [to_world(s) for s in samples]
+    lab = [np.flatnonzero(s.instance > 0) for s in samples]
+    groups = _Groups()
+    links = []
+    for i in range(len(samples)):
+        for j in range(i + 1, min(len(samples), i + window + 1)):
+            moved = transfer(world[i][lab[i]], samples[i].instance[lab[i]], world[j][lab[j]], radius)
+            links += [(c, (i, a), (j, b)) for a, b, c in link_segments(moved, samples[j].instance[lab[j]], min_link)]
+    for _, x, y in sorted(links, key=lambda l: -l[0]):
+        groups.union(x, y)
+    nodes = [(i, int(a)) for i, s in enumerate(samples) for a in np.unique(s.instance[lab[i]])]
+    roots = sorted({groups.find(n) for n in nodes})
+    gid = {r: g + 1 for g, r in enumerate(roots)}
+    node_gid = {n: gid[groups.find(n)] for n in nodes}
+    tokens = None
+    if all(s.tokens is not None for s in samples) and nodes:
+        dim = samples[0].tokens.shape[1]
+        acc = np.zeros((len(roots) + 1, dim), np.float64)
+        for i, a in nodes:
+            acc[node_gid[(i, a)]] += samples[i].tokens[a - 1]
+        tokens = (acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-12))[1:].astype(np.float32)
+    glob = []
+    for i, s in enumerate(samples):
+        lut = np.zeros(int(s.instance.max()) + 1 if len(s.instance) else 1, np.int64)
+        for a in np.unique(s.instance[lab[i]]):
+            lut[a] = node_gid[(i, int(a))]
+        glob.append(lut[s.instance])
+    out = []
+    for t, s in enumerate(samples):
+        inst = glob[t].copy()
+        for k in sorted((k for k in range(-window, window + 1) if k and 0 <= t + k < len(samples)), key=lambda k: (abs(k), k)):
+            todo = np.flatnonzero(inst == 0)
+            if not len(todo):
+                break
+            src = t + k
+            inst[todo] = transfer(world[src][lab[src]], glob[src][lab[src]], world[t][todo], radius)
+        new, tok = compact_ids(inst, tokens)
+        out.append(Sample(s.points, new, tok, s.scan_id, s.partial, s.pose, s.sequence))
+    return out
+
+
+def propagate_samples(samples: list[Sample], window: int = 6, radius: float = 0.5, min_link: int = 20) -> list[Sample]:
+    """:func:`propagate_sequence` on each run of consecutive samples of one sequence (``Sample.sequence``)
+    that carry partial labels and poses; other samples unchanged. Order kept."""
+    out, run = [], []
+
+    def flush():
+        out.extend(propagate_sequence(run, window, radius, min_link) if len(run) > 1 else run)
+        run.clear()
+    for s in samples:
+        if run and (s.sequence != run[-1].sequence or not s.partial or s.pose is None):
+            flush()
+        if s.partial and s.pose is not None and s.sequence:
+            run.append(s)
+        else:
+            flush()
+            out.append(s)
+    flush()
+    return out
