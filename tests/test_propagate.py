@@ -153,3 +153,10 @@ def test_training_steps_use_sequence_labels_with_probability_seq_p(tmp_path, mon
         assert got == ({"carried", "own"} if want == "both" else {want}), (p, seen)
     again = train.train(replace(TINY, train=t), scans, tmp_path / "again.pt", progress=False)
     assert [r["loss"] for r in again] == [r["loss"] for r in rows]        # same seed, same result
+
+
+def test_a_scan_without_labels_is_labelled_from_its_neighbours():
+    a, b, c = [s for s, _ in _scans(3)]
+    empty = Sample(b.points, np.zeros_like(b.instance), b.tokens[:0], b.scan_id, True, b.pose, "seq")
+    out = propagate_sequence([a, empty, c], window=1, radius=0.3)
+    assert (out[1].instance > 0).mean() > 0.5 and len(out[1].tokens) == out[1].instance.max()

@@ -29,13 +29,14 @@ def to_world(s: Sample) -> np.ndarray:
     return xyz @ s.pose[:3, :3].T + s.pose[:3, 3]
 
 
-def transfer(src_xyz: np.ndarray, src_ids: np.ndarray, dst_xyz: np.ndarray, radius: float) -> np.ndarray:
-    """(M,) int64: for each point of ``dst_xyz`` the id of its nearest point of ``src_xyz`` within
-    ``radius`` metres (``src_ids``), 0 where none is that close."""
+def transfer(src_xyz, src_ids: np.ndarray, dst_xyz: np.ndarray, radius: float) -> np.ndarray:
+    """(M,) int64: for each point of ``dst_xyz`` the id of its nearest point of ``src_xyz`` (points
+    (K, 3) or a ``cKDTree`` of them) within ``radius`` metres (``src_ids``), 0 where none is that close."""
     out = np.zeros(len(dst_xyz), np.int64)
-    if len(src_xyz) == 0 or len(dst_xyz) == 0:
+    if len(src_ids) == 0 or len(dst_xyz) == 0:
         return out
-    d, j = cKDTree(src_xyz).query(dst_xyz, distance_upper_bound=radius)
+    tree = src_xyz if isinstance(src_xyz, cKDTree) else cKDTree(src_xyz)
+    d, j = tree.query(dst_xyz, distance_upper_bound=radius)
     hit = np.isfinite(d)
     out[hit] = src_ids[j[hit]]
     return out
@@ -91,11 +92,12 @@ def propagate_sequence(samples: list[Sample], window: int = 6, radius: float = 0
         return list(samples)
     world = [to_world(s) for s in samples]
     lab = [np.flatnonzero(s.instance > 0) for s in samples]
+    trees = [cKDTree(w[li]) for w, li in zip(world, lab)]              # each scan's labelled points, built once
     groups = _Groups()
     links = []
     for i in range(len(samples)):
         for j in range(i + 1, min(len(samples), i + window + 1)):
-            moved = transfer(world[i][lab[i]], samples[i].instance[lab[i]], world[j][lab[j]], radius)
+            moved = transfer(trees[i], samples[i].instance[lab[i]], world[j][lab[j]], radius)
             links += [(c, (i, a), (j, b)) for a, b, c in link_segments(moved, samples[j].instance[lab[j]], min_link)]
     for _, x, y in sorted(links, key=lambda l: -l[0]):
         groups.union(x, y)
@@ -124,7 +126,7 @@ def propagate_sequence(samples: list[Sample], window: int = 6, radius: float = 0
             if not len(todo):
                 break
             src = t + k
-            inst[todo] = transfer(world[src][lab[src]], glob[src][lab[src]], world[t][todo], radius)
+            inst[todo] = transfer(trees[src], glob[src][lab[src]], world[t][todo], radius)
         new, tok = compact_ids(inst, tokens)
         out.append(Sample(s.points, new, tok, s.scan_id, s.partial, s.pose, s.sequence))
     return out
