@@ -98,7 +98,8 @@ def test_scans_without_pose_or_full_labels_are_left_alone():
     s0, s1 = [s for s, _ in _scans(2)]
     full = Sample(s0.points, s0.instance, s0.tokens, "g", False, s0.pose, "seq")
     bare = Sample(s1.points, s1.instance, s1.tokens, "x", True, None, "seq")
-    out = propagate_samples([full, bare, s0, s1])
+    with pytest.warns(UserWarning, match="no pose.*seq"):
+        out = propagate_samples([full, bare, s0, s1])
     assert out[0] is full and out[1] is bare
     assert (out[3].instance > 0).sum() > (s1.instance > 0).sum()          # s0, s1: one sequence, propagated
     other = Sample(s1.points, s1.instance, s1.tokens, s1.scan_id, True, s1.pose, "other")

@@ -17,6 +17,8 @@ segment's token is the normalised mean of its members'. Scans without a pose are
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -134,7 +136,12 @@ def propagate_sequence(samples: list[Sample], window: int = 6, radius: float = 0
 
 def propagate_samples(samples: list[Sample], window: int = 6, radius: float = 0.5, min_link: int = 20) -> list[Sample]:
     """:func:`propagate_sequence` on each run of consecutive samples of one sequence (``Sample.sequence``)
-    that carry partial labels and poses; other samples unchanged. Order kept."""
+    that carry partial labels and poses; other samples unchanged (a warning names each sequence whose
+    partially labelled scans have no pose: no ``poses.txt``, nothing to carry). Order kept."""
+    bare = sorted({s.sequence or "(unnamed)" for s in samples if s.partial and s.pose is None})
+    if bare:
+        warnings.warn(f"sequence labels: no pose (poses.txt) for the partially labelled scans of {', '.join(bare)}; "
+                      f"their labels stay frustum-only", stacklevel=2)
     out, run = [], []
 
     def flush():
