@@ -106,20 +106,16 @@ def propagate_sequence(samples: list[Sample], window: int = 6, radius: float = 0
     nodes = [(i, int(a)) for i, s in enumerate(samples) for a in np.unique(s.instance[lab[i]])]
     roots = sorted({groups.find(n) for n in nodes})
     gid = {r: g + 1 for g, r in enumerate(roots)}
-    node_gid = {n: gid[groups.find(n)] for n in nodes}
+    luts = [np.zeros(int(s.instance.max()) + 1 if len(s.instance) else 1, np.int64) for s in samples]
+    for i, a in nodes:                                                  # scan i's id a -> its global id
+        luts[i][a] = gid[groups.find((i, a))]
+    glob = [lut[s.instance] for lut, s in zip(luts, samples)]
     tokens = None
     if all(s.tokens is not None for s in samples) and nodes:
-        dim = samples[0].tokens.shape[1]
-        acc = np.zeros((len(roots) + 1, dim), np.float64)
+        acc = np.zeros((len(roots) + 1, samples[0].tokens.shape[1]), np.float64)
         for i, a in nodes:
-            acc[node_gid[(i, a)]] += samples[i].tokens[a - 1]
+            acc[luts[i][a]] += samples[i].tokens[a - 1]
         tokens = (acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-12))[1:].astype(np.float32)
-    glob = []
-    for i, s in enumerate(samples):
-        lut = np.zeros(int(s.instance.max()) + 1 if len(s.instance) else 1, np.int64)
-        for a in np.unique(s.instance[lab[i]]):
-            lut[a] = node_gid[(i, int(a))]
-        glob.append(lut[s.instance])
     out = []
     for t, s in enumerate(samples):
         inst = glob[t].copy()
@@ -145,12 +141,12 @@ def propagate_samples(samples: list[Sample], window: int = 6, radius: float = 0.
     out, run = [], []
 
     def flush():
-        out.extend(propagate_sequence(run, window, radius, min_link) if len(run) > 1 else run)
+        out.extend(propagate_sequence(run, window, radius, min_link))
         run.clear()
     for s in samples:
-        if run and (s.sequence != run[-1].sequence or not s.partial or s.pose is None):
-            flush()
         if s.partial and s.pose is not None and s.sequence:
+            if run and s.sequence != run[-1].sequence:
+                flush()
             run.append(s)
         else:
             flush()

@@ -406,7 +406,7 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
         if getattr(args, "franken", None) == "off" and args.franken_p > 0:
             raise ValueError("--franken off and --franken-p > 0 contradict each other")
         over["franken_p"] = args.franken_p
-    for flag in ("franken_inward", "franken_slide"):
+    for flag in ("franken_inward", "franken_slide", "seq_p"):
         v = getattr(args, flag, None)
         if v is not None:
             if not 0.0 <= v <= 1.0:
@@ -420,10 +420,6 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
         if not args.seq_radius > 0:
             raise ValueError(f"--seq-radius must be a distance > 0 metres, got {args.seq_radius}")
         over["seq_radius"] = args.seq_radius
-    if getattr(args, "seq_p", None) is not None:
-        if not 0.0 <= args.seq_p <= 1.0:
-            raise ValueError(f"--seq-p must be a probability in [0, 1], got {args.seq_p}")
-        over["seq_p"] = args.seq_p
     if getattr(args, "queries", None):
         preset = replace(preset, model=replace(preset.model, num_queries=args.queries))
     if getattr(args, "pos_freqs", None) is not None:
