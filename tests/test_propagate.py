@@ -6,6 +6,7 @@ import argparse
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from sal_lite.model.data import Sample
 from sal_lite.model.propagate import link_segments, propagate_samples, propagate_sequence, to_world, transfer
@@ -122,16 +123,19 @@ def test_seq_label_flags():
     p = argparse.ArgumentParser()
     train.add_arguments(p)
     base = ["--data", "d", "--out", "o.pt"]
-    t = train.preset_for_args(p.parse_args(base + ["--seq-labels", "6", "--seq-radius", "0.4", "--seq-p", "0.5"])).train
-    assert (t.seq_labels, t.seq_radius, t.seq_p) == (6, 0.4, 0.5)
+    t = train.preset_for_args(p.parse_args(base + ["--seq-labels", "6", "--seq-radius", "0.4", "--seq-p", "0.5",
+                                                   "--seq-best-view", "--seq-min-fragment", "50"])).train
+    assert (t.seq_labels, t.seq_radius, t.seq_p, t.seq_best_view, t.seq_min_fragment) == (6, 0.4, 0.5, True, 50)
     t = train.preset_for_args(p.parse_args(base)).train
-    assert (t.seq_labels, t.seq_p) == (0, 1.0)                            # off in the presets
+    assert (t.seq_labels, t.seq_p, t.seq_best_view, t.seq_min_fragment) == (0, 1.0, False, 0)   # off in the presets
     with pytest.raises(ValueError, match="seq-labels"):
         train.preset_for_args(p.parse_args(base + ["--seq-labels", "-1"]))
     with pytest.raises(ValueError, match="seq-radius"):
         train.preset_for_args(p.parse_args(base + ["--seq-radius", "0"]))
     with pytest.raises(ValueError, match="seq-p"):
         train.preset_for_args(p.parse_args(base + ["--seq-p", "1.5"]))
+    with pytest.raises(ValueError, match="seq-min-fragment"):
+        train.preset_for_args(p.parse_args(base + ["--seq-min-fragment", "-3"]))
 
 
 def test_training_steps_use_sequence_labels_with_probability_seq_p(tmp_path, monkeypatch, one_torch_thread):
@@ -161,3 +165,52 @@ def test_a_scan_without_labels_is_labelled_from_its_neighbours():
     empty = Sample(b.points, np.zeros_like(b.instance), b.tokens[:0], b.scan_id, True, b.pose, "seq")
     out = propagate_sequence([a, empty, c], window=1, radius=0.3)
     assert (out[1].instance > 0).mean() > 0.5 and len(out[1].tokens) == out[1].instance.max()
+
+
+def test_best_view_relabels_far_points_from_the_scan_that_saw_them_near():
+    """The teacher merges sidewalk into road beyond 12 m (as LiteSAM's far-range labels blur); with
+    ``best_view`` scan 1's far sidewalk takes the sidewalk label of scans 2 / 3, which saw it near."""
+    scans = _scans(4)
+    bad = []
+    for s, g in scans:
+        inst = s.instance.copy()
+        far = (np.hypot(s.points[:, 0], s.points[:, 1]) > 12) & (g == 2) & (inst > 0)
+        inst[far] = inst[(g == 1) & (inst > 0)][0]                        # far sidewalk labelled road
+        bad.append(Sample(s.points, inst, s.tokens, s.scan_id, s.partial, s.pose, s.sequence))
+    g1 = scans[1][1]
+    far_walk = (np.hypot(bad[1].points[:, 0], bad[1].points[:, 1]) > 12) & (g1 == 2) & (bad[1].instance > 0)
+    w1, seen_near = to_world(bad[1]), np.zeros(len(g1), bool)             # ... by scan 2 or 3 within 12 m
+    for s, _ in scans[2:]:
+        near = (s.instance > 0) & (np.hypot(s.points[:, 0], s.points[:, 1]) <= 12)
+        seen_near |= np.isfinite(cKDTree(to_world(s)[near]).query(w1, distance_upper_bound=0.3)[0])
+
+    def merged(out, where):                                               # share sharing the road's id
+        road = np.unique(out[1].instance[(g1 == 1) & (out[1].instance > 0)])
+        return np.isin(out[1].instance[where], road).mean()
+    assert merged(propagate_sequence(bad, window=3, radius=0.3), far_walk) == 1.0      # own labels kept
+    best = propagate_sequence(bad, window=3, radius=0.3, best_view=True)
+    assert far_walk.sum() > 500 and (far_walk & seen_near).sum() > 400
+    assert merged(best, far_walk & seen_near) < 0.05                      # (border points within 0.3 m of road)
+    assert merged(best, far_walk & ~seen_near) == 1.0                     # no nearer view: own label stays
+    assert (best[1].instance[g1 == 3] > 0).all() and len(np.unique(best[1].instance[g1 == 3])) == 1   # car whole
+    assert (best[1].instance > 0).sum() >= (bad[1].instance > 0).sum()             # nothing lost
+
+
+def test_carried_over_fragments_below_min_fragment_are_dropped_own_segments_stay():
+    """A segment of scan 0 that reaches scan 1 with a handful of points is dropped there; scan 1's
+    own segments stay however small they are."""
+    a, b = [s for s, _ in _scans(2)]
+    ia = a.instance.copy()
+    tip = np.flatnonzero((ia > 0) & (to_world(a)[:, 0] < 8))[:5]          # a tiny segment of scan 0 where scan 1
+                                                                          # has no labels of its own ...
+    ia[tip] = ia.max() + 1
+    a = Sample(a.points, ia, np.concatenate([a.tokens, a.tokens[-1:]]), a.scan_id, a.partial, a.pose, a.sequence)
+    ib = b.instance.copy()
+    ib[np.flatnonzero(ib == 0)[:3]] = ib.max() + 1                        # ... and one of scan 1 (3 points)
+    b = Sample(b.points, ib, np.concatenate([b.tokens, b.tokens[-1:]]), b.scan_id, b.partial, b.pose, b.sequence)
+    keep, drop = (propagate_sequence([a, b], window=1, radius=0.3, min_fragment=k) for k in (0, 50))
+    small = lambda s: sorted(np.bincount(s.instance)[1:][np.bincount(s.instance)[1:] < 50].tolist())  # noqa: E731
+    assert small(drop[1]) == [3]                                          # scan 1's own 3-point segment stays
+    assert len(small(keep[1])) > len(small(drop[1]))                      # carried-over pieces were there
+    assert (drop[1].instance[b.instance > 0] > 0).all()                   # own labels untouched
+    assert drop[1].tokens.shape[0] == drop[1].instance.max()

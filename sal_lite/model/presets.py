@@ -61,6 +61,9 @@ class TrainConfig:
     seq_radius: float = 0.5      # metres: a carried-over label reaches points this close to a labelled one
     seq_p: float = 1.0           # with seq_labels: probability that a step trains on a scan's sequence labels (else on
                                  # its frustum labels, FrankenFrustum as without seq_labels)
+    seq_best_view: bool = False  # with seq_labels: every point (own frustum labels too) takes the label of the scan that
+                                 # saw it nearest its sensor (propagate.propagate_sequence best_view)
+    seq_min_fragment: int = 0    # with seq_labels: carried-over segments of fewer points in a scan are dropped there
     token_temperature: float = 0.0  # experiment (off in both presets): > 0 adds to L_token the KL between the teacher's
                                     # and the prediction's softmax similarities to the cloud's target tokens at this
                                     # temperature (losses.token_relation_loss; not in the paper; measured at 0.1 with

@@ -232,7 +232,8 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
     rank, world = _dist()
     if t.small_as_one:
         samples = [merge_small_segments(s, t.min_target_points) if s.partial else s for s in samples]
-    seq = propagate_samples(samples, t.seq_labels, t.seq_radius) if t.seq_labels > 0 else None
+    seq = (propagate_samples(samples, t.seq_labels, t.seq_radius, best_view=t.seq_best_view,
+                             min_fragment=t.seq_min_fragment) if t.seq_labels > 0 else None)
     if seq is not None and t.seq_p >= 1:
         samples, seq = seq, None                     # every step on sequence labels
     local = samples[rank::world]
@@ -368,6 +369,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seq-p", type=float, default=None, metavar="P",
                    help="with --seq-labels: probability that a step trains on a scan's sequence labels, else on its "
                         "frustum labels with FrankenFrustum (default 1.0)")
+    p.add_argument("--seq-best-view", action="store_true", default=None,
+                   help="with --seq-labels: every point, the scan's own frustum labels too, takes the label of the "
+                        "scan (within K) that saw it nearest its sensor; the teacher labels best near the sensor")
+    p.add_argument("--seq-min-fragment", type=int, default=None, metavar="N",
+                   help="with --seq-labels: a segment carried over from a neighbouring scan that covers fewer than N "
+                        "points of a scan is dropped there (its points unlabelled; default 0 = keep all)")
 
 
 FRANKEN = {"off": {"franken_p": 0.0}, "same": {"franken_p": 1.0, "franken_mix_p": 0.0},
@@ -416,6 +423,12 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
         if args.seq_labels < 0:
             raise ValueError(f"--seq-labels must be a number of scans >= 0, got {args.seq_labels}")
         over["seq_labels"] = args.seq_labels
+    if getattr(args, "seq_best_view", None):
+        over["seq_best_view"] = True
+    if getattr(args, "seq_min_fragment", None) is not None:
+        if args.seq_min_fragment < 0:
+            raise ValueError(f"--seq-min-fragment must be a number of points >= 0, got {args.seq_min_fragment}")
+        over["seq_min_fragment"] = args.seq_min_fragment
     if getattr(args, "seq_radius", None) is not None:
         if not args.seq_radius > 0:
             raise ValueError(f"--seq-radius must be a distance > 0 metres, got {args.seq_radius}")
