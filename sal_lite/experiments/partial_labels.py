@@ -604,23 +604,35 @@ def convert_legacy_file(path: str | Path, out: str | Path | None = None) -> Path
     return write_results(out or path, res)
 
 
-def evaluate_on_street(seed: int, root: str | Path = "out/fresh", ckpts: dict | None = None) -> dict:
+def evaluate_on_street(seed: int | Sequence[int], root: str | Path = "out/fresh", ckpts: dict | None = None) -> dict:
     """Both shipped checkpoints (or ``ckpts`` {name: path}) and the street's own pseudo-labels on every
-    scan of a freshly rendered street (:func:`sal_lite.experiments.streets.street`): full-cloud and
-    frustum PQ (the issue's check "on a street nobody tuned on")::
+    scan of a freshly rendered street (:func:`sal_lite.experiments.streets.street`), or of several
+    streets pooled into one evaluation (``seed`` a list; scans named ``<seed>_<scan>``): full-cloud and
+    frustum PQ, over all classes and (``*_present``) over the classes present (the issue's check "on a
+    street nobody tuned on")::
 
         python -c "from sal_lite.experiments.partial_labels import evaluate_on_street as e; print(e(77001))"
     """
+    from dataclasses import replace
+
     from ..data import load_sequence
     from .streets import pseudo_dir_of, sequence_of, street
-    d = street(seed, root)
-    seq = load_sequence(sequence_of(d))
-    frames = [seq.frame(s, images=False, labels=True) for s in seq.scan_ids]
+    seeds = [int(seed)] if np.ndim(seed) == 0 else [int(x) for x in seed]
+    frames, label_files = [], []
+    for sd in seeds:
+        d = street(sd, root)
+        seq = load_sequence(sequence_of(d))
+        for sid in seq.scan_ids:
+            f = seq.frame(sid, images=False, labels=True)
+            frames.append(f if len(seeds) == 1 else replace(f, scan_id=f"{sd}_{sid}"))
+            label_files.append(pseudo_dir_of(d) / f"{sid}.npz")
     ckpts = ckpts or {"pseudo-trained": samples.checkpoint("pseudo"), "GT-trained": samples.checkpoint("gt")}
     out = {}
     for name, ck in ckpts.items():
         ev = evaluate_preds(predict_frames(ck, frames), frames)
-        out[name] = {"full": ev["full"]["pq_all"], "frustum": ev["frustum"]["pq_all"]}
-    labels = [read_pseudo(pseudo_dir_of(d) / f"{f.scan_id}.npz", len(f.points))[0] for f in frames]
-    out["pseudo-labels"] = {"frustum": pq_dict(labels, frames, [frustum_mask(f) for f in frames])["pq_all"]}
+        out[name] = {"full": ev["full"]["pq_all"], "frustum": ev["frustum"]["pq_all"],
+                     "full_present": ev["full"]["pq_present"], "frustum_present": ev["frustum"]["pq_present"]}
+    labels = [read_pseudo(p, len(f.points))[0] for p, f in zip(label_files, frames)]
+    fr = pq_dict(labels, frames, [frustum_mask(f) for f in frames])
+    out["pseudo-labels"] = {"frustum": fr["pq_all"], "frustum_present": fr["pq_present"]}
     return out
