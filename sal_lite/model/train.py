@@ -371,10 +371,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "frustum labels with FrankenFrustum (default 1.0)")
     p.add_argument("--seq-best-view", action="store_true", default=None,
                    help="with --seq-labels: every point, the scan's own frustum labels too, takes the label of the "
-                        "scan (within K) that saw it nearest its sensor; the teacher labels best near the sensor")
+                        "scan (within K) that saw it nearest its sensor; the teacher labels best near the sensor (measured "
+                        "2026-12-24, +mix seed 0: full-cloud PQ 34.0 -> 29.6, labels' own PQ +1.7..3.4; not adopted)")
     p.add_argument("--seq-min-fragment", type=int, default=None, metavar="N",
                    help="with --seq-labels: a segment carried over from a neighbouring scan that covers fewer than N "
-                        "points of a scan is dropped there (its points unlabelled; default 0 = keep all)")
+                        "points of a scan is dropped there (its points unlabelled; default 0 = keep all; measured 2026-12-24 at "
+                        "50, +mix seed 0: full-cloud PQ 34.0 -> 31.1)")
 
 
 FRANKEN = {"off": {"franken_p": 0.0}, "same": {"franken_p": 1.0, "franken_mix_p": 0.0},
