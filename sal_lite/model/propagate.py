@@ -132,17 +132,16 @@ def propagate_sequence(samples: list[Sample], window: int = 6, radius: float = 0
         ranges = [np.linalg.norm(s.points[li, :3], axis=1) for s, li in zip(samples, lab)]
     for t, s in enumerate(samples):
         if best_view:
-            inst = _drop_fragments(_best_view(t, world, trees, lab_ids, ranges, window, radius), glob[t], min_fragment)
-            new, tok = compact_ids(inst, tokens)
-            out.append(Sample(s.points, new, tok, s.scan_id, s.partial, s.pose, s.sequence))
-            continue
-        inst = glob[t].copy()
-        for k in sorted((k for k in range(-window, window + 1) if k and 0 <= t + k < len(samples)), key=lambda k: (abs(k), k)):
-            todo = np.flatnonzero(inst == 0)
-            if not len(todo):
-                break
-            src = t + k
-            inst[todo] = transfer(trees[src], glob[src][lab[src]], world[t][todo], radius)
+            inst = _best_view(t, world, trees, lab_ids, ranges, window, radius)
+        else:
+            inst = glob[t].copy()
+            for k in sorted((k for k in range(-window, window + 1) if k and 0 <= t + k < len(samples)),
+                            key=lambda k: (abs(k), k)):
+                todo = np.flatnonzero(inst == 0)
+                if not len(todo):
+                    break
+                src = t + k
+                inst[todo] = transfer(trees[src], glob[src][lab[src]], world[t][todo], radius)
         new, tok = compact_ids(_drop_fragments(inst, glob[t], min_fragment), tokens)
         out.append(Sample(s.points, new, tok, s.scan_id, s.partial, s.pose, s.sequence))
     return out
