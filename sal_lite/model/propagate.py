@@ -127,8 +127,8 @@ def propagate_sequence(samples: list[Sample], window: int = 6, radius: float = 0
             acc[luts[i][a]] += samples[i].tokens[a - 1]
         tokens = (acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-12))[1:].astype(np.float32)
     out = []
-    if best_view:                                                       # per scan: its labelled points' ids, ranges
-        lab_ids = [g[li] for g, li in zip(glob, lab)]
+    lab_ids = [g[li] for g, li in zip(glob, lab)]                      # per scan: its labelled points' global ids
+    if best_view:
         ranges = [np.linalg.norm(s.points[li, :3], axis=1) for s, li in zip(samples, lab)]
     for t, s in enumerate(samples):
         if best_view:
@@ -141,7 +141,7 @@ def propagate_sequence(samples: list[Sample], window: int = 6, radius: float = 0
                 if not len(todo):
                     break
                 src = t + k
-                inst[todo] = transfer(trees[src], glob[src][lab[src]], world[t][todo], radius)
+                inst[todo] = transfer(trees[src], lab_ids[src], world[t][todo], radius)
         new, tok = compact_ids(_drop_fragments(inst, glob[t], min_fragment), tokens)
         out.append(Sample(s.points, new, tok, s.scan_id, s.partial, s.pose, s.sequence))
     return out

@@ -421,16 +421,14 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"--{flag.replace('_', '-')} must be a probability in [0, 1], got {v}")
             over[flag] = v
-    if getattr(args, "seq_labels", None) is not None:
-        if args.seq_labels < 0:
-            raise ValueError(f"--seq-labels must be a number of scans >= 0, got {args.seq_labels}")
-        over["seq_labels"] = args.seq_labels
+    for flag, unit in (("seq_labels", "scans"), ("seq_min_fragment", "points")):
+        v = getattr(args, flag, None)
+        if v is not None:
+            if v < 0:
+                raise ValueError(f"--{flag.replace('_', '-')} must be a number of {unit} >= 0, got {v}")
+            over[flag] = v
     if getattr(args, "seq_best_view", None):
         over["seq_best_view"] = True
-    if getattr(args, "seq_min_fragment", None) is not None:
-        if args.seq_min_fragment < 0:
-            raise ValueError(f"--seq-min-fragment must be a number of points >= 0, got {args.seq_min_fragment}")
-        over["seq_min_fragment"] = args.seq_min_fragment
     if getattr(args, "seq_radius", None) is not None:
         if not args.seq_radius > 0:
             raise ValueError(f"--seq-radius must be a distance > 0 metres, got {args.seq_radius}")
