@@ -42,6 +42,7 @@ class EngineConfig:
 
     mask_backend: str = "litesam"        # "litesam" (learned stand-in for SAM) | "classical" (hierarchy) | "sam"
     mask_preset: str = "paper"            # mask generator preset (sal_lite.masks; Table A.1)
+    points_per_side: int | None = None    # click grid of the mask generator (None: its preset's; Table A.1: 32)
     sam_checkpoint: str | None = None     # SAM or LiteSAM weights (None: $SAL_SAM_CHECKPOINT / shipped LiteSAM)
     token_backend: str = "liteclip"       # "liteclip" (shipped) | "openclip"
     clip_checkpoint: str | None = None
@@ -65,6 +66,12 @@ class EngineConfig:
             raise ValueError(f"refine must be one of {MODES}, got {self.refine!r}")
         if self.flatten_sort not in ("area", "score"):
             raise ValueError(f"flatten_sort must be 'area' or 'score', got {self.flatten_sort!r}")
+        if self.points_per_side is not None and (int(self.points_per_side) != self.points_per_side
+                                                 or self.points_per_side < 1):
+            raise ValueError(f"points_per_side must be a positive integer or None, got {self.points_per_side!r}")
+        if self.points_per_side is not None and self.mask_backend in ("classical", "offline"):
+            raise ValueError(f"points_per_side={self.points_per_side}: the click grid belongs to the litesam / sam "
+                             f"mask generators; the {self.mask_backend!r} backend has none")
 
 
 def _from_stage_presets(preset: str, **overrides: Any) -> EngineConfig:
@@ -133,8 +140,9 @@ def _ground(xyz: np.ndarray, method: str) -> np.ndarray:
 def build_stages(config: EngineConfig) -> Stages:
     """Wire the sal_lite backends named by ``config`` (imports happen here, not at import)."""
     from .. import masks as M, tokens as T
+    grid = {} if config.points_per_side is None else {"points_per_side": config.points_per_side}
     gen = M.get_mask_generator(backend=config.mask_backend, checkpoint=config.sam_checkpoint,
-                               preset=config.mask_preset)
+                               preset=config.mask_preset, **grid)
     enc = T.get_encoder(backend=config.token_backend, checkpoint=config.clip_checkpoint)
     return Stages(generate=gen.generate,
                   flatten=lambda ms, sort_by, iou: M.flatten_masks(ms, sort_by=sort_by, iou_threshold=iou),

@@ -77,11 +77,16 @@ def parse_shard(text: str) -> tuple[int, int]:
     return k, n
 
 
+_DEFAULTS = json.loads(json.dumps(asdict(EngineConfig())))
+
+
 def _same_config(settings: dict, config: EngineConfig) -> bool:
     """Whether a file's stored engine config is ``config`` (mask backend aliases are one backend:
-    files written before the rename say ``"offline"`` for ``"classical"``)."""
+    files written before the rename say ``"offline"`` for ``"classical"``; a setting added to
+    :class:`EngineConfig` after a file was written counts as its default there, e.g.
+    ``points_per_side`` None = the mask preset's grid, which every older file used)."""
     from ..masks import ALIASES
-    stored = dict(settings.get("config") or {})
+    stored = {**_DEFAULTS, **(settings.get("config") or {})} if settings.get("config") else {}
     if "mask_backend" in stored:
         stored["mask_backend"] = ALIASES.get(stored["mask_backend"], stored["mask_backend"])
     want = json.loads(json.dumps(asdict(config)))
@@ -134,7 +139,7 @@ def check_done(path: Path, folder: str | Path, sid: str, config: EngineConfig, o
         return False
     if _same_config(settings, config) or overwrite:
         return not overwrite
-    have, want = settings.get("config") or {}, json.loads(json.dumps(asdict(config)))
+    have, want = {**_DEFAULTS, **(settings.get("config") or {})}, json.loads(json.dumps(asdict(config)))
     diff = [f"{k}: {have.get(k)} -> {want.get(k)}" for k in sorted(set(have) | set(want)) if have.get(k) != want.get(k)]
     raise UserError(f"{path} was made with different settings ({'; '.join(diff[:6])}); "
                     f"use another --out or --overwrite")
@@ -308,6 +313,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine", default=None, choices=["replace", "filter", "none"],
                    help="DBSCAN refinement (preset: replace)")
     p.add_argument("--erode-px", type=int, default=None, help="image-erosion baseline (0 = off)")
+    p.add_argument("--points-per-side", type=positive_int, default=None, metavar="N",
+                   help="click grid of the mask generator, N x N (litesam / sam; default: the preset's, Table A.1: 32). "
+                        "Measured with LiteSAM (classroom preset), frustum class-agnostic PQ of the labels on streets "
+                        "62002 / 62003: 32 -> 45.7, 64 -> 51.2, 96 -> 51.8 (thin objects: vegetation 48 -> 63, trunk 24 -> 34 "
+                        "at 64); sal_lite/assets/README.md")
     p.add_argument("--workers", type=positive_int, default=1, help="processes (one scan each)")
     p.add_argument("--shard", default="0/1", help="K/N: this process does scans K, K+N, ... (K from 0)")
     p.add_argument("--overwrite", action="store_true", help="redo scans that already have a file")
@@ -318,7 +328,7 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     config = get_config(args.preset, mask_backend=args.backend, sam_checkpoint=args.sam_checkpoint,
                         token_backend=args.clip, clip_checkpoint=args.clip_checkpoint,
-                        refine=args.refine, erode_px=args.erode_px)
+                        refine=args.refine, erode_px=args.erode_px, points_per_side=args.points_per_side)
     s = run_dataset(args.data, args.out, config, args.workers, parse_shard(args.shard),
                     args.overwrite, not args.no_progress)
     print(f"shard {s['shard']}: {s['processed']} scans written, {s['skipped']} already done "
