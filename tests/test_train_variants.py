@@ -310,3 +310,13 @@ def test_sector_pq_finds_where_around_the_sensor_a_prediction_fails():
     assert got["front"] == got["left"] == got["back"] == 100.0
     # on the right the wedge goes to one class (IoU 0.5 with it: no match) and the other class is missed
     assert got["right"] == 0.0
+
+
+def test_thing_and_stuff_means_of_per_class_pq():
+    """evaluate_on_street's ``full_things`` / ``full_stuff``: means over the classes given, split by
+    SemanticKITTI's thing classes (learning ids 1-8); NaN when a side has no class."""
+    from sal_lite.experiments.partial_labels import _thing_stuff_means
+    assert _thing_stuff_means({"car": 40.0, "person": 60.0, "road": 10.0, "pole": 30.0}) == {
+        "full_things": 50.0, "full_stuff": 20.0}
+    m = _thing_stuff_means({"bicyclist": 12.5})
+    assert m["full_things"] == 12.5 and np.isnan(m["full_stuff"])

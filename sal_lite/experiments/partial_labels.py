@@ -604,12 +604,23 @@ def convert_legacy_file(path: str | Path, out: str | Path | None = None) -> Path
     return write_results(out or path, res)
 
 
+def _thing_stuff_means(class_pq: dict[str, float]) -> dict[str, float]:
+    """Means of per-class PQ (present classes, by name) over the thing and the stuff classes."""
+    from ..data.labels import CLASS_NAMES, THING_IDS
+    things = {CLASS_NAMES[i - 1] for i in THING_IDS}
+    th = [v for k, v in class_pq.items() if k in things]
+    st = [v for k, v in class_pq.items() if k not in things]
+    return {"full_things": round(float(np.mean(th)), 2) if th else float("nan"),
+            "full_stuff": round(float(np.mean(st)), 2) if st else float("nan")}
+
+
 def evaluate_on_street(seed: int | Sequence[int], root: str | Path = "out/fresh", ckpts: dict | None = None) -> dict:
     """Both shipped checkpoints (or ``ckpts`` {name: path}) and the street's own pseudo-labels on every
     scan of a freshly rendered street (:func:`sal_lite.experiments.streets.street`), or of several
     streets pooled into one evaluation (``seed`` a list; scans named ``<seed>_<scan>``): full-cloud and
-    frustum PQ, over all classes and (``*_present``) over the classes present (the issue's check "on a
-    street nobody tuned on")::
+    frustum PQ, over all classes and (``*_present``) over the classes present, and full-cloud PQ per class
+    present (``class_full``) and its means over the thing / stuff classes present (``full_things`` /
+    ``full_stuff``) (the issue's check "on a street nobody tuned on")::
 
         python -c "from sal_lite.experiments.partial_labels import evaluate_on_street as e; print(e(77001))"
     """
@@ -631,7 +642,8 @@ def evaluate_on_street(seed: int | Sequence[int], root: str | Path = "out/fresh"
     for name, ck in ckpts.items():
         ev = evaluate_preds(predict_frames(ck, frames), frames)
         out[name] = {"full": ev["full"]["pq_all"], "frustum": ev["frustum"]["pq_all"],
-                     "full_present": ev["full"]["pq_present"], "frustum_present": ev["frustum"]["pq_present"]}
+                     "full_present": ev["full"]["pq_present"], "frustum_present": ev["frustum"]["pq_present"],
+                     "class_full": ev["class_full"], **_thing_stuff_means(ev["class_full"])}
     labels = [read_pseudo(p, len(f.points))[0] for p, f in zip(label_files, frames)]
     fr = pq_dict(labels, frames, [frustum_mask(f) for f in frames])
     out["pseudo-labels"] = {"frustum": fr["pq_all"], "frustum_present": fr["pq_present"]}
