@@ -80,13 +80,18 @@ def parse_shard(text: str) -> tuple[int, int]:
 _DEFAULTS = json.loads(json.dumps(asdict(EngineConfig())))
 
 
+def _stored_config(settings: dict) -> dict:
+    """A file's engine config, settings added since it was written at their defaults ({} if none stored)."""
+    return {**_DEFAULTS, **settings["config"]} if settings.get("config") else {}
+
+
 def _same_config(settings: dict, config: EngineConfig) -> bool:
     """Whether a file's stored engine config is ``config`` (mask backend aliases are one backend:
     files written before the rename say ``"offline"`` for ``"classical"``; a setting added to
     :class:`EngineConfig` after a file was written counts as its default there, e.g.
     ``points_per_side`` None = the mask preset's grid, which every older file used)."""
     from ..masks import ALIASES
-    stored = {**_DEFAULTS, **(settings.get("config") or {})} if settings.get("config") else {}
+    stored = _stored_config(settings)
     if "mask_backend" in stored:
         stored["mask_backend"] = ALIASES.get(stored["mask_backend"], stored["mask_backend"])
     want = json.loads(json.dumps(asdict(config)))
@@ -139,7 +144,7 @@ def check_done(path: Path, folder: str | Path, sid: str, config: EngineConfig, o
         return False
     if _same_config(settings, config) or overwrite:
         return not overwrite
-    have, want = {**_DEFAULTS, **(settings.get("config") or {})}, json.loads(json.dumps(asdict(config)))
+    have, want = _stored_config(settings), json.loads(json.dumps(asdict(config)))
     diff = [f"{k}: {have.get(k)} -> {want.get(k)}" for k in sorted(set(have) | set(want)) if have.get(k) != want.get(k)]
     raise UserError(f"{path} was made with different settings ({'; '.join(diff[:6])}); "
                     f"use another --out or --overwrite")
