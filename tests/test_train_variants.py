@@ -313,10 +313,16 @@ def test_sector_pq_finds_where_around_the_sensor_a_prediction_fails():
 
 
 def test_thing_and_stuff_means_of_per_class_pq():
-    """evaluate_on_street's ``full_things`` / ``full_stuff``: means over the classes given, split by
-    SemanticKITTI's thing classes (learning ids 1-8); NaN when a side has no class."""
-    from sal_lite.experiments.partial_labels import _thing_stuff_means
-    assert _thing_stuff_means({"car": 40.0, "person": 60.0, "road": 10.0, "pole": 30.0}) == {
-        "full_things": 50.0, "full_stuff": 20.0}
-    m = _thing_stuff_means({"bicyclist": 12.5})
-    assert m["full_things"] == 12.5 and np.isnan(m["full_stuff"])
+    """evaluate_on_street's ``full_things`` / ``full_stuff``: the evaluator's means over the present thing
+    classes (SemanticKITTI learning ids 1-8) and stuff classes. A car and a road found exactly, a pole missed."""
+    from types import SimpleNamespace
+
+    from sal_lite.experiments.partial_labels import _agnostic, _full_split
+    n = 60                                                        # segments count from 50 points
+    sem = np.repeat(np.array([10, 40, 80], np.uint32), n)         # car, road, pole (original SemanticKITTI ids)
+    inst = np.repeat(np.array([1, 0, 0], np.uint32), n)
+    frame = SimpleNamespace(labels=sem | (inst << 16), scan_id="x")
+    pred = np.repeat(np.array([1, 2, 0]), n)                      # the pole is not segmented
+    m = _full_split(_agnostic([pred], [frame]))
+    assert m["class_full"] == {"car": 100.0, "road": 100.0, "pole": 0.0}
+    assert (m["full_things"], m["full_stuff"], m["full_present"]) == (100.0, 50.0, 66.67)

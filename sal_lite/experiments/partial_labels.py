@@ -604,14 +604,11 @@ def convert_legacy_file(path: str | Path, out: str | Path | None = None) -> Path
     return write_results(out or path, res)
 
 
-def _thing_stuff_means(class_pq: dict[str, float]) -> dict[str, float]:
-    """Means of per-class PQ (present classes, by name) over the thing and the stuff classes."""
-    from ..data.labels import CLASS_NAMES, THING_IDS
-    things = {CLASS_NAMES[i - 1] for i in THING_IDS}
-    th = [v for k, v in class_pq.items() if k in things]
-    st = [v for k, v in class_pq.items() if k not in things]
-    return {"full_things": round(float(np.mean(th)), 2) if th else float("nan"),
-            "full_stuff": round(float(np.mean(st)), 2) if st else float("nan")}
+def _full_split(r) -> dict:
+    """evaluate_on_street's full-cloud numbers of one class-agnostic evaluation ``r``: PQ over all classes and
+    over the present ones, the present classes' PQ, and the evaluator's thing / stuff means over them."""
+    return {"full": round(100 * r.pq, 2), "full_present": round(100 * r.pq_present, 2), "class_full": _class_pq(r),
+            "full_things": round(100 * r.pq_things_present, 2), "full_stuff": round(100 * r.pq_stuff_present, 2)}
 
 
 def evaluate_on_street(seed: int | Sequence[int], root: str | Path = "out/fresh", ckpts: dict | None = None) -> dict:
@@ -638,13 +635,12 @@ def evaluate_on_street(seed: int | Sequence[int], root: str | Path = "out/fresh"
             frames.append(f if len(seeds) == 1 else replace(f, scan_id=f"{sd}_{sid}"))
             label_files.append(pseudo_dir_of(d) / f"{sid}.npz")
     ckpts = ckpts or {"pseudo-trained": samples.checkpoint("pseudo"), "GT-trained": samples.checkpoint("gt")}
-    out = {}
+    out, masks = {}, [frustum_mask(f) for f in frames]
     for name, ck in ckpts.items():
-        ev = evaluate_preds(predict_frames(ck, frames), frames)
-        out[name] = {"full": ev["full"]["pq_all"], "frustum": ev["frustum"]["pq_all"],
-                     "full_present": ev["full"]["pq_present"], "frustum_present": ev["frustum"]["pq_present"],
-                     "class_full": ev["class_full"], **_thing_stuff_means(ev["class_full"])}
+        preds = predict_frames(ck, frames)
+        full, fr = _agnostic(preds, frames), pq_dict(preds, frames, masks)
+        out[name] = {**_full_split(full), "frustum": fr["pq_all"], "frustum_present": fr["pq_present"]}
     labels = [read_pseudo(p, len(f.points))[0] for p, f in zip(label_files, frames)]
-    fr = pq_dict(labels, frames, [frustum_mask(f) for f in frames])
+    fr = pq_dict(labels, frames, masks)
     out["pseudo-labels"] = {"frustum": fr["pq_all"], "frustum_present": fr["pq_present"]}
     return out

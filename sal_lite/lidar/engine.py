@@ -66,10 +66,10 @@ class EngineConfig:
             raise ValueError(f"refine must be one of {MODES}, got {self.refine!r}")
         if self.flatten_sort not in ("area", "score"):
             raise ValueError(f"flatten_sort must be 'area' or 'score', got {self.flatten_sort!r}")
-        if self.points_per_side is not None and (int(self.points_per_side) != self.points_per_side
-                                                 or self.points_per_side < 1):
+        pps = self.points_per_side
+        if pps is not None and (not isinstance(pps, int) or isinstance(pps, bool) or pps < 1):
             raise ValueError(f"points_per_side must be a positive integer or None, got {self.points_per_side!r}")
-        if self.points_per_side is not None and self.mask_backend in ("classical", "offline"):
+        if pps is not None and self.mask_backend in ("classical", "offline"):
             raise ValueError(f"points_per_side={self.points_per_side}: the click grid belongs to the litesam / sam "
                              f"mask generators; the {self.mask_backend!r} backend has none")
 
