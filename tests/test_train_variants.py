@@ -326,3 +326,24 @@ def test_thing_and_stuff_means_of_per_class_pq():
     m = _full_split(_agnostic([pred], [frame]))
     assert m["class_full"] == {"car": 100.0, "road": 100.0, "pole": 0.0}
     assert (m["full_things"], m["full_stuff"], m["full_present"]) == (100.0, 50.0, 66.67)
+
+
+def test_stuff_by_range_counts_where_the_stuff_points_go_near_and_far_inside_and_outside_the_frustum():
+    from types import SimpleNamespace
+
+    from sal_lite.data.labels import STUFF_IDS
+    from sal_lite.experiments.partial_labels import stuff_by_range
+    road, sidewalk = STUFF_IDS[0], STUFF_IDS[2]
+    r = np.array([2.0] * 100 + [8.0] * 100 + [8.0] * 100 + [30.0] * 50)      # metres from the sensor, along +x
+    pts = np.stack([r, np.zeros_like(r), np.zeros_like(r), np.zeros_like(r)], 1).astype(np.float32)
+    sem = np.array([road] * 100 + [road] * 100 + [sidewalk] * 100 + [road] * 50)
+    frame = SimpleNamespace(points=pts, labels=(sem, np.zeros_like(sem)), scan_id="x")
+    fr = np.array([False] * 100 + [True] * 250)                                # the near ring is outside the camera
+    # near ring unsegmented; at 8 m the road's segment also takes 40 sidewalk points, 60 sidewalk points alone
+    pred = np.array([0] * 100 + [1] * 100 + [1] * 40 + [2] * 60 + [1] * 50)
+    got = stuff_by_range([pred], [frame], masks=[fr], bins=(0, 5, 10, 40))
+    assert [row["points"] for row in got["outside"]] == [100, 0, 0]
+    assert got["outside"][0] == {"range": "0-5 m", "points": 100, "unsegmented": 1.0, "own": 0.0, "other": 0.0}
+    assert np.isnan(got["outside"][1]["own"])                                  # no points there: no share
+    assert got["frustum"][1] == {"range": "5-10 m", "points": 200, "unsegmented": 0.0, "own": 0.8, "other": 0.2}
+    assert got["frustum"][2] == {"range": "10-40 m", "points": 50, "unsegmented": 0.0, "own": 1.0, "other": 0.0}

@@ -351,6 +351,47 @@ def stuff_purity(preds: list[np.ndarray], frames, min_points: int = 200) -> dict
             "mixed": round(float(np.mean(sh[:, 1] >= 0.1)), 3)}
 
 
+#: range bins (metres from the sensor, in the ground plane) of :func:`stuff_by_range`
+RANGE_BINS = (0.0, 5.0, 10.0, 20.0, 40.0, np.inf)
+
+
+def stuff_by_range(preds: list[np.ndarray], frames, masks: list[np.ndarray] | None = None,
+                   bins: Sequence[float] = RANGE_BINS) -> dict[str, list[dict]]:
+    """Where the GT stuff points go, by distance from the sensor, inside the camera frustum and
+    outside it: for each range bin, ``points`` (GT stuff points there) and the shares ``unsegmented``
+    (in no predicted segment), ``own`` (in a segment the semantic oracle names their class) and
+    ``other`` (in a segment named another class). A single front camera sees no ground within a
+    few metres of the car, so the frustum's labels start there; the ring closer than that holds a
+    large share of the scan's stuff, and a model trained on frustum labels alone leaves much of it
+    unsegmented. ``masks``: the frustum masks (default :func:`sal_lite.data.frustum_mask`)."""
+    from ..data.labels import STUFF_IDS
+    from ..evaluate.oracle import gt_learning, semantic_oracle
+    edges = np.asarray(bins, np.float64)
+    tally = {w: np.zeros((len(edges) - 1, 3)) for w in ("frustum", "outside")}
+    for i, (p, f) in enumerate(zip(preds, frames)):
+        p = np.asarray(p)
+        sem, _ = gt_learning(f.labels, f.scan_id)
+        cls = semantic_oracle(p, sem)
+        fr = np.asarray(masks[i] if masks is not None else frustum_mask(f), bool)
+        b = np.digitize(np.linalg.norm(np.asarray(f.points)[:, :2], axis=1), edges) - 1
+        st = np.isin(sem, list(STUFF_IDS))
+        kind = np.where(p == 0, 0, np.where(cls == sem, 1, 2))            # unsegmented / own class / another
+        for where, m in (("frustum", fr), ("outside", ~fr)):
+            q = st & m & (b >= 0) & (b < len(edges) - 1)
+            np.add.at(tally[where], (b[q], kind[q]), 1)
+    out = {}
+    for where, t in tally.items():
+        rows = []
+        for j in range(len(edges) - 1):
+            n = t[j].sum()
+            sh = t[j] / n if n else np.full(3, np.nan)
+            hi = "inf" if np.isinf(edges[j + 1]) else f"{edges[j + 1]:g}"
+            rows.append({"range": f"{edges[j]:g}-{hi} m", "points": int(n), "unsegmented": round(float(sh[0]), 3),
+                         "own": round(float(sh[1]), 3), "other": round(float(sh[2]), 3)})
+        out[where] = rows
+    return out
+
+
 def thing_spans(preds: list[np.ndarray], frames, min_points: int = 50, min_overlap: int = 20) -> dict:
     """How predicted segments that the semantic oracle names a thing class cover the scene: their
     azimuth widths about the sensor and how many GT instances of that class each one takes in (an
