@@ -347,3 +347,29 @@ def test_stuff_by_range_counts_where_the_stuff_points_go_near_and_far_inside_and
     assert np.isnan(got["outside"][1]["own"])                                  # no points there: no share
     assert got["frustum"][1] == {"range": "5-10 m", "points": 200, "unsegmented": 0.0, "own": 0.8, "other": 0.2}
     assert got["frustum"][2] == {"range": "10-40 m", "points": 50, "unsegmented": 0.0, "own": 1.0, "other": 0.0}
+
+
+def test_street_frames_name_the_scans_of_pooled_streets_and_find_their_label_files(tmp_path, monkeypatch):
+    """evaluate_on_street's frames: one street keeps its scan ids, pooled streets name them <seed>_<scan>,
+    and each frame's pseudo-label file is its own street's. Two fake streets point at the sample sequence."""
+    from sal_lite.data import samples
+    from sal_lite.experiments import partial_labels as t
+    from sal_lite.experiments import streets as st
+
+    def fake_street(seed, root, *a, **k):
+        d = tmp_path / f"street{seed}"
+        if not d.exists():
+            st.sequence_of(d).parent.mkdir(parents=True)
+            st.sequence_of(d).symlink_to(samples.kitti_sequence().resolve())
+            st.pseudo_dir_of(d).parent.mkdir(parents=True)
+            st.pseudo_dir_of(d).symlink_to(samples.pseudo_dir().resolve())
+        return d
+    monkeypatch.setattr(st, "street", fake_street)
+    one = t.street_frames(5, tmp_path)
+    n = len(one)
+    assert n == len(samples.TRAIN_SCANS) + len(samples.VAL_SCANS) and one[0].scan_id == "000000"
+    frames, files = t.street_frames([5, 6], tmp_path, with_label_files=True)
+    assert len(frames) == len(files) == 2 * n
+    assert [f.scan_id for f in frames[n - 1:n + 1]] == [f"5_{one[-1].scan_id}", "6_000000"]
+    assert files[n] == st.pseudo_dir_of(tmp_path / "street6") / "000000.npz" and files[n].is_file()
+    assert frames[n].labels is not None and np.array_equal(frames[n].points, one[0].points)

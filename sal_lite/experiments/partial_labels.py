@@ -652,15 +652,14 @@ def _full_split(r) -> dict:
             "full_things": round(100 * r.pq_things_present, 2), "full_stuff": round(100 * r.pq_stuff_present, 2)}
 
 
-def evaluate_on_street(seed: int | Sequence[int], root: str | Path = "out/fresh", ckpts: dict | None = None) -> dict:
-    """Both shipped checkpoints (or ``ckpts`` {name: path}) and the street's own pseudo-labels on every
-    scan of a freshly rendered street (:func:`sal_lite.experiments.streets.street`), or of several
-    streets pooled into one evaluation (``seed`` a list; scans named ``<seed>_<scan>``): full-cloud and
-    frustum PQ, over all classes and (``*_present``) over the classes present, and full-cloud PQ per class
-    present (``class_full``) and its means over the thing / stuff classes present (``full_things`` /
-    ``full_stuff``) (the issue's check "on a street nobody tuned on")::
+def street_frames(seed: int | Sequence[int], root: str | Path = "out/fresh", with_label_files: bool = False):
+    """Every scan (GT, no images) of a rendered street (:func:`sal_lite.experiments.streets.street`,
+    built under ``root`` on the first call), or of several streets (``seed`` a list; scans then named
+    ``<seed>_<scan>``). ``with_label_files``: also each scan's pseudo-label file. The frames of
+    :func:`evaluate_on_street`, for any other measurement on the same scans::
 
-        python -c "from sal_lite.experiments.partial_labels import evaluate_on_street as e; print(e(77001))"
+        python -c "from sal_lite.experiments import partial_labels as t; f = t.street_frames([62002, 62003],
+        'out/streets'); print(t.stuff_by_range(t.predict_frames('runs/x.pt', f), f))"
     """
     from dataclasses import replace
 
@@ -675,6 +674,20 @@ def evaluate_on_street(seed: int | Sequence[int], root: str | Path = "out/fresh"
             f = seq.frame(sid, images=False, labels=True)
             frames.append(f if len(seeds) == 1 else replace(f, scan_id=f"{sd}_{sid}"))
             label_files.append(pseudo_dir_of(d) / f"{sid}.npz")
+    return (frames, label_files) if with_label_files else frames
+
+
+def evaluate_on_street(seed: int | Sequence[int], root: str | Path = "out/fresh", ckpts: dict | None = None) -> dict:
+    """Both shipped checkpoints (or ``ckpts`` {name: path}) and the street's own pseudo-labels on every
+    scan of a freshly rendered street (:func:`sal_lite.experiments.streets.street`), or of several
+    streets pooled into one evaluation (``seed`` a list; scans named ``<seed>_<scan>``): full-cloud and
+    frustum PQ, over all classes and (``*_present``) over the classes present, and full-cloud PQ per class
+    present (``class_full``) and its means over the thing / stuff classes present (``full_things`` /
+    ``full_stuff``) (the issue's check "on a street nobody tuned on")::
+
+        python -c "from sal_lite.experiments.partial_labels import evaluate_on_street as e; print(e(77001))"
+    """
+    frames, label_files = street_frames(seed, root, with_label_files=True)
     ckpts = ckpts or {"pseudo-trained": samples.checkpoint("pseudo"), "GT-trained": samples.checkpoint("gt")}
     out, masks = {}, [frustum_mask(f) for f in frames]
     for name, ck in ckpts.items():
