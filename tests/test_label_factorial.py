@@ -67,3 +67,13 @@ def test_stuff_tokens_names_segments_with_the_real_encoder():
     inst = np.array([1] * 4 + [2] * 4 + [3] * 4)
     new, _ = lf.edit_scan("stuff_tokens", inst, tok, encoder=enc, min_points=3)
     assert new.tolist() == [1] * 4 + [2] * 4 + [1] * 4
+
+
+def test_gt_holes_adds_each_gt_segments_unlabelled_points_as_a_new_segment():
+    inst = np.array([1, 1, 0, 0, 2, 2, 0, 0])
+    gtf = np.array([4, 4, 4, 9, 5, 5, 9, 0])          # GT 4's hole (1 point), GT 9's hole (2 points), one point no GT
+    tok = unit([1, 0], [0, 1])
+    new, t = lf.edit_scan("gt_holes", inst, tok, gt_frustum=gtf, min_points=2)
+    assert new.tolist() == [1, 1, 3, 4, 2, 2, 4, 0]
+    np.testing.assert_allclose(t[2:], unit([1, 1])[[0, 0]], atol=1e-6)
+    assert np.array_equal(t[:2], tok)

@@ -16,7 +16,10 @@ this step their points could still spread to neighbouring scans as sequence labe
 * ``stuff_tokens`` — the same merge, each segment's class named by its teacher token (zero-shot,
   the SemanticKITTI vocabulary, :func:`sal_lite.tokens.zeroshot.classify`);
 * ``gt_support`` — the GT-frustum ids, only on the points the teacher labels: GT grouping on
-  LiteSAM's support (its holes kept).
+  LiteSAM's support (its holes kept);
+* ``gt_holes`` — the converse: LiteSAM's segments, and the points of each GT-frustum segment that the
+  teacher leaves unlabelled added as one new segment (token: the normalised mean of the scan's), so
+  the holes are filled with objects of their own, never joined to a teacher segment.
 
 Merged segments take the normalised mean of their members' tokens; split ones their parent's.
 Train one edit (sample + the 16 training streets, :func:`train_edit`), then evaluate it like any
@@ -43,7 +46,9 @@ EDITS = {
     "stuff_gt": "teacher segments whose GT-majority class is stuff: one segment per class per scan",
     "stuff_tokens": "teacher segments whose token names a stuff class (zero-shot): one segment per class per scan",
     "gt_support": "GT-frustum ids on the points the teacher labels",
+    "gt_holes": "teacher segments, plus each GT-frustum segment's unlabelled points as a new segment",
 }
+GT_FRUSTUM_EDITS = ("gt_support", "gt_holes")          # the edits that read the GT-frustum ids
 #: the recipe every edit trains with: Table 1's ``mix`` with sequence labels, without the token terms
 #: (the GT rows it is compared with carry no tokens)
 VARIANT, RECIPE = "mix", {"seq_labels": 6, "loss_weights": NO_TOKEN}
@@ -92,6 +97,23 @@ def merge_classes(instance: np.ndarray, tokens: np.ndarray | None, seg_class: np
     return compact_ids(lut[instance], tok)
 
 
+def add_holes(instance: np.ndarray, tokens: np.ndarray | None, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """``instance`` plus, for each GT id of ``gt`` (0 = none), its points with instance 0 as one new
+    segment after the existing ones (in GT id order); new tokens: the normalised mean of the scan's."""
+    instance = np.asarray(instance, np.int64)
+    k = int(instance.max()) if len(instance) else 0
+    hole = (instance == 0) & (gt > 0)
+    u, inv = np.unique(gt[hole], return_inverse=True)
+    new = instance.copy()
+    new[hole] = k + 1 + inv.reshape(-1)
+    tok = tokens
+    if tokens is not None and len(u):
+        m = tokens[:k].mean(0) if k else np.zeros(tokens.shape[1], np.float32)
+        m = m / max(np.linalg.norm(m), 1e-12)
+        tok = np.concatenate([tokens[:k], np.repeat(m[None].astype(np.float32), len(u), 0)])
+    return compact_ids(new, tok)
+
+
 def segment_classes(instance: np.ndarray, point_class: np.ndarray) -> np.ndarray:
     """(K,) the class of each segment 1..K given the (N,) class of its points (constant per segment,
     as :func:`sal_lite.evaluate.oracle.semantic_oracle` gives); 0 for an id with no point."""
@@ -115,6 +137,8 @@ def edit_scan(edit: str, instance: np.ndarray, tokens: np.ndarray | None, sem: n
     inst = drop_small(instance, min_points)
     if edit == "gt_support":
         return compact_ids(np.where(inst > 0, gt_frustum, 0), None)
+    if edit == "gt_holes":
+        return add_holes(inst, tokens, np.asarray(gt_frustum, np.int64))
     if edit == "gt_pure":
         return split_by(inst, tokens, np.asarray(sem, np.int64))
     if edit == "stuff_gt":
@@ -145,15 +169,15 @@ def edit_samples(edit: str, pseudo: list[Sample], gt_frustum: list[Sample] | Non
     if edit == "stuff_tokens":
         from ..tokens import get_encoder
         encoder = get_encoder()
-    if edit == "gt_support" and (gt_frustum is None or len(gt_frustum) != len(pseudo)):
-        raise ValueError("edit 'gt_support' needs the GT-frustum Samples of the same scans")
+    if edit in GT_FRUSTUM_EDITS and (gt_frustum is None or len(gt_frustum) != len(pseudo)):
+        raise ValueError(f"edit {edit!r} needs the GT-frustum Samples of the same scans")
     seqs, out = {}, []
     for i, s in enumerate(pseudo):
         sem = None
         if edit in ("gt_pure", "stuff_gt"):
             seq = seqs.setdefault(s.sequence, load_sequence(s.sequence))
             sem = gt_learning(seq.frame(s.scan_id, images=False, labels=True).labels, s.scan_id)[0]
-        gtf = gt_frustum[i].instance if edit == "gt_support" else None
+        gtf = gt_frustum[i].instance if edit in GT_FRUSTUM_EDITS else None
         inst, tok = edit_scan(edit, s.instance, s.tokens, sem, gtf, encoder, min_points)
         out.append(replace(s, instance=inst, tokens=tok))
     return out
@@ -178,7 +202,7 @@ def train_edit(edit: str, out: str | Path, seed: int = 0, streets: tuple | None 
         return data
     preset = variant_preset(VARIANT, epochs=SCALE_EPOCHS, seed=seed)
     preset = replace(preset, train=replace(preset.train, **RECIPE))
-    data = edit_samples(edit, load("pseudo"), load("gt-frustum") if edit == "gt_support" else None,
+    data = edit_samples(edit, load("pseudo"), load("gt-frustum") if edit in GT_FRUSTUM_EDITS else None,
                         preset.train.min_target_points)
     torch.set_num_threads(threads)
     t0 = time.perf_counter()
