@@ -26,6 +26,10 @@ Train one edit (sample + the 16 training streets, :func:`train_edit`), then eval
 checkpoint (:func:`sal_lite.experiments.partial_labels.evaluate_on_street`)::
 
     python -c "from sal_lite.experiments.label_factorial import train_edit; train_edit('stuff_gt', 'runs/stuff_gt.pt')"
+
+Results (``sal_lite/assets/README.md``, the session-22 row; README, "Things and stuff"): each edit alone moves
+the student by about 0-4 PQ and within the seed spread; only GT grouping on the teacher's support
+(``gt_support``) is clearly above the unedited labels.
 """
 from __future__ import annotations
 
