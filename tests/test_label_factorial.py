@@ -77,3 +77,14 @@ def test_gt_holes_adds_each_gt_segments_unlabelled_points_as_a_new_segment():
     assert new.tolist() == [1, 1, 3, 4, 2, 2, 4, 0]
     np.testing.assert_allclose(t[2:], unit([1, 1])[[0, 0]], atol=1e-6)
     assert np.array_equal(t[:2], tok)
+
+
+def test_gt_things_puts_gt_instances_on_the_teachers_thing_points():
+    # teacher segment 1 holds two cars (GT 7, 8) and a road point; segment 2 is road; one car point unlabelled
+    inst = np.array([1, 1, 1, 1, 1, 2, 2, 0])
+    sem = np.array([CAR, CAR, CAR, CAR, ROAD, ROAD, ROAD, CAR])
+    gtf = np.array([7, 7, 8, 8, 3, 3, 3, 8])
+    tok = unit([1, 0], [0, 1])
+    new, t = lf.edit_scan("gt_things", inst, tok, sem=sem, gt_frustum=gtf, min_points=1)
+    assert new.tolist() == [3, 3, 4, 4, 1, 2, 2, 0]      # teacher ids 1, 2 stay (1 keeps its road point); cars after them
+    assert len(t) == 4 and np.array_equal(t[:2], tok)

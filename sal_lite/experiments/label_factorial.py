@@ -19,7 +19,10 @@ this step their points could still spread to neighbouring scans as sequence labe
   LiteSAM's support (its holes kept);
 * ``gt_holes`` — the converse: LiteSAM's segments, and the points of each GT-frustum segment that the
   teacher leaves unlabelled added as one new segment (token: the normalised mean of the scan's), so
-  the holes are filled with objects of their own, never joined to a teacher segment.
+  the holes are filled with objects of their own, never joined to a teacher segment;
+* ``gt_things`` — LiteSAM's segments for its stuff points, and on its thing points (GT class a thing)
+  the GT-frustum instances (token: the normalised mean of the scan's): the GT's thing instances on
+  LiteSAM's support, LiteSAM's stuff.
 
 Merged segments take the normalised mean of their members' tokens; split ones their parent's.
 Train one edit (sample + the 16 training streets, :func:`train_edit`), then evaluate it like any
@@ -51,8 +54,9 @@ EDITS = {
     "stuff_tokens": "teacher segments whose token names a stuff class (zero-shot): one segment per class per scan",
     "gt_support": "GT-frustum ids on the points the teacher labels",
     "gt_holes": "teacher segments, plus each GT-frustum segment's unlabelled points as a new segment",
+    "gt_things": "GT-frustum thing instances on the teacher's thing points, teacher segments elsewhere",
 }
-GT_FRUSTUM_EDITS = ("gt_support", "gt_holes")          # the edits that read the GT-frustum ids
+GT_FRUSTUM_EDITS = ("gt_support", "gt_holes", "gt_things")          # the edits that read the GT-frustum ids
 #: the recipe every edit trains with: Table 1's ``mix`` with sequence labels, without the token terms
 #: (the GT rows it is compared with carry no tokens)
 VARIANT, RECIPE = "mix", {"seq_labels": 6, "loss_weights": NO_TOKEN}
@@ -143,6 +147,10 @@ def edit_scan(edit: str, instance: np.ndarray, tokens: np.ndarray | None, sem: n
         return compact_ids(np.where(inst > 0, gt_frustum, 0), None)
     if edit == "gt_holes":
         return add_holes(inst, tokens, np.asarray(gt_frustum, np.int64))
+    if edit == "gt_things":
+        from ..data.labels import THING_IDS
+        thing = (inst > 0) & np.isin(sem, list(THING_IDS)) & (np.asarray(gt_frustum) > 0)
+        return add_holes(np.where(thing, 0, inst), tokens, np.where(thing, gt_frustum, 0))
     if edit == "gt_pure":
         return split_by(inst, tokens, np.asarray(sem, np.int64))
     if edit == "stuff_gt":
@@ -178,7 +186,7 @@ def edit_samples(edit: str, pseudo: list[Sample], gt_frustum: list[Sample] | Non
     seqs, out = {}, []
     for i, s in enumerate(pseudo):
         sem = None
-        if edit in ("gt_pure", "stuff_gt"):
+        if edit in ("gt_pure", "stuff_gt", "gt_things"):
             seq = seqs.setdefault(s.sequence, load_sequence(s.sequence))
             sem = gt_learning(seq.frame(s.scan_id, images=False, labels=True).labels, s.scan_id)[0]
         gtf = gt_frustum[i].instance if edit in GT_FRUSTUM_EDITS else None
