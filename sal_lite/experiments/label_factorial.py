@@ -137,7 +137,7 @@ def edit_scan(edit: str, instance: np.ndarray, tokens: np.ndarray | None, sem: n
               min_points: int = 10) -> tuple[np.ndarray, np.ndarray | None]:
     """One scan's pseudo-labels (instance (N,), tokens (K, D)) under ``edit`` (:data:`EDITS`); ``sem``:
     the scan's GT learning classes (N,) for the GT edits, ``gt_frustum``: its GT-frustum ids for
-    ``gt_support``, ``encoder``: the token encoder for ``stuff_tokens``."""
+    :data:`GT_FRUSTUM_EDITS`, ``encoder``: the token encoder for ``stuff_tokens``."""
     if edit not in EDITS:
         raise ValueError(f"edit must be one of {sorted(EDITS)}, got {edit!r}")
     if edit == "none":
@@ -174,7 +174,7 @@ def token_classes(encoder, tokens: np.ndarray | None, k: int) -> np.ndarray:
 def edit_samples(edit: str, pseudo: list[Sample], gt_frustum: list[Sample] | None = None,
                  min_points: int = 10) -> list[Sample]:
     """:func:`edit_scan` on each pseudo-labelled Sample; the GT edits read each scan's GT from its
-    sequence folder (``Sample.sequence``); ``gt_support`` needs the same scans with GT-frustum labels."""
+    sequence folder (``Sample.sequence``); :data:`GT_FRUSTUM_EDITS` need the same scans with GT-frustum labels."""
     from ..data import load_sequence
     from ..evaluate.oracle import gt_learning
     encoder = None
