@@ -88,3 +88,16 @@ def test_gt_things_puts_gt_instances_on_the_teachers_thing_points():
     new, t = lf.edit_scan("gt_things", inst, tok, sem=sem, gt_frustum=gtf, min_points=1)
     assert new.tolist() == [3, 3, 4, 4, 1, 2, 2, 0]      # teacher ids 1, 2 stay (1 keeps its road point); cars after them
     assert len(t) == 4 and np.array_equal(t[:2], tok)
+
+
+def test_gt_stuff_puts_one_gt_segment_per_stuff_class_on_the_teachers_stuff_points():
+    # teacher segment 1 holds a car and road + sidewalk; segment 2 is road and building; one road point unlabelled
+    inst = np.array([1, 1, 1, 1, 2, 2, 2, 0])
+    sem = np.array([CAR, CAR, ROAD, SIDEWALK, ROAD, BUILDING, BUILDING, ROAD])
+    gtf = np.array([7, 7, 3, 4, 3, 5, 5, 3])             # GT stuff: road 3, sidewalk 4, building 5
+    tok = unit([1, 0], [0, 1])
+    new, t = lf.edit_scan("gt_stuff", inst, tok, sem=sem, gt_frustum=gtf, min_points=1)
+    # the car keeps teacher id 1; segment 2 loses every point (it was all stuff); road, sidewalk, building
+    # follow in GT id order, the teacher's hole stays a hole
+    assert new.tolist() == [1, 1, 2, 3, 2, 4, 4, 0]
+    assert len(t) == 4 and np.array_equal(t[0], tok[0])

@@ -22,7 +22,10 @@ this step their points could still spread to neighbouring scans as sequence labe
   the holes are filled with objects of their own, never joined to a teacher segment;
 * ``gt_things`` — LiteSAM's segments for its stuff points, and on its thing points (GT class a thing)
   the GT-frustum instances (token: the normalised mean of the scan's): the GT's thing instances on
-  LiteSAM's support, LiteSAM's stuff.
+  LiteSAM's support, LiteSAM's stuff;
+* ``gt_stuff`` — its mirror: LiteSAM's segments for its thing points, and on its stuff points the
+  GT-frustum stuff (one segment per class per scan, so pure and whole-class at once): LiteSAM's things,
+  the GT's stuff on LiteSAM's support.
 
 Merged segments take the normalised mean of their members' tokens; split ones their parent's.
 Train one edit (sample + the 16 training streets, :func:`train_edit`), then evaluate it like any
@@ -55,8 +58,9 @@ EDITS = {
     "gt_support": "GT-frustum ids on the points the teacher labels",
     "gt_holes": "teacher segments, plus each GT-frustum segment's unlabelled points as a new segment",
     "gt_things": "GT-frustum thing instances on the teacher's thing points, teacher segments elsewhere",
+    "gt_stuff": "GT-frustum stuff (one segment per class) on the teacher's stuff points, teacher segments elsewhere",
 }
-GT_FRUSTUM_EDITS = ("gt_support", "gt_holes", "gt_things")          # the edits that read the GT-frustum ids
+GT_FRUSTUM_EDITS = ("gt_support", "gt_holes", "gt_things", "gt_stuff")          # the edits that read the GT-frustum ids
 #: the recipe every edit trains with: Table 1's ``mix`` with sequence labels, without the token terms
 #: (the GT rows it is compared with carry no tokens)
 VARIANT, RECIPE = "mix", {"seq_labels": 6, "loss_weights": NO_TOKEN}
@@ -147,10 +151,11 @@ def edit_scan(edit: str, instance: np.ndarray, tokens: np.ndarray | None, sem: n
         return compact_ids(np.where(inst > 0, gt_frustum, 0), None)
     if edit == "gt_holes":
         return add_holes(inst, tokens, np.asarray(gt_frustum, np.int64))
-    if edit == "gt_things":
+    if edit in ("gt_things", "gt_stuff"):
         from ..data.labels import THING_IDS
-        thing = (inst > 0) & np.isin(sem, list(THING_IDS)) & (np.asarray(gt_frustum) > 0)
-        return add_holes(np.where(thing, 0, inst), tokens, np.where(thing, gt_frustum, 0))
+        take = (inst > 0) & np.isin(sem, list(THING_IDS if edit == "gt_things" else STUFF_IDS)) \
+            & (np.asarray(gt_frustum) > 0)
+        return add_holes(np.where(take, 0, inst), tokens, np.where(take, gt_frustum, 0))
     if edit == "gt_pure":
         return split_by(inst, tokens, np.asarray(sem, np.int64))
     if edit == "stuff_gt":
@@ -186,7 +191,7 @@ def edit_samples(edit: str, pseudo: list[Sample], gt_frustum: list[Sample] | Non
     seqs, out = {}, []
     for i, s in enumerate(pseudo):
         sem = None
-        if edit in ("gt_pure", "stuff_gt", "gt_things"):
+        if edit in ("gt_pure", "stuff_gt", "gt_things", "gt_stuff"):
             seq = seqs.setdefault(s.sequence, load_sequence(s.sequence))
             sem = gt_learning(seq.frame(s.scan_id, images=False, labels=True).labels, s.scan_id)[0]
         gtf = gt_frustum[i].instance if edit in GT_FRUSTUM_EDITS else None
