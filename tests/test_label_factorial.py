@@ -101,3 +101,13 @@ def test_gt_stuff_puts_one_gt_segment_per_stuff_class_on_the_teachers_stuff_poin
     # follow in GT id order, the teacher's hole stays a hole
     assert new.tolist() == [1, 1, 2, 3, 2, 4, 4, 0]
     assert len(t) == 4 and np.array_equal(t[0], tok[0])
+
+
+def test_gt_stuff_cover_also_fills_the_teachers_stuff_holes():
+    inst = np.array([1, 1, 1, 1, 2, 2, 2, 0, 0])
+    sem = np.array([CAR, CAR, ROAD, SIDEWALK, ROAD, BUILDING, BUILDING, ROAD, CAR])
+    gtf = np.array([7, 7, 3, 4, 3, 5, 5, 3, 7])
+    new, t = lf.edit_scan("gt_stuff_cover", inst, np.array(unit([1, 0], [0, 1])), sem=sem, gt_frustum=gtf, min_points=1)
+    # as gt_stuff, and the unlabelled road point joins the road segment; the unlabelled car point stays a hole
+    assert new.tolist() == [1, 1, 2, 3, 2, 4, 4, 2, 0]
+    assert len(t) == 4

@@ -25,7 +25,9 @@ this step their points could still spread to neighbouring scans as sequence labe
   LiteSAM's support, LiteSAM's stuff;
 * ``gt_stuff`` — its mirror: LiteSAM's segments for its thing points, and on its stuff points the
   GT-frustum stuff (one segment per class per scan, so pure and whole-class at once): LiteSAM's things,
-  the GT's stuff on LiteSAM's support.
+  the GT's stuff on LiteSAM's support;
+* ``gt_stuff_cover`` — the same with the GT's stuff on every stuff point in view, the teacher's holes
+  included: a teacher whose stuff is the GT's, with LiteSAM's things.
 
 Merged segments take the normalised mean of their members' tokens; split ones their parent's.
 Train one edit (sample + the 16 training streets, :func:`train_edit`), then evaluate it like any
@@ -33,9 +35,11 @@ checkpoint (:func:`sal_lite.experiments.partial_labels.evaluate_on_street`)::
 
     python -c "from sal_lite.experiments.label_factorial import train_edit; train_edit('stuff_gt', 'runs/stuff_gt.pt')"
 
-Results (``sal_lite/assets/README.md``, the session-22 row; README, "Things and stuff"): each edit alone moves
-the student by about 0-4 PQ and within the seed spread; only GT grouping on the teacher's support
-(``gt_support``) is clearly above the unedited labels.
+Results (``sal_lite/assets/README.md``, the session-22 and session-23 rows; README, "Things and stuff"): purity,
+the whole-class merge and the holes alone each move the student by about 0-4 PQ, within the seed spread; GT
+grouping on the teacher's support (``gt_support``) is clearly above the unedited labels, and all of that comes
+from the stuff (``gt_stuff`` about as high; ``gt_things`` no gain) -- yet even it stays below the GT-frustum
+labels, which also cover the teacher's holes.
 """
 from __future__ import annotations
 
@@ -59,8 +63,9 @@ EDITS = {
     "gt_holes": "teacher segments, plus each GT-frustum segment's unlabelled points as a new segment",
     "gt_things": "GT-frustum thing instances on the teacher's thing points, teacher segments elsewhere",
     "gt_stuff": "GT-frustum stuff (one segment per class) on the teacher's stuff points, teacher segments elsewhere",
+    "gt_stuff_cover": "GT-frustum stuff on every stuff point in view (the teacher's holes too), teacher things",
 }
-GT_FRUSTUM_EDITS = ("gt_support", "gt_holes", "gt_things", "gt_stuff")          # the edits that read the GT-frustum ids
+GT_FRUSTUM_EDITS = ("gt_support", "gt_holes", "gt_things", "gt_stuff", "gt_stuff_cover")          # the edits that read the GT-frustum ids
 #: the recipe every edit trains with: Table 1's ``mix`` with sequence labels, without the token terms
 #: (the GT rows it is compared with carry no tokens)
 VARIANT, RECIPE = "mix", {"seq_labels": 6, "loss_weights": NO_TOKEN}
@@ -151,10 +156,10 @@ def edit_scan(edit: str, instance: np.ndarray, tokens: np.ndarray | None, sem: n
         return compact_ids(np.where(inst > 0, gt_frustum, 0), None)
     if edit == "gt_holes":
         return add_holes(inst, tokens, np.asarray(gt_frustum, np.int64))
-    if edit in ("gt_things", "gt_stuff"):
+    if edit in ("gt_things", "gt_stuff", "gt_stuff_cover"):
         from ..data.labels import THING_IDS
-        take = (inst > 0) & np.isin(sem, list(THING_IDS if edit == "gt_things" else STUFF_IDS)) \
-            & (np.asarray(gt_frustum) > 0)
+        take = np.isin(sem, list(THING_IDS if edit == "gt_things" else STUFF_IDS)) & (np.asarray(gt_frustum) > 0)
+        take &= (inst > 0) | (edit == "gt_stuff_cover")
         return add_holes(np.where(take, 0, inst), tokens, np.where(take, gt_frustum, 0))
     if edit == "gt_pure":
         return split_by(inst, tokens, np.asarray(sem, np.int64))
@@ -191,7 +196,7 @@ def edit_samples(edit: str, pseudo: list[Sample], gt_frustum: list[Sample] | Non
     seqs, out = {}, []
     for i, s in enumerate(pseudo):
         sem = None
-        if edit in ("gt_pure", "stuff_gt", "gt_things", "gt_stuff"):
+        if edit in ("gt_pure", "stuff_gt", "gt_things", "gt_stuff", "gt_stuff_cover"):
             seq = seqs.setdefault(s.sequence, load_sequence(s.sequence))
             sem = gt_learning(seq.frame(s.scan_id, images=False, labels=True).labels, s.scan_id)[0]
         gtf = gt_frustum[i].instance if edit in GT_FRUSTUM_EDITS else None
