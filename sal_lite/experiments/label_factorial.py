@@ -38,8 +38,9 @@ checkpoint (:func:`sal_lite.experiments.partial_labels.evaluate_on_street`)::
 Results (``sal_lite/assets/README.md``, the session-22 and session-23 rows; README, "Things and stuff"): purity,
 the whole-class merge and the holes alone each move the student by about 0-4 PQ, within the seed spread; GT
 grouping on the teacher's support (``gt_support``) is clearly above the unedited labels, and all of that comes
-from the stuff (``gt_stuff`` about as high; ``gt_things`` no gain) -- yet even it stays below the GT-frustum
-labels, which also cover the teacher's holes.
+from the stuff (``gt_stuff`` about as high; ``gt_things`` no gain); with the holes of the teacher's stuff
+filled as well (``gt_stuff_cover``) the student reaches the GT-frustum rows, 0.86 of the GT-trained model:
+the teacher's stuff is the whole gap.
 """
 from __future__ import annotations
 
@@ -65,7 +66,8 @@ EDITS = {
     "gt_stuff": "GT-frustum stuff (one segment per class) on the teacher's stuff points, teacher segments elsewhere",
     "gt_stuff_cover": "GT-frustum stuff on every stuff point in view (the teacher's holes too), teacher things",
 }
-GT_FRUSTUM_EDITS = ("gt_support", "gt_holes", "gt_things", "gt_stuff", "gt_stuff_cover")          # the edits that read the GT-frustum ids
+#: the edits that read the GT-frustum ids
+GT_FRUSTUM_EDITS = ("gt_support", "gt_holes", "gt_things", "gt_stuff", "gt_stuff_cover")
 #: the recipe every edit trains with: Table 1's ``mix`` with sequence labels, without the token terms
 #: (the GT rows it is compared with carry no tokens)
 VARIANT, RECIPE = "mix", {"seq_labels": 6, "loss_weights": NO_TOKEN}
