@@ -107,7 +107,20 @@ def test_gt_stuff_cover_also_fills_the_teachers_stuff_holes():
     inst = np.array([1, 1, 1, 1, 2, 2, 2, 0, 0])
     sem = np.array([CAR, CAR, ROAD, SIDEWALK, ROAD, BUILDING, BUILDING, ROAD, CAR])
     gtf = np.array([7, 7, 3, 4, 3, 5, 5, 3, 7])
-    new, t = lf.edit_scan("gt_stuff_cover", inst, np.array(unit([1, 0], [0, 1])), sem=sem, gt_frustum=gtf, min_points=1)
+    new, t = lf.edit_scan("gt_stuff_cover", inst, unit([1, 0], [0, 1]), sem=sem, gt_frustum=gtf, min_points=1)
     # as gt_stuff, and the unlabelled road point joins the road segment; the unlabelled car point stays a hole
     assert new.tolist() == [1, 1, 2, 3, 2, 4, 4, 2, 0]
     assert len(t) == 4
+
+
+def test_gt_frustum_edits_refuse_samples_of_other_scans():
+    from sal_lite.model.data import Sample
+    pts, inst = np.zeros((3, 4), np.float32), np.array([1, 1, 0])
+    pseudo = [Sample(pts, inst, None, scan_id="000000"), Sample(pts, inst, None, scan_id="000001")]
+    swapped = [Sample(pts, inst, None, scan_id="000001"), Sample(pts, inst, None, scan_id="000000")]
+    with pytest.raises(ValueError, match="same scans, in the same order"):
+        lf.edit_samples("gt_support", pseudo, swapped)
+    with pytest.raises(ValueError, match="same scans"):
+        lf.edit_samples("gt_support", pseudo, pseudo[:1])
+    out = lf.edit_samples("gt_support", pseudo, pseudo, min_points=1)
+    assert [o.instance.tolist() for o in out] == [[1, 1, 0], [1, 1, 0]]

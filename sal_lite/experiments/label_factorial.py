@@ -39,8 +39,8 @@ Results (``sal_lite/assets/README.md``, the session-22 and session-23 rows; READ
 the whole-class merge and the holes alone each move the student by about 0-4 PQ, within the seed spread; GT
 grouping on the teacher's support (``gt_support``) is clearly above the unedited labels, and all of that comes
 from the stuff (``gt_stuff`` about as high; ``gt_things`` no gain); with the holes of the teacher's stuff
-filled as well (``gt_stuff_cover``) the student reaches the GT-frustum rows, 0.86 of the GT-trained model:
-the teacher's stuff is the whole gap.
+filled as well (``gt_stuff_cover``, seed 0: 46.1 / 45.6 on the two fresh street pairs, GT-frustum labels
+44.7 / 49.6) the student comes to 0.86 of the GT-trained model: the teacher's stuff is the gap, not its things.
 """
 from __future__ import annotations
 
@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data.labels import STUFF_IDS
+from ..data.labels import STUFF_IDS, THING_IDS
 from ..model.data import Sample, compact_ids
 from .partial_labels import NO_TOKEN, SCALE_EPOCHS, TRAIN_IDS, scale_streets, variant_preset
 
@@ -66,8 +66,9 @@ EDITS = {
     "gt_stuff": "GT-frustum stuff (one segment per class) on the teacher's stuff points, teacher segments elsewhere",
     "gt_stuff_cover": "GT-frustum stuff on every stuff point in view (the teacher's holes too), teacher things",
 }
-#: the edits that read the GT-frustum ids
+#: the edits that read the GT-frustum ids, and those that read the GT classes of the points
 GT_FRUSTUM_EDITS = ("gt_support", "gt_holes", "gt_things", "gt_stuff", "gt_stuff_cover")
+GT_CLASS_EDITS = ("gt_pure", "stuff_gt", "gt_things", "gt_stuff", "gt_stuff_cover")
 #: the recipe every edit trains with: Table 1's ``mix`` with sequence labels, without the token terms
 #: (the GT rows it is compared with carry no tokens)
 VARIANT, RECIPE = "mix", {"seq_labels": 6, "loss_weights": NO_TOKEN}
@@ -159,7 +160,6 @@ def edit_scan(edit: str, instance: np.ndarray, tokens: np.ndarray | None, sem: n
     if edit == "gt_holes":
         return add_holes(inst, tokens, np.asarray(gt_frustum, np.int64))
     if edit in ("gt_things", "gt_stuff", "gt_stuff_cover"):
-        from ..data.labels import THING_IDS
         take = np.isin(sem, list(THING_IDS if edit == "gt_things" else STUFF_IDS)) & (np.asarray(gt_frustum) > 0)
         take &= (inst > 0) | (edit == "gt_stuff_cover")
         return add_holes(np.where(take, 0, inst), tokens, np.where(take, gt_frustum, 0))
@@ -193,12 +193,15 @@ def edit_samples(edit: str, pseudo: list[Sample], gt_frustum: list[Sample] | Non
     if edit == "stuff_tokens":
         from ..tokens import get_encoder
         encoder = get_encoder()
-    if edit in GT_FRUSTUM_EDITS and (gt_frustum is None or len(gt_frustum) != len(pseudo)):
-        raise ValueError(f"edit {edit!r} needs the GT-frustum Samples of the same scans")
+    if edit in GT_FRUSTUM_EDITS:
+        same = gt_frustum is not None and len(gt_frustum) == len(pseudo) and all(
+            (g.sequence, g.scan_id) == (p.sequence, p.scan_id) for g, p in zip(gt_frustum, pseudo))
+        if not same:
+            raise ValueError(f"edit {edit!r} needs the GT-frustum Samples of the same scans, in the same order")
     seqs, out = {}, []
     for i, s in enumerate(pseudo):
         sem = None
-        if edit in ("gt_pure", "stuff_gt", "gt_things", "gt_stuff", "gt_stuff_cover"):
+        if edit in GT_CLASS_EDITS:
             seq = seqs.setdefault(s.sequence, load_sequence(s.sequence))
             sem = gt_learning(seq.frame(s.scan_id, images=False, labels=True).labels, s.scan_id)[0]
         gtf = gt_frustum[i].instance if edit in GT_FRUSTUM_EDITS else None
