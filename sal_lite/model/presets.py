@@ -68,6 +68,10 @@ class TrainConfig:
                                     # and the prediction's softmax similarities to the cloud's target tokens at this
                                     # temperature (losses.token_relation_loss; not in the paper; measured at 0.1 with
                                     # the mix recipe: predicted tokens more alike, 0.74 vs 0.58 mean pairwise cosine)
+    token_deep_supervision: bool = True  # L_token on every decoder layer's prediction, as the other terms (paper, App.
+                                         # A.2); False (ours): on the final layer only — the first layer's queries are
+                                         # the same for every scan, so there L_token can only pull the shared token head
+                                         # toward the mean token
     rot: bool = True         # random rotation about z
     flip: bool = True        # random x / y flips
     scale: tuple = (0.95, 1.05)   # uniform scale range
