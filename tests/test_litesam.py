@@ -85,7 +85,8 @@ def test_generator_filters_on_hand_made_model():
             z[:, :, 2, 8:12, 8:12] = 10.0                # level 2: stable, but low predicted IoU
             iou = torch.tensor([0.95, 0.95, 0.5]).expand(1, P, 3)
             return z, iou
-    gen = amg.LiteSamMaskGenerator(model=Fixed(TINY), points_per_side=2, min_mask_region_area=0, decoder="click")
+    gen = amg.LiteSamMaskGenerator(model=Fixed(TINY), preset="paper", points_per_side=2, min_mask_region_area=0,
+                                   decoder="click")                # the paper's score filters drop level 2
     recs = gen.generate(np.zeros((64, 64, 3), np.uint8))
     assert len(recs) == 1                                 # 4 clicks give the same square: NMS keeps one
     r = recs[0]
@@ -276,7 +277,7 @@ def test_crafted_pickle_is_refused(tmp_path):
     (np.zeros((0, 0, 3), np.uint8), "non-empty"),
 ])
 def test_bad_images_are_refused(image, msg):
-    gen = amg.LiteSamMaskGenerator(model=LiteSAM(TINY), points_per_side=2)
+    gen = amg.LiteSamMaskGenerator(model=LiteSAM(TINY), preset="paper", points_per_side=2)
     with pytest.raises(ValueError, match=msg):
         gen.generate(image)
 

@@ -156,7 +156,7 @@ def test_erosion_drops_vanished_masks_and_checks_kernel():
 @pytest.fixture(scope="module")
 def offline_masks():
     img, window = drawn_scene()
-    return img, window, get_mask_generator("offline").generate(img)
+    return img, window, get_mask_generator("offline", preset="paper").generate(img)
 
 
 def test_offline_records_are_valid(offline_masks):
@@ -190,7 +190,7 @@ def test_offline_score_prefers_parts(offline_masks):
 
 def test_offline_is_deterministic(offline_masks):
     img, _, masks = offline_masks
-    again = get_mask_generator("offline").generate(img)
+    again = get_mask_generator("offline", preset="paper").generate(img)
     assert len(again) == len(masks)
     assert all(np.array_equal(a["segmentation"], b["segmentation"]) for a, b in zip(masks, again))
 
@@ -223,6 +223,17 @@ def test_backend_from_environment(monkeypatch):
     monkeypatch.setenv(ENV_BACKEND, "mobile")
     with pytest.raises(ValueError, match=r"\$SAL_MASK_BACKEND: expected one of \('litesam', 'classical', 'sam'\)"):
         get_mask_generator()
+
+
+def test_one_default_preset_for_the_generators_and_the_engine(monkeypatch):
+    from sal_lite.lidar.engine import get_config
+    from sal_lite.masks import DEFAULT_PRESET
+    monkeypatch.delenv(ENV_BACKEND, raising=False)
+    cfg = get_config()
+    assert DEFAULT_PRESET == cfg.mask_preset == "classroom"
+    assert get_mask_generator().preset == get_mask_generator("classical").preset == cfg.mask_preset
+    assert get_mask_generator().params == get_mask_generator(preset="classroom").params
+    assert get_mask_generator().params["pred_iou_thresh"] == 0.0       # LiteSAM's score filters off, not 0.84
 
 
 def test_sam_backend_without_the_extra_says_how_to_install():

@@ -26,6 +26,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..data.frame import Frame, project_points
+from ..masks.records import DEFAULT_PRESET
 from ..utils import seed_everything, timer
 from .dbscan import PAPER_RADII
 from .fusion import FusedMasks, insert_or_merge
@@ -96,7 +97,7 @@ PRESETS: dict[str, EngineConfig] = {
 }
 
 
-def get_config(preset: str = "classroom", **overrides: Any) -> EngineConfig:
+def get_config(preset: str = DEFAULT_PRESET, **overrides: Any) -> EngineConfig:
     """A named preset with keyword overrides (``None`` values are ignored); without a
     ``mask_backend`` override, ``$SAL_MASK_BACKEND`` picks the mask backend when set."""
     if preset not in PRESETS:

@@ -17,7 +17,7 @@ import os
 
 from .erosion import erode_masks
 from .flatten import flatten_masks, max_overlap, pairwise_iou
-from .records import make_record, mask_bbox, validate_masks
+from .records import DEFAULT_PRESET, make_record, mask_bbox, validate_masks
 
 ENV_BACKEND = "SAL_MASK_BACKEND"
 BACKENDS = ("litesam", "classical", "sam")
@@ -25,18 +25,19 @@ ALIASES = {"offline": "classical"}   # deprecated name of the classical hierarch
 DEFAULT_BACKEND = "litesam"         # since LiteSAM v4 (fresh-street pseudo-labels 45-54 PQ vs 18-35 classical)
 
 __all__ = ["get_mask_generator", "flatten_masks", "erode_masks", "pairwise_iou", "max_overlap",
-           "make_record", "mask_bbox", "validate_masks", "BACKENDS", "ALIASES", "DEFAULT_BACKEND", "ENV_BACKEND"]
+           "make_record", "mask_bbox", "validate_masks", "BACKENDS", "ALIASES", "DEFAULT_BACKEND", "DEFAULT_PRESET", "ENV_BACKEND"]
 
 
 def get_mask_generator(backend: str | None = None, checkpoint: str | None = None,
-                       preset: str = "paper", **overrides):
+                       preset: str = DEFAULT_PRESET, **overrides):
     """A mask generator: ``.generate((H, W, 3) uint8 RGB) -> list of mask records``.
 
     ``backend``: ``"classical"`` (:mod:`.offline`; alias ``"offline"``), ``"litesam"``
     (:mod:`.amg`) or ``"sam"`` (:mod:`.sam`); None reads ``$SAL_MASK_BACKEND`` and falls
     back to ``"litesam"``. ``checkpoint``: LiteSAM or SAM weights (else the shipped LiteSAM
     / ``$SAL_SAM_CHECKPOINT``); ignored by ``classical``. ``preset``: ``"paper"`` (Table A.1)
-    or ``"classroom"``; ``overrides`` replace preset values.
+    or ``"classroom"`` (the default, :data:`DEFAULT_PRESET`, the engine's default too);
+    ``overrides`` replace preset values.
     """
     source = "backend" if backend else f"${ENV_BACKEND}"
     backend = backend or os.environ.get(ENV_BACKEND) or DEFAULT_BACKEND

@@ -57,7 +57,7 @@ import numpy as np
 import torch
 
 from .litesam import LiteSAM, load_litesam, prepare_image, upsample_logits, upsample_partition
-from .records import check_image, preset_params, make_record
+from .records import DEFAULT_PRESET, check_image, preset_params, make_record
 
 #: AutomaticMaskGenerator parameters (SAM's names).
 PRESETS: dict[str, dict] = {
@@ -212,11 +212,11 @@ class LiteSamMaskGenerator:
 
     ``checkpoint``: LiteSAM weights (default: the shipped ``sal_lite/assets/litesam.pt``);
     ``model``: an already loaded :class:`LiteSAM` instead. ``preset``: ``"paper"`` (Table
-    A.1 values) or ``"classroom"``; ``overrides`` replace preset values. ``last_timing``
+    A.1 values) or ``"classroom"`` (the default, :data:`~sal_lite.masks.records.DEFAULT_PRESET`); ``overrides`` replace preset values. ``last_timing``
     holds the seconds per stage of the last call.
     """
 
-    def __init__(self, checkpoint=None, preset: str = "paper", model: LiteSAM | None = None, **overrides):
+    def __init__(self, checkpoint=None, preset: str = DEFAULT_PRESET, model: LiteSAM | None = None, **overrides):
         self.params = preset_params(PRESETS, preset, overrides, "LiteSamMaskGenerator")
         self.preset = preset
         self.model, self.meta = (model.eval(), {}) if model is not None else load_litesam(checkpoint)

@@ -48,7 +48,7 @@ import numpy as np
 from scipy import ndimage
 
 from .hierarchy import Tree, build_tree
-from .records import check_image, preset_params
+from .records import DEFAULT_PRESET, check_image, preset_params
 from .superpixels import slic, to_lab
 
 #: Named parameter sets (values are ours unless cited; tuned on KITTI-sized 1242×375 images).
@@ -124,7 +124,7 @@ class OfflineMaskGenerator:
     records (overlapping across levels). ``last_timing`` holds the seconds per stage.
     """
 
-    def __init__(self, preset: str = "paper", **overrides):
+    def __init__(self, preset: str = DEFAULT_PRESET, **overrides):
         self.params = preset_params(PRESETS, preset, overrides, "OfflineMaskGenerator")
         self.preset = preset
         self.last_timing: dict[str, float] = {}

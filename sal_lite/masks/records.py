@@ -112,6 +112,11 @@ def label_image(masks: Sequence[dict], shape: tuple[int, int] | None = None) -> 
     return lab
 
 
+#: the preset every mask generator and :func:`sal_lite.lidar.engine.get_config` use when none is named:
+#: the engine's classroom preset (Table A.1 values with LiteSAM's score filters off)
+DEFAULT_PRESET = "classroom"
+
+
 def preset_params(presets: dict[str, dict], preset: str, overrides: dict, owner: str) -> dict:
     """A mask generator's parameters: ``presets[preset]`` with ``overrides`` replacing values.
 

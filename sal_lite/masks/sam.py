@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .records import check_image, make_record
+from .records import DEFAULT_PRESET, check_image, make_record
 
 ENV_CHECKPOINT = "SAL_SAM_CHECKPOINT"
 
@@ -104,7 +104,7 @@ class SamMaskGenerator:
     ``SamAutomaticMaskGenerator`` argument.
     """
 
-    def __init__(self, checkpoint: str | None = None, preset: str = "paper", model=None,
+    def __init__(self, checkpoint: str | None = None, preset: str = DEFAULT_PRESET, model=None,
                  model_type: str | None = None, device: str = "cpu", **overrides):
         if preset not in PRESETS:
             raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {preset!r}")
