@@ -17,6 +17,7 @@ from .errors import USER_ERRORS
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("sal_lite.commands.demo", "the end-to-end demo on the shipped samples (writes a short report)"),
     "reproduce": ("sal_lite.commands.reproduce", "regenerate every table of notebook 08 from scratch"),
+    "report": ("sal_lite.commands.report", "the paper's claims judged on the shipped results (--markdown: the README's table)"),
     "synth": ("sal_lite.data.synth.cli", "generate synthetic SemanticKITTI-layout scans"),
     "tour": ("sal_lite.commands.tour", "render the data-tour figures of one scan"),
     "convert": ("sal_lite.data.convert", "convert nuScenes (devkit dataroot or toolbox info .pkl) to the project's multi-camera layout"),

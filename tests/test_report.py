@@ -170,3 +170,59 @@ def test_central_claims_come_first_and_the_80_percent_claim_scales_gt():
     assert [o.name for o in ORDERINGS if o.central] == ["SAL model > its pseudo-labels",
                                                          "pseudo-trained >= 80 % of GT-trained",
                                                          "SAL > lifted, frustum", "SAL > lifted, full cloud"]
+
+
+def test_a_gap_whose_seed_error_bar_crosses_zero_is_not_reproduced():
+    """'gap grows on the full cloud' (a positive ordering): the gap must also be in SAL's favour, so
+    its margin is at most that gap; 2.1 ± 3.0 crosses zero: within the spread, as the figure shows it."""
+    from sal_lite.experiments.report import margin
+    res = ours(a=10.4, b=5.9, c=10.6, d=32.1) | results(_seeds(**{"x:a": {"pq": (8.0, 3.0)}, "x:c": {"pq": (9.9, 2.9)}}))
+    assert verdict(GAP, res) == "within spread"
+    [row] = ordering_rows(res, [GAP])
+    assert (row["margin"], row["margin_std"]) == (pytest.approx(2.1), pytest.approx(3.0))   # the figure's bar and error bar
+    assert row["paper_margin"] == pytest.approx(16.6 - 5.6)
+    assert margin(GAP, (2.1, 3.0), (-22.2, 2.9)) == (pytest.approx(2.1), 3.0)        # capped at a, with a's spread
+    assert margin(GAP, (20.0, 1.0), (5.0, 1.0)) == (pytest.approx(15.0), pytest.approx(2 ** 0.5))
+    far = ours(a=10.4, b=5.9, c=10.6, d=32.1) | results(_seeds(**{"x:a": {"pq": (12.0, 3.0)}, "x:c": {"pq": (9.9, 2.9)}}))
+    assert verdict(GAP, far) == "yes"                                              # gap 6.1 > 3.0
+
+
+def test_figure_draws_the_verdicts_margins():
+    import matplotlib
+    matplotlib.use("Agg")
+    from sal_lite.viz.report import paper_vs_ours
+    res = ours(a=10.4, b=5.9, c=10.6, d=32.1) | results(_seeds(**{"x:a": {"pq": (8.0, 3.0)}, "x:c": {"pq": (9.9, 2.9)}}))
+    ax = paper_vs_ours(ordering_rows(res, [GAP, GT])).axes[0]
+    from matplotlib.container import BarContainer
+    ours_bars = [c for c in ax.containers if isinstance(c, BarContainer)][1]
+    assert [round(b.get_width(), 1) for b in ours_bars] == [2.1, 2.1]             # GAP capped at a; GT: 8.0 - 5.9
+    assert ours_bars[0].get_facecolor()[:3] == pytest.approx(matplotlib.colors.to_rgb("tab:orange"))
+
+
+def _readme_claims() -> str:
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    begin, end = "<!-- claims:begin -->", "<!-- claims:end -->"
+    assert begin in text and end in text, "README.md: the claims table's marker comments are missing"
+    return text.split(begin, 1)[1].split(end, 1)[0].strip()
+
+
+def test_readme_claims_table_is_the_report_commands_output(capsys):
+    """The README's "claims at a glance" equals `python -m sal_lite report --markdown` on the shipped files."""
+    from sal_lite.cli import main
+    assert main(["report", "--markdown"]) == 0
+    printed = capsys.readouterr().out.strip()
+    assert _readme_claims() == printed, "README.md is stale: paste the output of python -m sal_lite report --markdown"
+    assert "not measured" not in printed and printed.count("\n| ") == 21 + 1      # every ordering measured
+
+
+def test_shipped_claims_file_equals_a_live_measurement():
+    """sal_lite/assets/claims_classroom.json holds what `report --measure` computes now (≈ 30 s)."""
+    from sal_lite.data import samples
+    from sal_lite.experiments.report import CLAIMS_FILE, measure_claims
+    shipped, live = read_results(samples.asset(CLAIMS_FILE)), measure_claims()
+    assert list(shipped.tables) == list(live.tables) == ["pseudo_labels", "zero_shot", "zero_shot_noeng"]
+    for name, t in live.tables.items():
+        for r in t.rows:
+            for m, v in r.values.items():
+                assert shipped[name].value(r.variant, m) == pytest.approx(v, abs=1e-6), (name, r.variant, m)

@@ -77,6 +77,19 @@ def pair(o: Ordering, ours: Results, not_run: Collection[str] = ()) -> tuple[tup
     return ea, eb
 
 
+def margin(o: Ordering, a: tuple, b: tuple) -> tuple[float, float | None]:
+    """(margin, spread) by which ``o`` holds for sides ``a``, ``b`` given as (value, spread): a − b
+    for ">", b − a for "<", the two spreads in quadrature (None if either is None). A ``positive``
+    ordering (a gap that must also be in a's favour) holds only as far as a > 0 too, so its margin is
+    at most a, with a's own spread. The report's verdict (:func:`judge`) and its figure
+    (:func:`sal_lite.viz.report.paper_vs_ours`, from the rows' ``margin`` / ``margin_std``) both use it."""
+    (x, sx), (y, sy) = a, b
+    m, s = (x - y) if o.relation == ">" else (y - x), (None if sx is None or sy is None else math.hypot(sx, sy))
+    if o.positive and x < m:
+        m, s = x, sx
+    return m, s
+
+
 def judge(o: Ordering, ours: Results, not_run: Collection[str] = ()) -> tuple[str, tuple, tuple]:
     """(:func:`verdict`, side a, side b), the sides as (value, spread) from :func:`pair`."""
     if not o.holds(o.paper_a, o.paper_b):
@@ -87,15 +100,16 @@ def judge(o: Ordering, ours: Results, not_run: Collection[str] = ()) -> tuple[st
         return (NOT_MEASURED, *sides)
     if not o.holds(x, y):
         return (NO, *sides)
-    if sx is None or sy is None:
+    m, s = margin(o, *sides)
+    if s is None:
         return (ONE_SEED, *sides)
-    return (YES if abs(x - y) > math.hypot(sx, sy) else WITHIN, *sides)
+    return (YES if m > s else WITHIN, *sides)
 
 
 def verdict(o: Ordering, ours: Results, not_run: Collection[str] = ()) -> str:
-    """"yes" if our numbers show the paper's relation by more than their seed spread (the two
-    standard deviations in quadrature; no spread where neither side has a training seed), "within
-    spread" if they show it by less, "one seed" if they show it but a seeded side was run once
+    """"yes" if our numbers show the paper's relation by a :func:`margin` larger than its seed spread
+    (the two standard deviations in quadrature; no spread where neither side has a training seed;
+    a ``positive`` ordering's margin is at most side a), "within spread" if they show it by less, "one seed" if they show it but a seeded side was run once
     (no spread known: not counted as reproduced), "no" if they do not, "not measured" if either is NaN."""
     return judge(o, ours, not_run)[0]
 
@@ -155,14 +169,18 @@ WHY_NOT: dict[str, str] = {
 
 def ordering_rows(ours: Results, orderings: Sequence[Ordering] = ORDERINGS,
                   notes: Mapping[str, str] | None = None, not_run: Collection[str] = ()) -> list[dict]:
-    """One dict per ordering: name, group, paper a/b, ours a/b (percent or NaN), reproduced, note
-    (``notes[name]``, default :data:`WHY_NOT`, kept only where the ordering is not reproduced)."""
+    """One dict per ordering: name, group, paper a/b, ours a/b (percent or NaN) and their spreads,
+    the :func:`margin` of the paper's and of ours (``paper_margin``, ``margin``, ``margin_std``),
+    reproduced (:func:`verdict`), note (``notes[name]``, default :data:`WHY_NOT`, kept only where the
+    ordering is not reproduced)."""
     notes, rows = (WHY_NOT if notes is None else notes), []
     for o in orderings:
         v, (a, sa), (b, sb) = judge(o, ours, not_run)
         note = notes.get(o.name, "") if v == NO else SPREAD_NOTE.get(v, "")
+        m, sm = margin(o, (a, sa), (b, sb))
         rows.append({"name": o.name, "group": o.group, "central": o.central, "positive": o.positive, "relation": o.relation, "paper_a": o.paper_a,
                      "paper_b": o.paper_b, "ours_a": a, "ours_b": b, "std_a": sa, "std_b": sb,
+                     "paper_margin": margin(o, (o.paper_a, 0.0), (o.paper_b, 0.0))[0], "margin": m, "margin_std": sm,
                      "reproduced": v, "note": note})
     return rows
 
@@ -208,3 +226,77 @@ def text_table(rows: Sequence[dict], split: bool = False) -> str:
         lines = block(rows)
     why = [f"- {r['name']}: {r['note']}" for r in rows if r.get("note") and r["reproduced"] == NO]
     return "\n".join(lines + (["", "why not:"] + why if why else []))
+
+
+#: the shipped file of the tables notebook 08 computes from the samples (Table 4's pseudo-label and
+#: zero-shot rows, Table A.2), written by ``python -m sal_lite report --measure --ship``
+CLAIMS_FILE = "claims_classroom.json"
+#: the verdicts as the claims table words them
+VERDICT_WORDS = {YES: "**yes**", NO: "no", WITHIN: "holds, within the seed spread", ONE_SEED: "holds on one seed",
+                 NOT_MEASURED: "not measured"}
+
+
+def measure_claims(scans: Sequence[str] | None = None) -> Results:
+    """The tables notebook 08 computes live from the shipped samples and models, for ``scans``
+    (default: the sample's 4 validation scans): ``pseudo_labels`` (the classroom engine's Table 4
+    variants + the shipped SAL model, frustum), ``zero_shot`` and ``zero_shot_noeng`` (SAL vs the
+    lifted baseline, Table 4 / A.2). ≈ 1 min on two cores."""
+    import numpy as np
+    import torch
+    from ..data import load_sequence, samples
+    from ..lidar.engine import build_stages, get_config, with_mask_cache
+    from ..model.sources import checkpoint_source
+    from ..tokens import get_encoder
+    from . import prompt_engineering
+    from . import zero_shot as zs
+    from .results import results
+    np.random.seed(0)
+    torch.set_num_threads(1)                                          # as notebook 08
+    scans = list(samples.VAL_SCANS if scans is None else scans)
+    seq = load_sequence(samples.kitti_sequence())
+    frames = [seq.frame(s, images=True, labels=True) for s in scans]
+    encoder = get_encoder()
+    ckpt = samples.checkpoint("pseudo")
+    sal = checkpoint_source(ckpt, encoder)
+    t4 = zs.pseudo_label_scores(frames, with_mask_cache(build_stages(get_config("classroom"))))
+    t4["SAL model"] = zs.model_scores(frames, sal)
+    sources = {"SAL": sal, "lifted": str(samples.pseudo_dir())}
+    z, _ = zs.zero_shot(seq, sources, encoder, scans)
+    z_ne, _ = prompt_engineering.without_prompt_engineering(seq, sources, encoder, scans)
+    return results(zs.pseudo_label_table(t4), z, z_ne, meta={
+        "scans": scans, "checkpoint": ckpt.name, "encoder": encoder.name, "engine_preset": "classroom",
+        "command": "python -m sal_lite report --measure --ship"})
+
+
+def shipped_results() -> Results:
+    """Every table the claims rest on, from the shipped files of ``sal_lite/assets``: Table 1 + seeds +
+    the probe (``table1_classroom.json``), Table 2 (``table2_classroom.json``) and the live tables of
+    notebook 08 (:data:`CLAIMS_FILE`); an absent file leaves its orderings "not measured"."""
+    from ..data import samples
+    from .results import read_results, results
+    from .scaling import TABLE2_FILE
+    out = results()
+    for name in (CLAIMS_FILE, samples.TABLE1_FILE, TABLE2_FILE):
+        path = samples.asset(name, must_exist=False)
+        if path.is_file():
+            out = out | read_results(path)
+    return out
+
+
+def claims_table(rows: Sequence[dict]) -> str:
+    """"The paper's claims at a glance": one Markdown row per ordering (central claims first, in
+    bold): claim | paper | ours (mean ± std over training seeds where they were run) | reproduced?"""
+    def side(v, sd):
+        return "n/a" if v != v else (f"{v:.1f} ± {sd:.1f}" if sd else f"{v:.1f}")
+    lines = ["| claim | paper | ours | reproduced? |", "|---|---|---|---|"]
+    for r in sorted(rows, key=lambda r: not r.get("central")):
+        name = f"**{r['name']}**" if r.get("central") else r["name"]
+        rel = "≥" if ">=" in r["name"] else r["relation"]
+        lines.append(f"| {name} ({r['group']}) | {r['paper_a']:.1f} {rel} {r['paper_b']:.1f} | "
+                     f"{side(r['ours_a'], r.get('std_a'))} vs {side(r['ours_b'], r.get('std_b'))} | "
+                     f"{VERDICT_WORDS[r['reproduced']]} |")
+    n = [r["reproduced"] for r in rows]
+    lines += ["", f"{n.count(YES)} of {len(n)} reproduced beyond the seed spread; {n.count(WITHIN) + n.count(ONE_SEED)} "
+              f"more hold within the spread or on one seed; {n.count(NO)} do not hold"
+              + (f"; {n.count(NOT_MEASURED)} not measured" if NOT_MEASURED in n else "") + "."]
+    return "\n".join(lines)

@@ -61,12 +61,13 @@ def class_maps(frame, sources: Mapping[str, object], encoder, extent: float = 40
 
 
 def paper_vs_ours(rows: Sequence[dict], ax=None):
-    """One row per ordering: the margin by which it holds (a − b for ">", b − a for "<", PQ points),
-    the paper's (grey) beside ours, coloured by the verdict (green: reproduced, beyond the seed
-    spread; orange: holds, but within the spread or on one seed; red: does not hold), with the
+    """One row per ordering of :func:`sal_lite.experiments.report.ordering_rows`: the margin by which
+    it holds (its ``paper_margin`` / ``margin`` / ``margin_std``, computed by the same function as the
+    verdict: a − b for ">", b − a for "<", at most a for a gap that must be in a's favour; PQ points),
+    the paper's (grey) beside ours, coloured by the verdict (green: reproduced, the margin beyond the
+    seed spread; orange: holds, but within the spread or on one seed; red: does not hold), with the
     seed spread of our margin as an error bar where it was measured. Right of zero = the ordering
     holds. Central claims are listed first and in bold; unmeasured orderings are left out."""
-    import math
     colour = {"yes": "tab:green", "no": "tab:red", "within spread": "tab:orange", "one seed": "tab:orange"}
     rows = [r for r in rows if r["reproduced"] in colour]
     rows = sorted(rows, key=lambda r: not r.get("central"))          # stable: central claims first
@@ -74,13 +75,10 @@ def paper_vs_ours(rows: Sequence[dict], ax=None):
     if ax is None:
         fig, ax = plt.subplots(figsize=(8, 0.32 * len(rows) + 1.4), dpi=80)
 
-    def margin(r, a, b):                       # "positive" orderings also need a > 0: the margin is at most a
-        m = (r[a] - r[b]) if r["relation"] == ">" else (r[b] - r[a])
-        return min(m, r[a]) if r.get("positive") else m
     y = np.arange(len(rows))[::-1]
-    paper = [margin(r, "paper_a", "paper_b") for r in rows]
-    ours = [margin(r, "ours_a", "ours_b") for r in rows]
-    err = [math.hypot(r.get("std_a") or 0.0, r.get("std_b") or 0.0) for r in rows]
+    paper = [r["paper_margin"] for r in rows]
+    ours = [r["margin"] for r in rows]
+    err = [r["margin_std"] or 0.0 for r in rows]
     ax.barh(y + 0.2, paper, 0.4, color="0.7", label="paper")
     bars = ax.barh(y - 0.2, ours, 0.4, xerr=err, error_kw={"lw": 0.8, "capsize": 2},
                    color=[colour[r["reproduced"]] for r in rows], label="ours")
