@@ -109,3 +109,25 @@ def test_scans_argument(samples_dir):
     with pytest.raises(ValueError, match="000099"):
         demo.resolve_scans(seq, "000099")                                        # an id, not a count of 99
 
+
+
+def test_samples_found_from_outside_the_checkout_after_a_build(tmp_path):
+    """What ``pip install .`` installs (setup.py's build step, offline) carries data_samples/ inside the
+    package, and an interpreter started in another folder, without $SAL_DATA_SAMPLES, finds them there."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    lib, elsewhere = tmp_path / "lib", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    subprocess.run([sys.executable, "setup.py", "-q", "build", "--build-base", str(tmp_path / "build"),
+                    "build_py", "--build-lib", str(lib)], cwd=root, check=True, capture_output=True)
+    env = {k: v for k, v in os.environ.items() if k not in ("SAL_DATA_SAMPLES", "PYTHONPATH")} | {"PYTHONPATH": str(lib)}
+    out = subprocess.run([sys.executable, "-c", "from sal_lite.data import samples; import sal_lite; "
+                          "print(samples.kitti_sequence()); print(samples.pseudo_dir()); print(sal_lite.__file__)"],
+                         cwd=elsewhere, env=env, check=True, capture_output=True, text=True).stdout.split()
+    assert out[0] == str(lib / "sal_lite/data_samples/kitti/sequences/00") and out[2].startswith(str(lib))
+    assert sorted(p.name for p in Path(out[1]).glob("*.npz")) == sorted(p.name for p in (root / "data_samples/pseudo/kitti/sequences/00/pseudo").glob("*.npz"))
+    shipped = root / "data_samples/kitti/sequences/00/velodyne/000012.bin"
+    assert (Path(out[0]) / "velodyne/000012.bin").read_bytes() == shipped.read_bytes()

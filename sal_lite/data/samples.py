@@ -5,9 +5,11 @@ The one module that locates files relative to the installed package; everything 
 * **assets** (LiteCLIP weights, the two shipped SAL checkpoints, the Table 1 result file) are
   package data: :func:`asset` finds them through :mod:`importlib.resources`, so an installed
   (non-editable) ``sal_lite`` finds them too.
-* **data samples** (``data_samples/``, ~31 MB, not package data): :func:`samples_root` looks in
-  ``$SAL_DATA_SAMPLES``, then next to the package (a source checkout), then in the current
-  folder and its parents; a user can always pass a path instead.
+* **data samples** (``data_samples/``, ~31 MB): :func:`samples_root` looks in
+  ``$SAL_DATA_SAMPLES``, then next to the package (a source checkout), then inside the installed
+  package (``sal_lite/data_samples``: ``setup.py`` copies the folder into every built wheel, so
+  ``pip install .`` ships them), then in the current folder and its parents; a user can always pass
+  a path instead.
 * **the split** of the 16-scan KITTI-like sample (``data_samples/kitti/README.md``): scans
   000000-000011 train, 000012-000015 validation.
 
@@ -48,9 +50,15 @@ def checkpoint(which: str = "pseudo") -> Path:
     return asset(CHECKPOINTS[which], must_exist=False)
 
 
+def installed_samples() -> Path:
+    """``sal_lite/data_samples``: where a built wheel carries the samples (``setup.py``); absent in a checkout."""
+    return Path(str(resources.files("sal_lite") / "data_samples"))
+
+
 def _candidates() -> list[Path]:
     out = [Path(os.environ[ENV])] if os.environ.get(ENV) else []
     out.append(Path(__file__).resolve().parents[2] / "data_samples")      # source checkout
+    out.append(installed_samples())                                       # wheel: package data
     cwd = Path.cwd().resolve()
     out += [d / "data_samples" for d in (cwd, *cwd.parents)]
     return out
@@ -58,7 +66,8 @@ def _candidates() -> list[Path]:
 
 def samples_root(root: str | Path | None = None) -> Path:
     """The ``data_samples`` folder: ``root`` if given, else the first that exists of
-    ``$SAL_DATA_SAMPLES``, ``<checkout>/data_samples``, ``./data_samples`` and the parents'."""
+    ``$SAL_DATA_SAMPLES``, ``<checkout>/data_samples``, the installed package's
+    ``sal_lite/data_samples``, ``./data_samples`` and the parents'."""
     if root is not None:
         if not Path(root).is_dir():
             raise FileNotFoundError(f"data samples folder {root}: not a directory")
@@ -68,8 +77,9 @@ def samples_root(root: str | Path | None = None) -> Path:
             return c
     if os.environ.get(ENV):
         raise FileNotFoundError(f"${ENV}={os.environ[ENV]}: no kitti/ sample folder there")
-    raise FileNotFoundError("data_samples/ not found next to the sal_lite package, in the current folder or its "
-                            f"parents; set ${ENV} to the folder (it holds kitti/, nuscenes/, pseudo/)")
+    raise FileNotFoundError("data_samples/ not found next to the sal_lite package, inside it (a wheel built by "
+                            "`pip install .` carries it), in the current folder or its parents; set "
+                            f"${ENV} to the folder (it holds kitti/, nuscenes/, pseudo/)")
 
 
 def kitti_sequence(root: str | Path | None = None) -> Path:
