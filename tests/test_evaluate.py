@@ -1,6 +1,6 @@
 """Panoptic evaluation: the SemanticKITTI test vector, a brute-force reference, hand cases.
 
-The reference below is written from the definitions (DESIGN.md §4) as a slow double
+The reference below is written from the definitions (docs/design.md §4) as a slow double
 loop over Python sets of point indices; it shares no code with sal_lite.evaluate.
 """
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Panoptic evaluator speed: time per scan of PanopticEvaluator vs a brute-force double loop.
 
-Benchmark for sal_lite.evaluate (paper §4.1, DESIGN.md §4). Synthetic scans with the
+Benchmark for sal_lite.evaluate (paper §4.1, docs/design.md §4). Synthetic scans with the
 sizes of a SemanticKITTI scan (default 120k points, ~100 GT and ~200 predicted
 segments) are scored by :class:`sal_lite.evaluate.PanopticEvaluator` and by a
 brute-force reference in this module (per class, a double loop over predicted x GT

@@ -106,7 +106,7 @@ def _summary(per: list[dict]) -> dict:
 def click_iou(model, images, min_px: int = 2000) -> dict:
     """Single-click quality: one click per GT thing of >= ``min_px`` px, at its most interior
     pixel (largest distance to the boundary); IoU of LiteSAM's *whole* output and of the best
-    of its three outputs with the object (DESIGN.md §7 reports the same for a probe model)."""
+    of its three outputs with the object (docs/design.md §7 reports the same for a probe model)."""
     import cv2
     import torch
 

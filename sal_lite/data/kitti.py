@@ -1,6 +1,6 @@
 """Readers and writers for SemanticKITTI-format sequences (and KITTI object frames).
 
-Pipeline stage: data (DESIGN.md §4). Layout of one sequence folder::
+Pipeline stage: data (docs/design.md §4). Layout of one sequence folder::
 
     sequences/XX/
       velodyne/NNNNNN.bin     float32 (N, C): x y z remission [extra columns...], lidar frame

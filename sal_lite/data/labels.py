@@ -1,6 +1,6 @@
 """SemanticKITTI class tables: original label ids, the 19 learning classes, colours.
 
-Pipeline stage: data (paper §4, DESIGN.md §4). Facts from the SemanticKITTI
+Pipeline stage: data (paper §4, docs/design.md §4). Facts from the SemanticKITTI
 dataset definition (``semantic-kitti.yaml`` of the semantic-kitti-api; Behley
 et al., ICCV 2019): original ids (10 car, 40 road, ...), the ``learning_map``
 onto 19 evaluation classes (0 = ignored), its inverse, and the colour map.

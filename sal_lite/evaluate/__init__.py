@@ -1,4 +1,4 @@
-"""Panoptic evaluation (paper §4.1, DESIGN.md §4): PQ / SQ / RQ / PQ† / mIoU.
+"""Panoptic evaluation (paper §4.1, docs/design.md §4): PQ / SQ / RQ / PQ† / mIoU.
 
 ``PanopticEvaluator`` accumulates scans with the SemanticKITTI panoptic evaluator's
 definitions; ``semantic_oracle`` / ``merge_stuff`` / ``evaluate_class_agnostic`` score

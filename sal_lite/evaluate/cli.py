@@ -1,6 +1,6 @@
 """``python -m sal_lite evaluate``: panoptic quality of a sequence's prediction files.
 
-Pipeline stage: evaluation (paper §4.1, DESIGN.md §4). Reads the GT of every scan of a
+Pipeline stage: evaluation (paper §4.1, docs/design.md §4). Reads the GT of every scan of a
 SemanticKITTI-layout sequence (``labels/``) and the matching prediction files
 (``predictions/NNNNNN.label``, see :mod:`sal_lite.evaluate.predictions`), optionally
 applies the semantic oracle, stuff merging and frustum restriction, and prints the

@@ -1,7 +1,7 @@
 """Evaluating class-agnostic segments: semantic oracle, stuff merging, frustum evaluation.
 
 Pipeline stage: evaluation (paper §4.1, "Semantic Oracle (SO)" and "Stuff Merging
-(SM)"; DESIGN.md §4). Pseudo-labels and the class-agnostic model output instance ids
+(SM)"; docs/design.md §4). Pseudo-labels and the class-agnostic model output instance ids
 only. To score them with panoptic quality, the semantic oracle gives each predicted
 mask the majority GT class of its points; stuff merging then makes all masks of one
 stuff class a single segment, because SemanticKITTI annotates each stuff class as one

@@ -1,6 +1,6 @@
 """Lidar panoptic quality, with the definitions of the SemanticKITTI panoptic evaluator.
 
-Pipeline stage: evaluation (paper §4.1 "Metrics"; DESIGN.md §4). Definitions follow
+Pipeline stage: evaluation (paper §4.1 "Metrics"; docs/design.md §4). Definitions follow
 the panoptic-quality paper (Kirillov et al., "Panoptic Segmentation", CVPR 2019) as
 implemented by the SemanticKITTI panoptic evaluator (semantic-kitti-api
 ``evaluate_panoptic.py``, Behley et al.); this is an independent implementation of

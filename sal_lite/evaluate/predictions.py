@@ -1,6 +1,6 @@
 """Prediction files in SemanticKITTI format, so the official evaluator can score them too.
 
-Pipeline stage: evaluation (DESIGN.md §4, file formats). One file per scan,
+Pipeline stage: evaluation (docs/design.md §4, file formats). One file per scan,
 ``sequences/XX/predictions/NNNNNN.label``: (N,) uint32 ``(inst << 16) | sem`` with
 **original** label ids (10 car, 40 road, ...), as the SemanticKITTI panoptic
 evaluator (semantic-kitti-api ``evaluate_panoptic.py``) reads them. Inside sal_lite

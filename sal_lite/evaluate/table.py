@@ -1,6 +1,6 @@
 """The result of a panoptic evaluation: per-class metrics, their means, a table and a dict.
 
-Pipeline stage: evaluation (paper §4.1, DESIGN.md §4). Two kinds of mean are always
+Pipeline stage: evaluation (paper §4.1, docs/design.md §4). Two kinds of mean are always
 reported side by side:
 
 * **all classes** — the mean over every evaluated class, as the SemanticKITTI

@@ -2,7 +2,7 @@
 
 On synthetic samples the absolute numbers differ from the paper's (other sensor, other
 images, LiteSAM and LiteCLIP instead of SAM and CLIP), so what a reproduction can
-show is whether each **ordering** the paper reports holds (DESIGN.md §3). The orderings and
+show is whether each **ordering** the paper reports holds (docs/design.md §3). The orderings and
 the paper's values are :data:`sal_lite.experiments.paper.ORDERINGS`; our numbers are a
 :class:`~sal_lite.experiments.results.Results` (tables ``pseudo_labels``, ``partial_labels``,
 ``linear_probe``, ``zero_shot``, ``zero_shot_noeng``). :func:`verdict` says "yes" / "no" for

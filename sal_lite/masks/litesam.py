@@ -18,7 +18,7 @@ same three pieces, each much smaller (≈ 1 M parameters instead of ≈ 640 M):
    with ``E_l`` a per-granularity unit-length pixel embedding (``D`` channels), ``τ_l`` a
    learned scale and ``p`` the prompt;
    the ``E_l(p)·E_l(x)`` term starts the kernel as "pixels that look like the clicked
-   one", the relative-position term is a locality prior (DESIGN.md §7: it is what a small
+   one", the relative-position term is a locality prior (docs/design.md §7: it is what a small
    model needs most). An **IoU head** predicts each mask's IoU with its target (SAM's
    ``iou_predictions``), used by the automatic mask generator (:mod:`.amg`) to filter.
 

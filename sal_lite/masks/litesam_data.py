@@ -1,6 +1,6 @@
 """LiteSAM's training data: synthetic street images and nested class-agnostic 2D masks.
 
-Part of the offline stand-in for SAM (paper §3.2, Alg. 1 L6; DESIGN.md §5). SAM was
+Part of the offline stand-in for SAM (paper §3.2, Alg. 1 L6; docs/design.md §5). SAM was
 trained on SA-1B: images and class-agnostic masks at several granularities, no class
 names. LiteSAM gets the same kind of supervision from the synthetic world, and only
 that: **images and their 2D masks**, never lidar, never a class id, from streets whose

@@ -1,4 +1,4 @@
-"""Training LiteSAM: ``python -m sal_lite train-sam`` (DESIGN.md §5; SAM, Kirillov et al. 2023, §3 and App. A).
+"""Training LiteSAM: ``python -m sal_lite train-sam`` (docs/design.md §5; SAM, Kirillov et al. 2023, §3 and App. A).
 
 Data (:mod:`.litesam_data`): synthetic street images and their nested class-agnostic
 masks, from streets ``TRAIN_SEED0 + i`` (never used by samples, tests or evaluations),

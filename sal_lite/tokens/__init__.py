@@ -1,4 +1,4 @@
-"""Image-text tokens (paper §3.2 "CLIP image token generation", App. A.1; DESIGN.md §5).
+"""Image-text tokens (paper §3.2 "CLIP image token generation", App. A.1; docs/design.md §5).
 
 ``get_encoder(backend="liteclip" | "openclip", checkpoint=None)`` -> an encoder with ``dim``,
 ``name``, ``encode_image(crops) -> (M, D)`` and ``encode_text(prompts) -> (P, D)``

@@ -1,4 +1,4 @@
-"""Captions and training regions for LiteCLIP (DESIGN.md §5: LiteCLIP stands in for CLIP's
+"""Captions and training regions for LiteCLIP (docs/design.md §5: LiteCLIP stands in for CLIP's
 web data; paper §3.2 uses CLIP, Radford et al. 2021).
 
 A training pair is a crop of one ground-truth region of a synthetic photo (a thing

@@ -1,6 +1,6 @@
 """Captioned crop sets for LiteCLIP: training pairs and held-out evaluation crops.
 
-DESIGN.md §5: LiteCLIP learns from synthetic *photos* only (the role CLIP's web data plays);
+docs/design.md §5: LiteCLIP learns from synthetic *photos* only (the role CLIP's web data plays);
 it never sees lidar or lidar labels. Regions come from the world's 2D ground truth
 (:func:`sal_lite.tokens.captions.gt_regions`); crops are made by the same
 :func:`sal_lite.tokens.crops.mask_crop` that makes per-mask tokens in the pipeline.

@@ -1,4 +1,4 @@
-"""LiteCLIP: the small offline stand-in for CLIP (DESIGN.md §5; paper §3.2 uses CLIP).
+"""LiteCLIP: the small offline stand-in for CLIP (docs/design.md §5; paper §3.2 uses CLIP).
 
 A contrastive image-text model (Radford et al. 2021) small enough to train in minutes on
 a CPU, trained by ``python -m sal_lite train-clip`` (:mod:`sal_lite.tokens.train`) on

@@ -1,4 +1,4 @@
-"""Training LiteCLIP: ``python -m sal_lite train-clip`` (DESIGN.md §5; CLIP, Radford et al. 2021).
+"""Training LiteCLIP: ``python -m sal_lite train-clip`` (docs/design.md §5; CLIP, Radford et al. 2021).
 
 Symmetric InfoNCE over a batch of B (crop, caption) pairs with a learned temperature
 :math:`\\tau = 1/\\exp(t)` (CLIP §2.5). Captions that are the same string are the same text,

@@ -4,7 +4,7 @@ Paper App. A.3 ("Text Prompt Engineering") and Table E.1 ("Dataset vocabulary te
 prompts"): every class is prompted not only by its name but by a list of prompts
 (``car`` -> car, jeep, SUV, van), each wrapped in full-sentence templates following
 CLIP (Radford et al. 2021), "which results in text prompts like *a photo of a car*".
-A class's score is the best over its prompts (DESIGN.md §1). A single-prompt query
+A class's score is the best over its prompts (docs/design.md §1). A single-prompt query
 gets the extra background prompt ``"other"`` (App. A.3). The six super-classes
 (vehicle, human, ground, structure, nature, object) are prompted with the union of
 their members' prompts; the lists below are Table E.1's, verbatim (including its

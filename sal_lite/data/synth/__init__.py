@@ -1,4 +1,4 @@
-"""The synthetic sensor world (DESIGN.md §5): procedural streets ray-cast with Open3D.
+"""The synthetic sensor world (docs/design.md §5): procedural streets ray-cast with Open3D.
 
 Public API::
 

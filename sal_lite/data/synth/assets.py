@@ -1,6 +1,6 @@
 """Object meshes of the synthetic world: vehicles, people, riders, street furniture, trees.
 
-Pipeline stage: data (DESIGN.md §5). Each builder returns a list of
+Pipeline stage: data (docs/design.md §5). Each builder returns a list of
 :class:`~.mesh.Part` in the object's local frame (x forward, y left, z up,
 origin on the ground under the object's centre, metres) so that objects look
 like what they are from a camera: a car is a body, a glass cabin and four wheels;

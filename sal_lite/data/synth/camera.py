@@ -1,6 +1,6 @@
 """Pinhole-camera rendering of the synthetic world by ray casting (one ray per pixel).
 
-Pipeline stage: data (DESIGN.md §5; the images I_k of paper §3.1 that SAM sees).
+Pipeline stage: data (docs/design.md §5; the images I_k of paper §3.1 that SAM sees).
 Per pixel centre ``(u + 0.5, v + 0.5)`` a ray ``K^-1 [u v 1]`` is cast from the
 camera's true pose. A hit is shaded
 

@@ -1,4 +1,4 @@
-"""``python -m sal_lite synth``: write a synthetic SemanticKITTI-layout sequence (DESIGN.md §5).
+"""``python -m sal_lite synth``: write a synthetic SemanticKITTI-layout sequence (docs/design.md §5).
 
 Thin wrapper over :func:`sal_lite.data.synth.generate_sequence`. Example (the shipped sample)::
 

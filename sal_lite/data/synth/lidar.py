@@ -1,6 +1,6 @@
 """Spinning-lidar simulation: beams, rolling shutter with ego motion, range noise, dropouts.
 
-Pipeline stage: data (DESIGN.md §5; the rolling shutter is the cause of the
+Pipeline stage: data (docs/design.md §5; the rolling shutter is the cause of the
 "bleeding edges" that SAL's DBSCAN refinement fixes, paper §3.2).
 
 Sweep timing: the head turns clockwise seen from above, azimuth

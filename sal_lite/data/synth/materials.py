@@ -1,6 +1,6 @@
 """Surface appearance of the synthetic world: texture noise, painted patterns, reflectivity.
 
-Pipeline stage: data (DESIGN.md §5). Textures are procedural and live in world
+Pipeline stage: data (docs/design.md §5). Textures are procedural and live in world
 coordinates (a hashed value-noise lattice), so a surface looks the same from
 every camera and every scan. Patterns: dashed centre line and solid edge lines
 on the road, parking-bay lines, paving-tile joints, floor bands on facades.

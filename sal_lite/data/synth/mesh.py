@@ -1,6 +1,6 @@
 """Triangle-mesh primitives and the labelled mesh builder of the synthetic world.
 
-Pipeline stage: data (DESIGN.md §5, the synthetic sensor world). Every primitive
+Pipeline stage: data (docs/design.md §5, the synthetic sensor world). Every primitive
 returns ``(V, F)``: V (n, 3) float64 vertices in metres, F (m, 3) int64 vertex
 indices, counter-clockwise seen from outside. :class:`MeshBuilder` concatenates
 primitives into one mesh and keeps, per triangle, the SemanticKITTI label, the

@@ -1,6 +1,6 @@
 """Render one synthetic scan in memory: lidar sweep + camera images + 2D ground truth.
 
-Pipeline stage: data (DESIGN.md §5; paper §3.1). :func:`render_frame` is the
+Pipeline stage: data (docs/design.md §5; paper §3.1). :func:`render_frame` is the
 public entry point the notebooks call (e.g. to sweep the calibration error);
 :func:`render_frame_gt` also returns the per-pixel 2D ground truth. Both are
 deterministic functions of their arguments. The expensive part (ray casting,

@@ -1,6 +1,6 @@
 """Sensor rigs of the synthetic world: a KITTI-like and a nuScenes-like car.
 
-Pipeline stage: data (DESIGN.md §5; paper §3.1 uses calibrated lidar + cameras).
+Pipeline stage: data (docs/design.md §5; paper §3.1 uses calibrated lidar + cameras).
 Frames: lidar x forward, y left, z up (KITTI velodyne); camera x right, y down,
 z forward. Facts used (with sources):
 

@@ -1,6 +1,6 @@
 """Procedural street of the synthetic world, generated tile by tile from a seed.
 
-Pipeline stage: data (DESIGN.md §5). The street runs along world +x; world z is
+Pipeline stage: data (docs/design.md §5). The street runs along world +x; world z is
 up, the road surface is z = 0. It is cut into tiles of :data:`TILE_M` metres;
 tile ``j`` covers ``x in [j·TILE_M, (j+1)·TILE_M)`` and is generated only from
 ``(seed, j)``, so any stretch of street (and therefore any scan) can be rebuilt

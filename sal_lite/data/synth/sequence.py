@@ -1,6 +1,6 @@
 """Write synthetic scans as a SemanticKITTI-layout sequence, and read their 2D ground truth.
 
-Pipeline stage: data (DESIGN.md §4-5). Layout written under ``<out>/sequences/00/``::
+Pipeline stage: data (docs/design.md §4-5). Layout written under ``<out>/sequences/00/``::
 
     velodyne/NNNNNN.bin, labels/NNNNNN.label     (sal_lite.data.kitti writers)
     calib.txt + image_2/NNNNNN.png               KITTI rig (P2 = [K | 0], Tr = written T_cam_lidar)

@@ -1,6 +1,6 @@
 """The synthetic sensor world: render one scan in memory, or write a SemanticKITTI-layout sequence.
 
-Pipeline stage: data (DESIGN.md §5; paper §3.1 input: lidar scan P_t + calibrated images I_k).
+Pipeline stage: data (docs/design.md §5; paper §3.1 input: lidar scan P_t + calibrated images I_k).
 The ego car drives along world +x in the right lane (y = -1.75 m) at
 ``ego_speed_mps``; scan k is the sweep centred on ``t_ref = k · scan_interval_s``
 (the instant its cameras fire, when the lidar faces forward). Realism knobs, all
