@@ -213,7 +213,7 @@ def test_readme_claims_table_is_the_report_commands_output(capsys):
     assert main(["report", "--markdown"]) == 0
     printed = capsys.readouterr().out.strip()
     assert _readme_claims() == printed, "README.md is stale: paste the output of python -m sal_lite report --markdown"
-    assert "not measured" not in printed and printed.count("\n| ") == 21 + 1      # every ordering measured
+    assert "not measured" not in printed and printed.count("\n| ") == 21      # one row per ordering, every one measured
 
 
 def test_shipped_claims_file_equals_a_live_measurement():

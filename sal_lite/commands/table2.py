@@ -1,10 +1,10 @@
 """``python -m sal_lite table2``: paper Table 2 (number of queries, amount of data), classroom recipe.
 
-Trains the rows that are not shipped — with the recipe shipped until 2026-12-21 (sparse supervision):
+Trains the rows that are not shipped — with the sparse recipe (``scaling.SPARSE_GT`` / ``SPARSE_MIX``):
 ``gt_q100``, ``mix_q100`` (100 decoder queries instead of 300) and their 300-query partners ``gt_sparse``,
 ``mix_sparse``; ``bigtrain``: ``mix_sparse`` on 32 rendered streets instead of 16, the same number of steps;
-ours, ``gt_long`` / ``mix_long``: twice the steps; ``mix_pts`` / ``mix_small``: each half of today's denser
-supervision — and evaluates them beside the shipped models (``gt`` / ``mix``) on Table 1's 12 validation
+ours, ``gt_long`` / ``mix_long``: twice the steps; ``mix_pts`` / ``mix_small``: each half of the classroom
+preset's denser supervision — and evaluates them beside the shipped models (``gt`` / ``mix``) on Table 1's 12 validation
 scans (a row without a checkpoint in ``--out-dir`` keeps its shipped values).
 The extra streets are built once under ``--streets-root`` (about 45 s
 each on 2 cores); each training takes about as long as a Table 1 row (the long rows twice as long).

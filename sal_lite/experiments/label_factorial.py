@@ -2,8 +2,8 @@
 issue #13, not in the paper).
 
 With GT labels inside the camera frustum, the classroom recipe with sequence labels (``mix`` +
-``seq_labels`` 6, no token terms: :data:`RECIPE`) reaches 44.4 ± 0.9 full-cloud PQ on 24 fresh scans,
-0.83 of the GT-trained model; with LiteSAM's pseudo-labels 31.3. Each edit below changes one
+``seq_labels`` 6, no token terms: :data:`RECIPE`) comes much closer to the GT-trained model than with
+LiteSAM's pseudo-labels. Each edit below changes one
 property of the pseudo-labels towards the GT, using the GT (an oracle: for diagnosis only), or, for
 ``stuff_tokens``, a GT-free stand-in for the oracle edit next to it. Every edit but ``none`` first
 drops the segments below the recipe's ``min_target_points`` (a target only from that size; without
@@ -35,12 +35,7 @@ checkpoint (:func:`sal_lite.experiments.partial_labels.evaluate_on_street`)::
 
     python -c "from sal_lite.experiments.label_factorial import train_edit; train_edit('stuff_gt', 'runs/stuff_gt.pt')"
 
-Results (``sal_lite/assets/README.md``, the session-22 and session-23 rows; README, "Things and stuff"): purity,
-the whole-class merge and the holes alone each move the student by about 0-4 PQ, within the seed spread; GT
-grouping on the teacher's support (``gt_support``) is clearly above the unedited labels, and all of that comes
-from the stuff (``gt_stuff`` about as high; ``gt_things`` no gain); with the holes of the teacher's stuff
-filled as well (``gt_stuff_cover``, seed 0: 46.1 / 45.6 on the two fresh street pairs, GT-frustum labels
-44.7 / 49.6) the student comes to 0.86 of the GT-trained model: the teacher's stuff is the gap, not its things.
+The measured results of every edit are in ``docs/research_log.md`` (entry "the label factorial").
 """
 from __future__ import annotations
 

@@ -131,8 +131,8 @@ ORDERINGS: tuple[Ordering, ...] = (
     Ordering("prompt engineering helps (super)", "zero-shot (Tab. A.2)", _zs("SAL", "full", "super"),
              _zs("SAL", "full", "super", table="zero_shot_noeng"), TABLE_A2_SUPER_PQ["with"],
              TABLE_A2_SUPER_PQ["without"]),
-    # Table 2's query and data rows were trained with the recipe shipped until 2026-12-21: they compare with
-    # its 300-query rows, mix_sparse / gt_sparse (scaling.ROWS)
+    # Table 2's query and data rows train the sparse recipe: they compare with its 300-query rows,
+    # mix_sparse / gt_sparse (scaling.ROWS)
     Ordering("pseudo-labels: 300 queries > 100", _T2, _t2("mix_sparse"), _t2("mix_q100"), P2["mix"], P2["mix_q100"]),
     Ordering("queries help pseudo more than GT", _T2, Ref("scaling", "mix_sparse", "full/pq_present", minus=_t2("mix_q100")),
              Ref("scaling", "gt_sparse", "full/pq_present", minus=_t2("gt_q100")), P2["mix"] - P2["mix_q100"],

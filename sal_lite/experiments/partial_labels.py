@@ -47,12 +47,10 @@ FF_TARGETS = 0                                      # targets per stitched cloud
                                                     # "300 / 100" queries / instances; ours uncapped (our assumption): with
                                                     # targets from 10 points a stitched cloud of the sample holds 144-175
                                                     # (notebook 05, section 5), and the cap would drop the small ones again.
-                                                    # The recipe before 2026-12-21 (Table 2 rows *_sparse) capped at
-                                                    # PAPER_FF_TARGETS
+                                                    # Table 2's *_sparse rows cap at PAPER_FF_TARGETS
 PAPER_FF_TARGETS = 100
 FF_P = 1.0                                          # our assumption (the paper is silent): FrankenFrustum on every
-                                                    # partially labelled step; measured, +mix seeds 0 / 1 / 2 at p 0.5:
-                                                    # 20.6 +- 1.8, at p 1.0: 24.9 +- 2.7 (sal_lite/assets/README.md)
+                                                    # partially labelled step (docs/research_log.md)
 #: variant -> (training labels, TrainConfig overrides of the preset); the one definition used by
 #: this module, ``sal_lite reproduce`` and :func:`cli_command` (the equivalent ``train`` call)
 VARIANTS = {

@@ -7,28 +7,24 @@ help the pseudo-trained model, mostly on stuff (PQ^St 47.8 -> 58.3), and hardly 
 
 Classroom rows (every one is a Table 1 variant of :mod:`.partial_labels`, trained by the same
 :func:`~.partial_labels.train_variant`, evaluated on the same 12 validation scans with the same
-class-agnostic PQ). The query and data rows were measured with the recipe shipped until 2026-12-21
-(*sparse* supervision, :data:`SPARSE_GT` / :data:`SPARSE_MIX`: 4096 sampled loss points, targets from 50
-points, stitched clouds capped at 100 targets), so they compare with the ``*_sparse`` rows:
+class-agnostic PQ). The query and data rows train the *sparse* recipe (:data:`SPARSE_GT` /
+:data:`SPARSE_MIX`: 4096 sampled loss points, targets from 50 points, stitched clouds capped at 100
+targets), so they compare with the ``*_sparse`` rows:
 
-* ``gt_q100`` / ``gt_sparse``: GT labels, 100 / 300 queries (``gt_sparse`` is the GT model shipped
-  until 2026-12-21);
+* ``gt_q100`` / ``gt_sparse``: GT labels, 100 / 300 queries;
 * ``mix_q100`` / ``mix_sparse``: pseudo-labels, +FrankenFrustum (mix), 100 / 300 queries;
 * ``bigtrain``: ``mix_sparse`` on twice the rendered streets (32 instead of 16: 396 scans instead of 204)
   for half the epochs, i.e. the **same number of steps** (990 vs 1020) — the classroom budget
   (≤ 20 min on 2 cores) does not allow twice the steps, so this row measures more data at the same
   compute, not the paper's longer training on more data;
 * ``gt_long`` / ``mix_long`` (ours, not in the paper): the sparse recipes for twice the steps (20
-  epochs, 2040 steps): does more compute close the pseudo / GT gap? (Measured: no — both gain about a
-  seed spread, the GT-trained model more on never-tuned streets, :func:`fresh_streets`.)
+  epochs, 2040 steps): does more compute close the pseudo / GT gap?
 * ``gt`` / ``mix`` (Table 1's rows, the shipped ``sal_classroom_gt.pt`` / ``sal_classroom_pseudo.pt``):
-  the classroom preset since 2026-12-21, i.e. the sparse recipes with denser supervision: 4x the sampled
-  loss points (16 384 per cloud), targets from 10 points up instead of 50 and, in stitched clouds, no cap
-  on them; ``mix_pts`` (ours): only the 4x loss points; ``mix_small``: only the small, uncapped targets.
-  The same 1020 steps. The student underfits its own labels (on its training scans, inside the camera,
-  it scores far below them); these rows measure how much of that is supervision per step (measured:
-  both changes together lift the student 28.0 -> 34.9 and the ratio 0.50 -> 0.60; either alone does
-  not).
+  the classroom preset, i.e. the sparse recipes with denser supervision: 4x the sampled loss points
+  (16 384 per cloud), targets from 10 points up instead of 50 and, in stitched clouds, no cap on them;
+  ``mix_pts`` (ours): only the 4x loss points; ``mix_small``: only the small, uncapped targets. The same
+  1020 steps: these rows measure how much of the student's underfitting is supervision per step.
+  Results: ``sal_lite/assets/README.md``, ``docs/research_log.md``.
 
 The paper's 200-query rows are not trained (the issue asks for 100 vs 300). Streets
 60 016-60 031 are the extra training streets (disjoint from every other seed in use, see
@@ -65,9 +61,9 @@ TABLE2_FILE = "table2_classroom.json"
 #: row -> (Table 1 variant, decoder queries, training streets, epochs); the one definition of the table
 ROWS: dict[str, tuple[str, int, tuple[int, ...], int]] = {
     "gt_q100": ("gt", 100, TRAIN_STREETS, SCALE_EPOCHS),         # sparse recipe (ROW_EXTRA)
-    "gt_sparse": ("gt", 300, TRAIN_STREETS, SCALE_EPOCHS),       # = the GT model shipped until 2026-12-21
+    "gt_sparse": ("gt", 300, TRAIN_STREETS, SCALE_EPOCHS),       # the sparse recipe, 300 queries
     "mix_q100": ("mix", 100, TRAIN_STREETS, SCALE_EPOCHS),
-    "mix_sparse": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),     # = the pseudo model shipped until 2026-12-21
+    "mix_sparse": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),     # the sparse recipe, 300 queries
     "bigtrain": ("mix", 300, BIG_STREETS, SCALE_EPOCHS // 2),    # twice the data, the same steps
     "gt_long": ("gt", 300, TRAIN_STREETS, 2 * SCALE_EPOCHS),     # ours (not in the paper): twice the steps
     "mix_long": ("mix", 300, TRAIN_STREETS, 2 * SCALE_EPOCHS),
@@ -77,9 +73,9 @@ ROWS: dict[str, tuple[str, int, tuple[int, ...], int]] = {
     "mix": ("mix", 300, TRAIN_STREETS, SCALE_EPOCHS),            # = Table 1 mix (shipped; dense supervision)
 }
 
-#: TrainConfig overrides of a row over its Table 1 variant: the recipe shipped until 2026-12-21 (4096
-#: sampled loss points, targets from 50 points, stitched clouds capped at the paper's 100 targets), and
-#: the two halves of the denser supervision the classroom preset has since (ours, not in the paper): 4x
+#: TrainConfig overrides of a row over its Table 1 variant: the sparse recipe (4096 sampled loss points,
+#: targets from 50 points, stitched clouds capped at the paper's 100 targets), and the two halves of the
+#: denser supervision of the classroom preset (ours, not in the paper): 4x
 #: the loss points (16 384 per cloud), targets from 10 points up and, stitched, no cap on their number
 SPARSE_GT = {"loss_points": 4096, "min_target_points": 50}
 SPARSE_MIX = SPARSE_GT | {"max_targets": PAPER_FF_TARGETS}

@@ -1,8 +1,7 @@
 """Rendered streets for the classroom experiments at scale: more training scans than the sample holds.
 
 The shipped sample (``data_samples/kitti``, seed 0) has 12 training scans of one street; the SAL
-model trained on them underfits what it never sees (measured: val full-cloud PQ 11.3 on 12
-scans, 14.6 on 12 + 192 scans, same 1020 steps; ``sal_lite/assets/README.md``). Here every
+model trained on them underfits what it never sees (``docs/research_log.md``). Here every
 experiment that trains can add streets rendered with their own seeds, KITTI-like rig, the
 sample's realism knobs, and pseudo-labelled by the label engine (classroom preset, the default
 LiteSAM + LiteCLIP backends, the same code as ``python -m sal_lite pseudo-label``). Nothing is

@@ -319,11 +319,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="DBSCAN refinement (preset: replace)")
     p.add_argument("--erode-px", type=int, default=None, help="image-erosion baseline (0 = off)")
     p.add_argument("--points-per-side", type=positive_int, default=None, metavar="N",
-                   help="click grid of the mask generator, N x N (litesam / sam; default: the preset's, Table A.1: 32). "
-                        "Measured 2026-12-24 with LiteSAM: 64 raises the labels' own frustum PQ (streets 62002 / 62003: "
-                        "45.7 -> 51.2; more poles, trunks and vegetation labelled) but the +mix model trained on such labels "
-                        "is worse (the same 24 scans, full cloud, seeds 0 / 1: 21.3 / 22.0 vs 35.3 / 27.3; the extra masks are "
-                        "mostly small pieces); sal_lite/assets/README.md")
+                   help="click grid of the mask generator, N x N (litesam / sam; default: the preset's, Table A.1: 32)")
     p.add_argument("--workers", type=positive_int, default=1, help="processes (one scan each)")
     p.add_argument("--shard", default="0/1", help="K/N: this process does scans K, K+N, ... (K from 0)")
     p.add_argument("--overwrite", action="store_true", help="redo scans that already have a file")

@@ -22,7 +22,7 @@ from .records import DEFAULT_PRESET, make_record, mask_bbox, validate_masks
 ENV_BACKEND = "SAL_MASK_BACKEND"
 BACKENDS = ("litesam", "classical", "sam")
 ALIASES = {"offline": "classical"}   # deprecated name of the classical hierarchy (before LiteSAM)
-DEFAULT_BACKEND = "litesam"         # since LiteSAM v4 (fresh-street pseudo-labels 45-54 PQ vs 18-35 classical)
+DEFAULT_BACKEND = "litesam"         # the learned stand-in (measured against classical: sal_lite/assets/README.md)
 
 __all__ = ["get_mask_generator", "flatten_masks", "erode_masks", "pairwise_iou", "max_overlap",
            "make_record", "mask_bbox", "validate_masks", "BACKENDS", "ALIASES", "DEFAULT_BACKEND", "DEFAULT_PRESET", "ENV_BACKEND"]

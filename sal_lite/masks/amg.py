@@ -78,10 +78,9 @@ PRESETS: dict[str, dict] = {
         levels=(0, 1, 2),              # granularities decoded (0 sub-part, 1 part, 2 whole): all, as SAM
     ),
 }
-#: classroom: the same algorithm with LiteSAM's own score scale. Measured on 6 held-out renders
-#: (LiteSAM v2 weights, components decoder): the paper's 0.84 / 0.86 leave ~2 masks per image
-#: (its scores are not SAM's), so both filters are off; recall@0.5 of objects >= 2000 px 0.46
-#: vs 0.12 / 0.19 with thresholds 0.5 / 0.5 and 0.3 / 0.5.
+#: classroom: the same algorithm with LiteSAM's own score scale: its scores are not SAM's, and the paper's
+#: 0.84 / 0.86 keep too few masks (on the real KITTI photo they cover 0.37 of the pixels, without them
+#: 0.985; the measurement that set them off: docs/research_log.md), so both filters are off.
 PRESETS["classroom"] = dict(PRESETS["paper"], pred_iou_thresh=0.0, stability_score_thresh=0.0)
 
 
