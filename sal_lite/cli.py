@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "pseudo-label": ("sal_lite.lidar.runner", "run the SAL pseudo-label engine over a dataset (resumable, sharded)"),
     "evaluate": ("sal_lite.evaluate.cli", "panoptic quality (PQ/SQ/RQ/PQ†/mIoU) of prediction .label files"),
     "train": ("sal_lite.model.train", "train the SAL zero-shot model on pseudo or GT labels"),
+    "refit-tokens": ("sal_lite.model.token_refit", "refit a trained model's CLIP-token head to its own queries (ours; segments unchanged)"),
     "predict": ("sal_lite.model.infer", "run a trained SAL model; writes instance ids + tokens (pseudo-label format)"),
     "prompt": ("sal_lite.commands.prompt", "any-text query of a scan's instances (bird's-eye view + camera figure), background prompt 'other'"),
     "table1": ("sal_lite.commands.table1", "paper Table 1 (partial labels, FrankenFrustum) + the Table 3 probe on the sample"),

@@ -1,0 +1,177 @@
+"""Token-head refit (ours, not in the paper): fit the CLIP-token head to the queries the trained
+model produces at inference time, with the paper's own token loss.
+
+Why. The decoder's heads are shared by every layer and trained with deep supervision
+(App. A.2): L_token is also applied to the prediction of the *initial* queries, which are the same
+learned vectors for every scan. For them the best token under ``1 − cos`` is the mean of all
+the tokens that query slot was matched to, and the shared token head learns to map every query
+near that mean: in the shipped classroom model a kept query's first-layer token has cosine
+0.90 with its final token, whatever the scan (``runs`` command in ``docs/research_log.md``).
+The final queries do carry what the object is — a head fitted to them alone names the matched
+segments of fresh streets about twice as well — but the jointly trained head reads them through
+the shared offset, so every predicted token leans toward the same direction (the collapse that
+notebook 07 measures) and text prompts find little.
+
+What. With the backbone, decoder, objectness and mask heads frozen (segments unchanged, to the
+bit), the model predicts every training scan as at inference (no augmentation); each predicted
+segment whose labelled part matches a pseudo-label segment (IoU > 0.5 over the labelled points, both
+≥ ``min_points`` points) gives one
+pair (its final query embedding, the teacher token of that segment). A fresh token head of the
+same architecture (3-layer MLP) is fitted to these pairs with the paper's loss ``1 − cos``
+(AdamW, mini-batches); optionally ``balance`` > 0 draws pairs with probability ∝ n_c^−balance, n_c
+the number of pairs whose teacher token falls in the same of ``groups`` k-means clusters of the
+teacher tokens (no GT, no text). The checkpoint keeps every other weight and records the refit
+under ``"token_refit"``.
+
+    python -m sal_lite refit-tokens --ckpt runs/sal.pt --data data_samples/kitti/sequences/00 \\
+        --labels-root data_samples/pseudo/kitti --limit 12 --streets out/streets/street60000 ... --out runs/sal_refit.pt
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..evaluate.tokens import match_segments
+from ..utils import atomic_write, positive_int
+from .data import Sample
+from .decoder import mlp
+from .infer import load_checkpoint, load_model, predict_segments
+
+
+def collect_pairs(model, samples: list[Sample], min_points: int = 50, progress: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(embeds (M, d) float32, teacher tokens (M, D) float32) of every predicted segment of
+    ``samples`` whose labelled part matches one of the scan's labelled segments (IoU > 0.5 over the
+    labelled points, the camera frustum of a pseudo-labelled scan; both ≥ ``min_points`` points)."""
+    from tqdm import tqdm
+    emb, tok = [], []
+    for s in tqdm(samples, desc="refit: predict", unit="scan", disable=not progress):
+        if s.tokens is None or not len(s.tokens) or not len(s.points):
+            continue
+        inst, final, kept = predict_segments(model, s.points)
+        if not final or not len(kept):
+            continue
+        e = final["embed"][kept].numpy()
+        inside = np.where(s.instance > 0, inst, 0)                        # the labelled part of each segment
+        sizes = np.bincount(inside, minlength=len(kept) + 1)
+        for p, t in match_segments(inside, s.instance, min_points):
+            if sizes[p] >= min_points:
+                emb.append(e[p - 1])
+                tok.append(s.tokens[t - 1])
+    if not emb:
+        raise ValueError("refit: no predicted segment matches a labelled segment (IoU > 0.5); "
+                         "expected pseudo-labelled training scans with tokens")
+    return np.stack(emb).astype(np.float32), np.stack(tok).astype(np.float32)
+
+
+def balance_weights(tokens: np.ndarray, groups: int, power: float, seed: int = 0) -> np.ndarray:
+    """(M,) sampling weights ∝ n_c^−power, n_c the size of the k-means cluster (``groups``
+    clusters of the unit tokens, cosine k-means, fixed iterations, seeded) each token is in."""
+    if power <= 0 or groups <= 1:
+        return np.ones(len(tokens))
+    rng = np.random.default_rng(seed)
+    x = tokens / np.maximum(np.linalg.norm(tokens, axis=1, keepdims=True), 1e-12)
+    c = x[rng.choice(len(x), min(groups, len(x)), replace=False)]
+    for _ in range(25):
+        lab = (x @ c.T).argmax(1)
+        for k in range(len(c)):
+            if (lab == k).any():
+                m = x[lab == k].mean(0)
+                c[k] = m / max(np.linalg.norm(m), 1e-12)
+    lab = (x @ c.T).argmax(1)
+    n = np.bincount(lab, minlength=len(c)).astype(np.float64)
+    return 1.0 / n[lab] ** power
+
+
+def fit_head(embeds: np.ndarray, tokens: np.ndarray, hidden: int, steps: int = 3000, lr: float = 3e-3,
+             batch: int = 256, weight_decay: float = 1e-4, seed: int = 0,
+             weights: np.ndarray | None = None) -> torch.nn.Sequential:
+    """A fresh 3-layer token head (``mlp(d, hidden, D)``, the decoder's) fitted to unit ``tokens``
+    from ``embeds`` with ``1 − cos``; deterministic for a fixed ``seed`` on CPU."""
+    g = torch.Generator().manual_seed(seed)
+    torch.manual_seed(seed)
+    x = torch.from_numpy(np.ascontiguousarray(embeds, np.float32))
+    t = F.normalize(torch.from_numpy(np.ascontiguousarray(tokens, np.float32)), dim=1)
+    head = mlp(x.shape[1], hidden, t.shape[1], 3)
+    opt = torch.optim.AdamW(head.parameters(), lr=lr, weight_decay=weight_decay)
+    w = torch.ones(len(x)) if weights is None else torch.as_tensor(weights, dtype=torch.float64)
+    for _ in range(steps):
+        idx = torch.multinomial(w, batch, replacement=True, generator=g)
+        loss = (1 - (F.normalize(head(x[idx]), dim=1) * t[idx]).sum(1)).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    return head.eval()
+
+
+def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, steps: int = 3000,
+                     lr: float = 3e-3, batch: int = 256, seed: int = 0, balance: float = 0.0, groups: int = 19,
+                     min_points: int = 50, progress: bool = True) -> dict:
+    """Refit the token head of checkpoint ``ckpt`` on ``samples`` (module docstring) and write the
+    checkpoint to ``out`` (atomically); returns the settings and counts stored under
+    ``"token_refit"``."""
+    t0 = time.perf_counter()
+    ck = load_checkpoint(ckpt)
+    if int(ck["token_dim"]) == 0:
+        raise ValueError(f"{ckpt}: the checkpoint has no token head (token_dim 0, e.g. GT-trained); "
+                         f"expected a model trained on pseudo-labels with tokens")
+    model, _ = load_model(ckpt)
+    dims = {s.tokens.shape[1] for s in samples if s.tokens is not None and len(s.tokens)}
+    if dims != {model.token_dim}:
+        raise ValueError(f"refit: training tokens have sizes {sorted(dims)}, the checkpoint's token head "
+                         f"{model.token_dim}")
+    torch.manual_seed(seed)
+    emb, tok = collect_pairs(model, samples, min_points, progress)
+    weights = balance_weights(tok, groups, balance, seed)
+    old = model.decoder.heads.token
+    head = fit_head(emb, tok, old[0].out_features, steps, lr, batch, seed=seed, weights=weights)
+    state = dict(ck["model"])
+    for k, v in head.state_dict().items():
+        state[f"decoder.heads.token.{k}"] = v.detach().clone()
+    info = {"pairs": int(len(emb)), "scans": len(samples), "steps": steps, "lr": lr, "batch": batch, "seed": seed,
+            "balance": balance, "groups": groups, "min_points": min_points, "source": str(ckpt),
+            "loss": "1 - cos (paper L_token)"}
+    ck = {k: ck[k] for k in ("preset", "token_dim", "epoch") if k in ck} | {"model": state, "token_refit": info}
+    out = Path(out)
+    atomic_write(out, lambda tmp: torch.save(ck, tmp))
+    info["wall_s"] = round(time.perf_counter() - t0, 1)
+    return info
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--ckpt", required=True, help="SAL checkpoint trained on pseudo-labels (written by 'train')")
+    p.add_argument("--data", required=True, help="sequence folder or root with sequences/XX (the training scans)")
+    p.add_argument("--labels-root", default=None, help="root holding sequences/XX/pseudo (default: --data)")
+    p.add_argument("--limit", type=positive_int, default=None, help="at most this many scans per sequence")
+    p.add_argument("--streets", nargs="+", default=(), metavar="DIR",
+                   help="also every scan of these rendered streets (as 'train --streets')")
+    p.add_argument("--out", required=True, help="checkpoint to write (a new path; --overwrite replaces one)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing checkpoint at --out")
+    p.add_argument("--steps", type=positive_int, default=3000, help="optimiser steps of the head fit")
+    p.add_argument("--seed", type=int, default=0, help="seed of the head's init and batches")
+    p.add_argument("--balance", type=float, default=0.0,
+                   help="draw pairs with probability ∝ (pairs in the same teacher-token cluster)^-BALANCE (0 = uniform)")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from .data import load_samples, load_street
+    from .train import check_out
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    if not args.balance >= 0 or not np.isfinite(args.balance):
+        raise ValueError(f"--balance must be a number >= 0, got {args.balance}")
+    out = Path(args.out)
+    check_out(out, False, args.overwrite)
+    samples = load_samples(args.data, "pseudo", args.labels_root, args.limit)
+    for st in args.streets:
+        samples += load_street(st, "pseudo")
+    info = refit_token_head(args.ckpt, samples, out, steps=args.steps, seed=args.seed, balance=args.balance)
+    print(f"refit the token head on {info['pairs']} matched segments of {info['scans']} scans "
+          f"in {info['wall_s']} s; checkpoint {out}")
+    return 0
