@@ -11,7 +11,7 @@ import importlib
 import os
 import sys
 
-from .errors import USER_ERRORS
+from .errors import USER_ERRORS, Interrupted
 
 #: command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -53,7 +53,8 @@ def split_debug(argv: list[str]) -> tuple[list[str], bool]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run one command; -> exit code (2 for a user error, printed as ``error: ...``)."""
+    """Run one command; -> exit code (2 for a user error, printed as ``error: ...``; 128 + the
+    signal for a run stopped by SIGINT / SIGTERM, printed as ``interrupted: ...``)."""
     argv, debug = split_debug(sys.argv[1:] if argv is None else list(argv))
     try:
         return run_command(argv)
@@ -67,6 +68,14 @@ def main(argv: list[str] | None = None) -> int:
         msg = " ".join(str(e).split()) or type(e).__name__
         print(f"error: {msg}", file=sys.stderr)
         return 2
+    except Interrupted as e:
+        print(f"interrupted: {e}", file=sys.stderr)
+        return 128 + e.signum
+    except KeyboardInterrupt:                                 # Ctrl-C outside a stoppable loop
+        if debug:
+            raise
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 def run_command(argv: list[str]) -> int:

@@ -21,6 +21,16 @@ class ScanIndexError(UserError, IndexError):
     that indexes a sequence like a list keeps working)."""
 
 
+class Interrupted(Exception):
+    """A run stopped by SIGINT / SIGTERM between two items (nothing half-written); the
+    message says what was written and how to go on. ``python -m sal_lite`` prints it as
+    one line and exits 128 + ``signum`` (130 for SIGINT, 143 for SIGTERM)."""
+
+    def __init__(self, signum: int, message: str):
+        super().__init__(message)
+        self.signum = signum
+
+
 #: exception types reported as ``error: <message>`` without a traceback
 #: (``json.JSONDecodeError`` is a ``ValueError``; ``FileExistsError`` is an existing output).
 USER_ERRORS: tuple[type[BaseException], ...] = (

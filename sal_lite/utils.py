@@ -1,4 +1,5 @@
-"""Small shared helpers: atomic file writes, safe checkpoint loading, output checks,
+"""Small shared helpers: atomic file writes, safe checkpoint loading, output checks
+(writable, not someone else's, not written by two runs at once), deferred SIGINT / SIGTERM,
 argparse types, seeding, timing.
 
 Used by every stage that writes files (no output file is ever left half-written:
@@ -10,8 +11,12 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import fnmatch
 import glob
+import json
 import os
+import signal
+import sys
 import random
 import socket
 import tempfile
@@ -171,6 +176,173 @@ def ensure_writable_file(path: str | os.PathLike, what: str = "--out") -> Path:
         raise IsADirectoryError(f"{what} {path}: expected a file path, got a folder")
     ensure_writable_dir(path.parent, what=f"{what} {path}: its folder")
     return path
+
+
+#: the file in an output folder that names the command which created it (see :func:`claim_out_dir`)
+OUT_MARKER = ".sal_lite_out.json"
+#: the lock file of a run writing into an output folder (see :class:`OutputLock`)
+LOCK_NAME = ".sal_lite.lock"
+_MAX_LISTED = 1000                     # files counted in a refusal before "1000+"
+
+
+def claim_out_dir(path: str | os.PathLike, command: str, overwrite: bool = False,
+                  own: tuple[str, ...] = (), what: str = "--out", flag: str = "--overwrite") -> Path:
+    """Make ``path`` this command's output folder, refusing another's; -> path.
+
+    Called by every command that writes a folder, before any computation. Creates the
+    folder (:func:`ensure_writable_dir`) and accepts it when it has no files (empty
+    sub-folders, :data:`OUT_MARKER` and lock files do not count), when its
+    :data:`OUT_MARKER` names ``command`` (a folder this command created: a rerun, a
+    resume), when every file matches one of the ``own`` glob patterns (relative POSIX
+    paths: the files this command writes, for folders made before the marker existed) and
+    no marker names another command, or when ``overwrite``. Then (re)writes the marker
+    naming ``command``. Otherwise raises FileExistsError naming the folder, how many files
+    it has and the first few: nothing is written.
+    """
+    path = ensure_writable_dir(path, what)
+    marker = path / OUT_MARKER
+    owner = _marker_command(marker)
+    if owner == command:
+        return path
+    files = _files(path)
+    if files and not overwrite and (owner is not None or not own or not all(
+            any(fnmatch.fnmatchcase(f, pat) for pat in own) for f in files)):
+        n = f"{len(files)}+" if len(files) >= _MAX_LISTED else str(len(files))
+        shown = ", ".join(sorted(files)[:3]) + (", …" if len(files) > 3 else "")
+        by = f" written by '{owner}'" if owner else ""
+        raise FileExistsError(f"{what} {path}: expected an empty or new folder, found {n} "
+                              f"file{'s' if len(files) != 1 else ''}{by} ({shown}); "
+                              f"{flag} writes into it anyway")
+    atomic_write(marker, json.dumps({"command": command}).encode() + b"\n")
+    return path
+
+
+def _marker_command(marker: Path) -> str | None:
+    """The command named by an output folder's marker file (None: no marker, or unreadable)."""
+    try:
+        return str(json.loads(marker.read_text())["command"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _files(path: Path) -> list[str]:
+    """Relative POSIX paths of the files under ``path`` (at most :data:`_MAX_LISTED`), without
+    the marker and lock files (``.sal_lite.lock*``)."""
+    found = []
+    for root, dirs, names in os.walk(path):
+        dirs.sort()
+        for name in sorted(names):
+            if name == OUT_MARKER or name.startswith((LOCK_NAME, ".write_probe.")):
+                continue
+            found.append(Path(root, name).relative_to(path).as_posix())
+            if len(found) >= _MAX_LISTED:
+                return found
+    return found
+
+
+class OutputLock:
+    """A lock file (``folder / name``) held while a run writes into ``folder``.
+
+    ``with OutputLock(out): ...`` creates the file atomically with this process's pid,
+    host and command line; a second run finds it and raises :class:`~sal_lite.errors.UserError`
+    naming the holder. A lock of a dead process of this host (a killed run) is taken over,
+    with a note on stderr. The file is removed on exit if it is still this process's.
+    """
+
+    def __init__(self, folder: str | os.PathLike, name: str = LOCK_NAME, what: str = "--out"):
+        self.path, self.what = Path(folder) / name, what
+        self.me = {"pid": os.getpid(), "host": socket.gethostname(), "command": " ".join(sys.argv)}
+
+    def __enter__(self) -> "OutputLock":
+        from .errors import UserError
+        for _ in range(3):
+            if self._create():
+                return self
+            holder = self._holder()
+            if holder is None:                                     # vanished, or unreadable
+                if self.path.exists() and time.time() - self.path.stat().st_mtime < 5:
+                    time.sleep(0.2)                                # being written right now
+                    continue
+            elif holder.get("host") != self.me["host"] or _alive(int(holder.get("pid", -1))):
+                raise UserError(f"{self.what} {self.path.parent}: another run is writing into it (pid "
+                                f"{holder.get('pid')} on {holder.get('host')}: {holder.get('command', '?')}; "
+                                f"lock {self.path}); wait for it to finish, or delete the lock if that run is gone")
+            print(f"note: taking over the stale lock {self.path} (" + (
+                  f"pid {holder['pid']} is gone)" if holder else "unreadable)"), file=sys.stderr)
+            with contextlib.suppress(FileNotFoundError):
+                self.path.unlink()
+        raise UserError(f"{self.what} {self.path.parent}: could not take the lock {self.path}")
+
+    def _create(self) -> bool:
+        """Create the lock with its content in one step (link of a written temp file)."""
+        tmp = self.path.with_name(f"{self.path.name}.{self.me['host']}.{self.me['pid']}.tmp")
+        tmp.write_text(json.dumps(self.me))
+        try:
+            os.link(tmp, self.path)
+            return True
+        except FileExistsError:
+            return False
+        finally:
+            tmp.unlink()
+
+    def _holder(self) -> dict | None:
+        try:
+            holder = json.loads(self.path.read_text())
+            return holder if isinstance(holder, dict) and "pid" in holder else None
+        except (OSError, ValueError):
+            return None
+
+    def __exit__(self, *exc) -> None:
+        if self._holder() == self.me:
+            with contextlib.suppress(FileNotFoundError):
+                self.path.unlink()
+
+
+class DeferredSignals:
+    """Hold SIGINT / SIGTERM while a loop runs, so that it stops between items.
+
+    ``with DeferredSignals() as sig: for item in items: if sig.pending(): break; ...``.
+    The signals are blocked in this thread (and so in threads and child processes started
+    inside the block, which inherit the mask) and collected by :meth:`pending`; the first one
+    seen is kept in :attr:`signum`. Signals still pending at exit are consumed (they were
+    the same request). Without ``pthread_sigmask`` (Windows) it does nothing.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signum: int | None = None
+        self.active = hasattr(signal, "pthread_sigmask") and hasattr(signal, "sigtimedwait")
+
+    def __enter__(self) -> "DeferredSignals":
+        if self.active:
+            self._old = signal.pthread_sigmask(signal.SIG_BLOCK, self.SIGNALS)
+        return self
+
+    def pending(self, timeout: float = 0.0) -> int | None:
+        """The signal received so far (waiting up to ``timeout`` s for one), None if none."""
+        if self.active:
+            got = signal.sigtimedwait(self.SIGNALS, timeout)
+            if got is not None and self.signum is None:
+                self.signum = got.si_signo
+        elif timeout:
+            time.sleep(timeout)
+        return self.signum
+
+    def __exit__(self, *exc) -> None:
+        if self.active:
+            while signal.sigtimedwait(self.SIGNALS, 0) is not None:
+                pass
+            signal.pthread_sigmask(signal.SIG_SETMASK, self._old)
+
+
+def ignore_signals_in_worker() -> None:
+    """In a worker process: ignore SIGINT / SIGTERM (the parent, with :class:`DeferredSignals`,
+    decides when to stop) and unblock them (the mask is inherited from the parent)."""
+    for s in DeferredSignals.SIGNALS:
+        signal.signal(s, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, DeferredSignals.SIGNALS)
 
 
 def positive_int(text: str) -> int:

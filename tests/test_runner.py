@@ -18,7 +18,7 @@ from test_engine import fake_stages, make_frame  # noqa: E402
 from sal_lite.data.kitti import write_frame, write_rig  # noqa: E402
 from sal_lite.lidar.engine import get_config, pseudo_label_scan  # noqa: E402
 from sal_lite.lidar.pseudo_io import pseudo_path, read_pseudo, write_pseudo  # noqa: E402
-from sal_lite.lidar.runner import find_tasks, parse_shard, run_dataset  # noqa: E402
+from sal_lite.lidar.runner import find_tasks, parse_shard, read_timings, run_dataset  # noqa: E402
 
 CFG = get_config("classroom")
 
@@ -60,7 +60,9 @@ def test_runner_matches_engine_and_resumes(tmp_path):
     inst, tok, settings = read_pseudo(pseudo_path(out, "00", "000001"), len(frame.points))
     np.testing.assert_array_equal(inst, ref.instance)
     np.testing.assert_allclose(tok, ref.tokens, rtol=1e-6)     # PNG round trip keeps the colours
-    assert settings["config"]["refine"] == "replace" and "dbscan" in settings["timings"]
+    assert settings["config"]["refine"] == "replace" and "timings" not in settings
+    assert set(read_timings(out)) == {"00/000000", "00/000001", "00/000002"}       # logged beside
+    assert "dbscan" in read_timings(out)["00/000001"]
     mtimes = [p.stat().st_mtime_ns for p in sorted(out.rglob("*.npz"))]
     s = run_dataset(data, out, CFG, progress=False, stages_factory=fake_stages)
     assert (s["processed"], s["skipped"]) == (0, 3)

@@ -197,8 +197,9 @@ class PseudoLabel:
     stats: dict[str, Any] = field(default_factory=dict)
 
     def settings(self, config: EngineConfig) -> dict[str, Any]:
-        """The ``settings`` dict stored in the file (config + timings + statistics)."""
-        return {"config": asdict(config), **self.stats}
+        """The ``settings`` dict stored in the file: config + statistics, without the timings
+        (they vary from run to run; the runner logs them beside the files)."""
+        return {"config": asdict(config), **{k: v for k, v in self.stats.items() if k != "timings"}}
 
 
 def _warn(stats: dict, msg: str) -> None:

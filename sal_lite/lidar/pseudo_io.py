@@ -10,13 +10,16 @@ key            dtype / shape       meaning
 ``tokens``     float32 (K, D)      CLIP image token of each instance: row i-1 = id i
 ``version``    int64 ()            format version, currently :data:`FORMAT_VERSION` = 1
 ``settings``   str ()              JSON: backends, refine mode, thresholds, seed,
-                                   per-stage timings (s), per-camera statistics
+                                   per-camera statistics (no timings: they go to
+                                   ``<out>/logs/pseudo_label_timings.jsonl``)
 =============  ==================  ==================================================
 
 N equals the number of points of the scan's ``velodyne/NNNNNN.bin``; K may be 0
 (``tokens`` then has shape (0, D)). No class labels are ever stored (paper §3.2).
 Files are written atomically (:func:`sal_lite.utils.atomic_write`), so a file that
-exists is complete; :func:`read_pseudo` still validates everything it reads.
+exists is complete; :func:`read_pseudo` still validates everything it reads. The zip
+entries carry a fixed date (:data:`ZIP_DATE`), so the same arrays and settings give the same
+bytes; files of older versions (timings in the settings, real entry dates) read the same.
 """
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ import numpy as np
 from ..utils import atomic_write
 
 FORMAT_VERSION = 1
+ZIP_DATE = (1980, 1, 1, 0, 0, 0)       # every zip entry's date: output bytes depend on content only
 KEYS = ("instance", "tokens", "version", "settings")
 
 
@@ -67,7 +71,8 @@ def write_pseudo(path: str | Path, instance: np.ndarray, tokens: np.ndarray,
     """Validate and write one pseudo-label file atomically; returns the path.
 
     instance: (N,) int, 0 = unlabelled, ids 1..K contiguous. tokens: (K, D) float.
-    settings: JSON-serialisable dict (backends, thresholds, seed, timings).
+    settings: JSON-serialisable dict (backends, thresholds, seed), stored with sorted keys.
+    The file is an ``.npz`` (zip of ``.npy``, deflated) that :func:`numpy.load` reads.
     """
     path = Path(path)
     instance = np.asarray(instance)
@@ -75,10 +80,16 @@ def write_pseudo(path: str | Path, instance: np.ndarray, tokens: np.ndarray,
     validate_pseudo(instance, tokens, str(path))
     text = json.dumps(settings, sort_keys=True, default=_json_default)
 
+    arrays = {"instance": instance.astype(np.int32), "tokens": tokens,
+              "version": np.int64(FORMAT_VERSION), "settings": np.array(text)}
+
     def _write(tmp: str) -> None:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, instance=instance.astype(np.int32), tokens=tokens,
-                                version=np.int64(FORMAT_VERSION), settings=np.array(text))
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            for key, arr in arrays.items():
+                info = zipfile.ZipInfo(f"{key}.npy", date_time=ZIP_DATE)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                with z.open(info, "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.asanyarray(arr), allow_pickle=False)
     return atomic_write(path, _write)
 
 

@@ -16,8 +16,17 @@ App. B, Table B.5 caption: "we can pseudo-label datasets in 1-3 days using a com
   N-th scan starting at K of the sorted scan list, so N machines (a SLURM job array:
   ``--shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT``) split a dataset with no
   coordination beyond the shared output folder;
-* per-scan stage timings are logged; a shard summary (counts, mean seconds per stage)
-  goes to ``OUT/logs/pseudo_label_shardKofN.json``.
+* per-scan stage timings are logged and appended to ``OUT/logs/pseudo_label_timings.jsonl``
+  (one JSON line per scan written; not in the ``.npz``, so the same inputs and seed give
+  byte-identical files); a shard summary (counts, mean seconds per stage) goes to
+  ``OUT/logs/pseudo_label_shardKofN.json``;
+* ``--out`` is refused if it holds files that are not this command's
+  (:func:`~sal_lite.utils.claim_out_dir`; ``--overwrite`` writes into it anyway), and a
+  lock file ``OUT/.sal_lite.lock.shardKofN`` (pid, host, command) makes a second run of the
+  same shard refuse while the first is alive (a dead run's lock is taken over);
+* SIGINT / SIGTERM (Ctrl-C, also to the whole process group) stop the dispatching: scans
+  being labelled finish and are written, the others are left for the rerun, which
+  resumes; one line ``interrupted: N of M scans written; ...`` and exit 130 / 143.
 """
 from __future__ import annotations
 
@@ -27,7 +36,7 @@ import json
 import logging
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict
 from multiprocessing import get_context
 from pathlib import Path
@@ -36,8 +45,9 @@ from typing import Callable
 import numpy as np
 
 from ..data.checks import check_sequence, load_frame
-from ..errors import UserError
-from ..utils import atomic_write, ensure_writable_dir, positive_int, remove_stale_temps
+from ..errors import Interrupted, UserError
+from ..utils import (LOCK_NAME, DeferredSignals, OutputLock, atomic_write, claim_out_dir,
+                     ignore_signals_in_worker, positive_int, remove_stale_temps)
 from .engine import (STAGE_KEYS, EngineConfig, build_stages, get_config, model_fingerprint,
                      pseudo_label_scan)
 from .pseudo_io import pseudo_path, read_pseudo, write_pseudo
@@ -45,6 +55,9 @@ from .pseudo_io import pseudo_path, read_pseudo, write_pseudo
 log = logging.getLogger(__name__)
 Task = tuple[str, str, str]            # (sequence name, sequence folder, scan id)
 _WORKER: dict = {}                     # per-process stages and sequence cache
+#: the files pseudo-label writes under --out (a folder made before the marker file is its own)
+OWN_FILES = ("sequences/*/pseudo/*.npz", "sequences/*/pseudo/.*.tmp*", "logs/pseudo_label_*")
+TIMINGS_LOG = "logs/pseudo_label_timings.jsonl"
 
 
 def find_tasks(data: str | Path) -> list[Task]:
@@ -187,8 +200,10 @@ def check_weights(config: EngineConfig) -> None:
 
 def _init(factory: Callable, config: EngineConfig, threads: int | None,
           parent_pid: int | None = None) -> None:
-    """Per-process set-up: stages, config, sequence cache (pool workers: die with the parent)."""
+    """Per-process set-up: stages, config, sequence cache (pool workers: die with the parent,
+    ignore SIGINT / SIGTERM: the parent stops the run)."""
     if parent_pid is not None:
+        ignore_signals_in_worker()
         die_with_parent(parent_pid)
     if threads:
         import torch
@@ -235,27 +250,76 @@ def _failed(task: Task, e: BaseException) -> dict:
     return {"scan": f"{task[0]}/{task[2]}", "error": f"{type(e).__name__}: {e}"}
 
 
-def _results(todo: list[Task], out: str, factory: Callable, config: EngineConfig, workers: int):
+def _results(todo: list[Task], out: str, factory: Callable, config: EngineConfig, workers: int,
+             signals: DeferredSignals):
     """Yield one result dict per scan, in-process (workers <= 1) or in a process pool.
 
     A scan that raises (e.g. a missing image) yields ``{"scan", "error"}``; the others go on.
+    Once ``signals`` has a signal no scan is started: in-process the current one finishes;
+    in the pool the queued ones are cancelled and the running ones finish (and are yielded).
     """
     if workers <= 1:
         _init(factory, config, None)
         for t in todo:
+            if signals.pending() is not None:
+                return
             try:
                 yield process_scan(t, out)
             except Exception as e:  # noqa: BLE001 - reported per scan, run goes on
                 yield _failed(t, e)
         return
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init,
-                             initargs=(factory, config, 1, os.getpid())) as pool:
-        futures = {pool.submit(process_scan, t, out): t for t in todo}
-        for f in as_completed(futures):
-            try:
-                yield f.result()
-            except Exception as e:  # noqa: BLE001
-                yield _failed(futures[f], e)
+    pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init,
+                               initargs=(factory, config, 1, os.getpid()))
+    queue, running = list(reversed(todo)), {}
+    try:
+        while queue or running:
+            while queue and len(running) < 2 * workers and signals.signum is None:
+                t = queue.pop()
+                running[pool.submit(process_scan, t, out)] = t
+            done, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
+            for f in done:
+                t = running.pop(f)
+                if f.cancelled():
+                    continue
+                try:
+                    yield f.result()
+                except Exception as e:  # noqa: BLE001
+                    yield _failed(t, e)
+            if signals.pending() is not None:
+                queue.clear()
+                running = {f: t for f, t in running.items() if not f.cancel()}
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def log_timings(out: str | Path, result: dict) -> None:
+    """Append one scan's stage seconds to ``out/``:data:`TIMINGS_LOG` (one JSON line)."""
+    path = Path(out) / TIMINGS_LOG
+    path.parent.mkdir(parents=True, exist_ok=True)
+    line = json.dumps({"scan": result["scan"], "timings": result["timings"],
+                       "n_instances": result["n_instances"]}) + "\n"
+    with open(path, "a") as f:                         # one write: shards can append at once
+        f.write(line)
+
+
+def read_timings(out: str | Path) -> dict[str, dict[str, float]]:
+    """Scan ("XX/NNNNNN") -> its stage seconds: the last line of each scan in ``out/``
+    :data:`TIMINGS_LOG`, or, for a file written by an older version (timings in its
+    settings), from the file itself."""
+    out, found = Path(out), {}
+    log_file = out / TIMINGS_LOG
+    if log_file.is_file():
+        for line in log_file.read_text().splitlines():
+            if line.strip():
+                entry = json.loads(line)
+                found[entry["scan"]] = entry["timings"]
+    for f in sorted(out.glob("sequences/*/pseudo/*.npz")):
+        key = f"{f.parent.parent.name}/{f.stem}"
+        if key not in found:
+            settings = read_pseudo(f)[2]
+            if "timings" in settings:
+                found[key] = settings["timings"]
+    return found
 
 
 def summarise(results: list[dict]) -> dict[str, float]:
@@ -270,36 +334,51 @@ def run_dataset(data: str | Path, out: str | Path, config: EngineConfig | None =
     """Pseudo-label every scan of shard ``K/N`` of ``data`` into ``out``; returns the summary.
 
     stages_factory(config) -> :class:`~sal_lite.lidar.engine.Stages` runs once per process
-    (it must be picklable when ``workers > 1``).
+    (it must be picklable when ``workers > 1``). Raises FileExistsError for an ``out`` with
+    files that are not pseudo-label's, UserError while another run holds this shard's lock,
+    and :class:`~sal_lite.errors.Interrupted` after a SIGINT / SIGTERM (summary written).
     """
-    from tqdm.auto import tqdm
-    from tqdm.contrib.logging import logging_redirect_tqdm
     config = config or get_config("classroom")
     k, n = shard
     tasks = find_tasks(data)[k::n]
-    ensure_writable_dir(out, "--out")                 # before any computation
+    claim_out_dir(out, "pseudo-label", overwrite, OWN_FILES)        # before any computation
     for folder in dict.fromkeys(t[1] for t in tasks):
         check_sequence(folder)
+    with OutputLock(out, f"{LOCK_NAME}.shard{k}of{n}"):
+        return _run_locked(tasks, out, config, workers, (k, n), overwrite, progress, stages_factory)
+
+
+def _run_locked(tasks: list[Task], out: str | Path, config: EngineConfig, workers: int,
+                shard: tuple[int, int], overwrite: bool, progress: bool, stages_factory: Callable) -> dict:
+    """:func:`run_dataset` once ``out`` is claimed and locked."""
+    from tqdm.auto import tqdm
+    from tqdm.contrib.logging import logging_redirect_tqdm
+    k, n = shard
     todo, done = pending_tasks(tasks, out, config, overwrite)
     if todo and stages_factory is build_stages:
         check_weights(config)
     log.info("shard %d/%d: %d scans, %d already done, %d to do", k, n, len(tasks), done, len(todo))
     results, failed = [], []
-    with logging_redirect_tqdm(), tqdm(total=len(todo), disable=not progress, unit="scan") as bar:
-        for r in _results(todo, str(out), stages_factory, config, workers):
+    with logging_redirect_tqdm(), tqdm(total=len(todo), disable=not progress, unit="scan") as bar, \
+            DeferredSignals() as signals:
+        for r in _results(todo, str(out), stages_factory, config, workers, signals):
             bar.update(1)
             if "error" in r:
                 failed.append(r)
                 continue
             results.append(r)
+            log_timings(out, r)
             log.info("%s: %d instances; %s", r["scan"], r["n_instances"],
                      " ".join(f"{s} {v:.2f}s" for s, v in r["timings"].items()))
     summary = {"shard": f"{k}/{n}", "scans": len(tasks), "skipped": done, "processed": len(results),
                "failed": failed,
                "mean_seconds": summarise(results), "config": asdict(config),
-               "warnings": sum(len(r["warnings"]) for r in results)}
+               "warnings": sum(len(r["warnings"]) for r in results), "interrupted": signals.signum}
     atomic_write(Path(out) / "logs" / f"pseudo_label_shard{k}of{n}.json",
                  json.dumps(summary, indent=1).encode())
+    if signals.signum is not None:
+        raise Interrupted(signals.signum, f"{done + len(results)} of {len(tasks)} scans written; "
+                                          f"rerun the same command to resume")
     return summary
 
 
