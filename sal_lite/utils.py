@@ -302,38 +302,51 @@ class DeferredSignals:
     """Hold SIGINT / SIGTERM while a loop runs, so that it stops between items.
 
     ``with DeferredSignals() as sig: for item in items: if sig.pending(): break; ...``.
-    The signals are blocked in this thread (and so in threads and child processes started
-    inside the block, which inherit the mask) and collected by :meth:`pending`; the first one
-    seen is kept in :attr:`signum`. Signals still pending at exit are consumed (they were
-    the same request). Without ``pthread_sigmask`` (Windows) it does nothing.
+    In the main thread a handler records the first signal in :attr:`signum` instead of
+    raising (threads started earlier, e.g. torch's, can receive it); the signals are also
+    blocked in this thread, so that child processes started inside the block begin with
+    them blocked (see :func:`ignore_signals_in_worker`), and :meth:`pending` collects them.
+    At exit the handlers and the mask are restored; signals still pending are consumed
+    (they were the same request).
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self):
+        import threading
         self.signum: int | None = None
-        self.active = hasattr(signal, "pthread_sigmask") and hasattr(signal, "sigtimedwait")
+        self.mask = hasattr(signal, "pthread_sigmask") and hasattr(signal, "sigtimedwait")
+        self.handlers = threading.current_thread() is threading.main_thread()
+
+    def _record(self, signum: int, frame=None) -> None:
+        if self.signum is None:
+            self.signum = signum
 
     def __enter__(self) -> "DeferredSignals":
-        if self.active:
-            self._old = signal.pthread_sigmask(signal.SIG_BLOCK, self.SIGNALS)
+        if self.handlers:
+            self._old_handlers = {s: signal.signal(s, self._record) for s in self.SIGNALS}
+        if self.mask:
+            self._old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, self.SIGNALS)
         return self
 
     def pending(self, timeout: float = 0.0) -> int | None:
         """The signal received so far (waiting up to ``timeout`` s for one), None if none."""
-        if self.active:
+        if self.mask:
             got = signal.sigtimedwait(self.SIGNALS, timeout)
-            if got is not None and self.signum is None:
-                self.signum = got.si_signo
+            if got is not None:
+                self._record(got.si_signo)
         elif timeout:
             time.sleep(timeout)
         return self.signum
 
     def __exit__(self, *exc) -> None:
-        if self.active:
+        if self.mask:
             while signal.sigtimedwait(self.SIGNALS, 0) is not None:
                 pass
-            signal.pthread_sigmask(signal.SIG_SETMASK, self._old)
+            signal.pthread_sigmask(signal.SIG_SETMASK, self._old_mask)
+        if self.handlers:
+            for s, h in self._old_handlers.items():
+                signal.signal(s, h)
 
 
 def ignore_signals_in_worker() -> None:

@@ -322,3 +322,166 @@ def _copy_sample_scans(samples_dir, tmp_path, n: int) -> Path:
             shutil.copy(p, seq / sub / p.name)
     shutil.copy(src / "calib.txt", seq / "calib.txt")
     return tmp_path / "data"
+
+
+# --------------------------------------------------------------------------- --out, lock, signals, bytes
+def _cli(*argv: str) -> tuple[int, str]:
+    """``python -m sal_lite`` in-process -> (exit code, stderr)."""
+    import io
+    from contextlib import redirect_stderr, redirect_stdout
+
+    from sal_lite.cli import main
+    err = io.StringIO()
+    with redirect_stderr(err), redirect_stdout(io.StringIO()):
+        code = main(list(argv))
+    return code, err.getvalue()
+
+
+def _npz_bytes(out: Path) -> dict[str, bytes]:
+    return {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*.npz"))}
+
+
+@pytest.fixture(scope="module")
+def three_scans(tmp_path_factory):
+    """(data root with 3 sample scans, --out of a clean in-process CLI run over them, one
+    torch thread as in a worker)."""
+    import torch
+
+    from conftest import SAMPLES
+    tmp = tmp_path_factory.mktemp("three")
+    data = _copy_sample_scans(SAMPLES, tmp, 3)
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        code, err = _cli("pseudo-label", "--data", str(data), "--out", str(tmp / "clean"), "--no-progress")
+    finally:
+        torch.set_num_threads(n)
+    assert code == 0, err
+    return data, tmp / "clean"
+
+
+def test_two_clean_runs_give_byte_identical_files(three_scans, tmp_path, one_torch_thread):
+    """Same input, same seed -> the same .npz bytes (no timings inside, fixed zip dates);
+    the timings are in logs/pseudo_label_timings.jsonl."""
+    data, clean = three_scans
+    code, err = _cli("pseudo-label", "--data", str(data), "--out", str(tmp_path / "again"), "--no-progress")
+    assert code == 0, err
+    a, b = _npz_bytes(clean), _npz_bytes(tmp_path / "again")
+    assert len(a) == 3 and a == b
+    assert set(read_timings(clean)) == {"00/000000", "00/000001", "00/000002"}
+
+
+@pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="needs POSIX signal masks")
+def test_ctrl_c_to_the_group_stops_cleanly_and_the_rerun_completes(three_scans, tmp_path, one_torch_thread):
+    """SIGINT to the whole process group of ``pseudo-label --workers 2``: exit 130, one
+    'interrupted:' line, no traceback (workers ignore it), no temp files; the rerun resumes
+    and gives the clean run's bytes."""
+    import re
+    data, clean = three_scans
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "sal_lite", "pseudo-label", "--data", str(data), "--out", str(out),
+                             "--workers", "2", "--no-progress"], cwd=Path(__file__).resolve().parents[1],
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env=os.environ | {"OMP_NUM_THREADS": "1"})
+    try:
+        deadline = time.time() + 300
+        while not list(out.rglob("0*.npz")) and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before it could be interrupted"
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=300)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "error" not in err.lower(), err
+    lines = [ln for ln in err.splitlines() if "interrupted" in ln]
+    assert len(lines) == 1 and re.fullmatch(
+        r"interrupted: [123] of 3 scans written; rerun the same command to resume", lines[0]), err
+    assert not list(out.rglob(".*.tmp*")) and not list(out.glob(".sal_lite.lock*"))
+    code, err = _cli("pseudo-label", "--data", str(data), "--out", str(out), "--no-progress")
+    assert code == 0, err
+    assert _npz_bytes(out) == _npz_bytes(clean)
+
+
+def test_a_second_run_into_the_same_out_is_refused_until_the_first_is_gone(tmp_path, capsys):
+    """The lock file names the live holder; a dead holder's lock is taken over with a note."""
+    import json
+    import socket
+    data = make_dataset(tmp_path / "data", 2)
+    out = tmp_path / "out"
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        out.mkdir()
+        (out / ".sal_lite.lock.shard0of1").write_text(json.dumps(
+            {"pid": other.pid, "host": socket.gethostname(), "command": "python -m sal_lite pseudo-label ..."}))
+        with pytest.raises(RuntimeError, match=rf"another run is writing into it \(pid {other.pid} on "
+                                               rf"{socket.gethostname()}: python -m sal_lite pseudo-label"):
+            run_dataset(data, out, CFG, progress=False, stages_factory=fake_stages)
+        assert not list(out.rglob("*.npz"))
+        s = run_dataset(data, out, CFG, shard=(1, 2), progress=False, stages_factory=fake_stages)
+        assert s["processed"] == 1                     # another shard has its own lock
+    finally:
+        other.kill()
+        other.wait()
+    capsys.readouterr()
+    s = run_dataset(data, out, CFG, progress=False, stages_factory=fake_stages)
+    assert (s["processed"], s["skipped"]) == (1, 1)
+    assert f"taking over the stale lock {out / '.sal_lite.lock.shard0of1'} (pid {other.pid} is gone)" \
+        in capsys.readouterr().err
+    assert not list(out.glob(".sal_lite.lock*"))
+
+
+def test_out_with_other_files_is_refused(tmp_path):
+    """A folder holding files pseudo-label did not write is refused before any work
+    (--overwrite writes into it); one it wrote, marker or not, is resumed."""
+    data = make_dataset(tmp_path / "data", 2)
+    out = tmp_path / "out"
+    (out / "sequences" / "00" / "velodyne").mkdir(parents=True)
+    (out / "sequences" / "00" / "velodyne" / "000000.bin").write_bytes(b"\0" * 16)
+    with pytest.raises(FileExistsError, match=r"--out .*out: expected an empty or new folder, found 1 file "
+                                              r"\(sequences/00/velodyne/000000\.bin\); --overwrite"):
+        run_dataset(data, out, CFG, progress=False, stages_factory=fake_stages)
+    assert not list(out.rglob("*.npz"))
+    assert run_dataset(data, out, CFG, overwrite=True, progress=False, stages_factory=fake_stages)["processed"] == 2
+    legacy = tmp_path / "legacy"                        # written before the marker file existed
+    run_dataset(data, legacy, CFG, progress=False, stages_factory=fake_stages)
+    (legacy / ".sal_lite_out.json").unlink()
+    assert run_dataset(data, legacy, CFG, progress=False, stages_factory=fake_stages)["skipped"] == 2
+
+
+TERM_SCRIPT = """
+import sys, functools
+sys.path.insert(0, {tests!r})
+from test_engine import fake_stages
+from sal_lite.errors import Interrupted
+from sal_lite.lidar.engine import get_config
+from sal_lite.lidar.runner import run_dataset
+try:
+    run_dataset({data!r}, {out!r}, get_config("classroom"), progress=False,
+                stages_factory=functools.partial(fake_stages, delay_s=1.5))
+except Interrupted as e:
+    print(f"interrupted: {{e}}", file=sys.stderr)
+    sys.exit(128 + e.signum)
+"""
+
+
+def test_sigterm_finishes_the_current_scan_and_stops(tmp_path):
+    """SIGTERM during scan 2 of 4 (in-process): scan 2 is finished and written, 3 and 4 are
+    not started; Interrupted(SIGTERM) says 2 of 4 (the CLI exits 143); the summary is written."""
+    import json
+    data = make_dataset(tmp_path / "data", 4)
+    out = tmp_path / "out"
+    script = TERM_SCRIPT.format(tests=str(Path(__file__).parent), data=str(data), out=str(out))
+    proc = subprocess.Popen([sys.executable, "-c", script], start_new_session=True, stderr=subprocess.PIPE, text=True)
+    first = pseudo_path(out, "00", "000000")
+    deadline = time.time() + 120
+    while not first.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err and "interrupted: 2 of 4 scans written; rerun the same command to resume" in err
+    assert sorted(p.name for p in out.rglob("*.npz")) == ["000000.npz", "000001.npz"]
+    summary = json.loads((out / "logs" / "pseudo_label_shard0of1.json").read_text())
+    assert summary["interrupted"] == signal.SIGTERM and summary["processed"] == 2
