@@ -172,6 +172,13 @@ def test_train_and_predict_commands_on_a_gt_sequence(tmp_path, monkeypatch):
     assert tok.shape == (int(inst.max()), 0) and settings["preset"] == "classroom"
     again = load_samples(tmp_path, "pseudo", labels_root=tmp_path / "run" / "out" / "predict")   # pseudo layout
     assert [s.scan_id for s in again] == ["000000", "000001"] and np.array_equal(again[1].instance, inst)
+    before = pred.read_bytes()                             # a rerun into its own --out is fine
+    assert infer.run(q.parse_args(["--ckpt", str(ck), "--data", str(seq), "--obj-threshold", "0.0"])) == 0
+    assert pred.read_bytes() == before
+    with pytest.raises(FileExistsError, match=r"--out .*sequences/00: expected an empty or new folder, found "
+                                              r"4 files \(labels/000000\.label, .*; --overwrite"):
+        infer.run(q.parse_args(["--ckpt", str(ck), "--data", str(seq), "--out", str(seq)]))   # a dataset
+    assert not (seq / "sequences").exists()
 
 
 def test_pseudo_label_training_with_frankenfrustum_predicts_unit_tokens(tmp_path):

@@ -8,7 +8,10 @@ token per instance, written in the pseudo-label format (``sal_lite.lidar.pseudo_
 layout: ``OUT/sequences/XX/pseudo/NNNNNN.npz``, as ``pseudo-label`` writes it, so every reader
 of pseudo-labels (``train --labels pseudo --labels-root OUT``, ``prompt --labels``, the
 zero-shot evaluation) reads predictions too. OUT defaults to ``out/predict``, never the
-input dataset.
+input dataset; an OUT holding files that ``predict`` did not write (a pseudo-label root, a
+dataset) is refused unless ``--overwrite`` (:func:`~sal_lite.utils.claim_out_dir`), a second
+run into it while one is writing is refused (:class:`~sal_lite.utils.OutputLock`), and
+SIGINT / SIGTERM stop it between two scans (exit 130 / 143).
 
     python -m sal_lite predict --ckpt runs/classroom.pt --data data_samples/kitti/sequences/00
     # -> out/predict/sequences/00/pseudo/000000.npz ...
@@ -21,8 +24,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..errors import Interrupted
 from ..lidar.pseudo_io import pseudo_path, write_pseudo
-from ..utils import ensure_writable_dir, positive_int
+from ..utils import DeferredSignals, OutputLock, claim_out_dir, ensure_writable_dir, positive_int
 from ..utils import load_checkpoint as _load
 from .network import SALModel
 from .presets import InferConfig, Preset, preset_from_dict
@@ -148,14 +152,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--obj-threshold", type=float, default=None, help="override the preset's objectness cut")
     p.add_argument("--overlap-threshold", type=float, default=None, help="override the overlap filter (0 = off)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="write into an --out that holds files predict did not write (e.g. a pseudo-label root)")
 
 
 def predict_dataset(ckpt: str | Path, data: str | Path, out: str | Path, obj_threshold: float | None = None,
                     overlap_threshold: float | None = None, point_columns: int | None = None,
-                    limit: int | None = None) -> list[Path]:
+                    limit: int | None = None, overwrite: bool = False) -> list[Path]:
     """Predict every scan (the first ``limit``) of each sequence under ``data`` with the model
     ``ckpt`` and write ``out/sequences/XX/pseudo/NNNNNN.npz`` (pseudo-label format); thresholds
-    default to the checkpoint preset's. Returns the folders written."""
+    default to the checkpoint preset's. Returns the folders written.
+
+    ``out`` must be new, empty or predict's own unless ``overwrite``; raises
+    :class:`~sal_lite.errors.Interrupted` after a SIGINT / SIGTERM (between two scans)."""
     from tqdm import tqdm
 
     from ..data import load_sequence
@@ -165,23 +174,29 @@ def predict_dataset(ckpt: str | Path, data: str | Path, out: str | Path, obj_thr
     opened = [load_sequence(d, point_columns) for d in seqs]
     if not any(len(q) for q in opened):
         raise FileNotFoundError(f"{data}: expected scans velodyne/NNNNNN.bin, got none")
+    claim_out_dir(out, "predict", overwrite)
     for seq_dir, seq in zip(seqs, opened):                        # before any computation
         ensure_writable_dir(pseudo_path(out, seq_dir.name, "x").parent, "--out")
         check_sequence(seq, cameras=False)
     model, preset = load_model(ckpt)
     cfg = InferConfig(preset.infer.obj_threshold if obj_threshold is None else obj_threshold,
                       preset.infer.overlap_threshold if overlap_threshold is None else overlap_threshold)
-    written = []
-    for seq_dir, seq in zip(seqs, opened):
-        scans = seq.scan_ids[:limit]
-        for sid in tqdm(scans, desc=f"predict {seq_dir.name}"):
-            inst, tok = predict_points(model, load_frame(seq, sid, images=False, labels=False).points, cfg)
-            write_pseudo(pseudo_path(out, seq_dir.name, sid), inst, tok,
-                         {"source": "sal_model", "ckpt": str(ckpt), "preset": preset.name,
-                          "obj_threshold": cfg.obj_threshold, "overlap_threshold": cfg.overlap_threshold})
-        folder = pseudo_path(out, seq_dir.name, "x").parent
-        print(f"wrote {len(scans)} predictions to {folder}")
-        written.append(folder)
+    written, n_done, n_all = [], 0, sum(len(q.scan_ids[:limit]) for q in opened)
+    with OutputLock(out), DeferredSignals() as signals:
+        for seq_dir, seq in zip(seqs, opened):
+            scans = seq.scan_ids[:limit]
+            for sid in tqdm(scans, desc=f"predict {seq_dir.name}"):
+                if signals.pending() is not None:
+                    raise Interrupted(signals.signum, f"{n_done} of {n_all} scans written; rerun the same "
+                                                      f"command to write them all")
+                inst, tok = predict_points(model, load_frame(seq, sid, images=False, labels=False).points, cfg)
+                write_pseudo(pseudo_path(out, seq_dir.name, sid), inst, tok,
+                             {"source": "sal_model", "ckpt": str(ckpt), "preset": preset.name,
+                              "obj_threshold": cfg.obj_threshold, "overlap_threshold": cfg.overlap_threshold})
+                n_done += 1
+            folder = pseudo_path(out, seq_dir.name, "x").parent
+            print(f"wrote {len(scans)} predictions to {folder}")
+            written.append(folder)
     return written
 
 
@@ -189,5 +204,5 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     predict_dataset(args.ckpt, args.data, args.out, args.obj_threshold, args.overlap_threshold,
-                    args.point_columns, args.limit)
+                    args.point_columns, args.limit, args.overwrite)
     return 0
