@@ -186,43 +186,52 @@ _MAX_LISTED = 1000                     # files counted in a refusal before "1000
 
 
 def claim_out_dir(path: str | os.PathLike, command: str, overwrite: bool = False,
-                  own: tuple[str, ...] = (), what: str = "--out", flag: str = "--overwrite") -> Path:
+                  own: tuple[str, ...] = (), settings: dict | None = None, what: str = "--out",
+                  flag: str = "--overwrite") -> Path:
     """Make ``path`` this command's output folder, refusing another's; -> path.
 
     Called by every command that writes a folder, before any computation. Creates the
     folder (:func:`ensure_writable_dir`) and accepts it when it has no files (empty
     sub-folders, :data:`OUT_MARKER` and lock files do not count), when its
     :data:`OUT_MARKER` names ``command`` (a folder this command created: a rerun, a
-    resume), when every file matches one of the ``own`` glob patterns (relative POSIX
-    paths: the files this command writes, for folders made before the marker existed) and
-    no marker names another command, or when ``overwrite``. Then (re)writes the marker
-    naming ``command``. Otherwise raises FileExistsError naming the folder, how many files
-    it has and the first few: nothing is written.
+    resume) and, if ``settings`` is given, the same settings (JSON values: a rerun with other
+    ones would mix two outputs), when every file matches one of the ``own`` glob patterns
+    (relative POSIX paths: the files this command writes, for folders made before the marker
+    existed) and no marker names another command, or when ``overwrite``. Then (re)writes
+    the marker. Otherwise raises FileExistsError naming the folder, how many files it has
+    and the first few (or the settings that differ): nothing is written.
     """
     path = ensure_writable_dir(path, what)
     marker = path / OUT_MARKER
-    owner = _marker_command(marker)
-    if owner == command:
-        return path
-    files = _files(path)
+    owner, had = _marker(marker)
+    want = json.loads(json.dumps(settings)) if settings is not None else None
+    files = [] if owner == command else _files(path)
+    if owner == command and want is not None and had != want and not overwrite:
+        diff = [f"{k}: {(had or {}).get(k)} -> {want.get(k)}" for k in sorted(set(had or {}) | set(want))
+                if (had or {}).get(k) != want.get(k)]
+        raise FileExistsError(f"{what} {path}: written by '{command}' with other settings ({'; '.join(diff[:4])}); "
+                              f"use another {what}, or {flag} writes into it anyway")
     if files and not overwrite and (owner is not None or not own or not all(
             any(fnmatch.fnmatchcase(f, pat) for pat in own) for f in files)):
         n = f"{len(files)}+" if len(files) >= _MAX_LISTED else str(len(files))
-        shown = ", ".join(sorted(files)[:3]) + (", …" if len(files) > 3 else "")
+        shown = ", ".join(files[:3]) + (", …" if len(files) > 3 else "")
         by = f" written by '{owner}'" if owner else ""
         raise FileExistsError(f"{what} {path}: expected an empty or new folder, found {n} "
                               f"file{'s' if len(files) != 1 else ''}{by} ({shown}); "
                               f"{flag} writes into it anyway")
-    atomic_write(marker, json.dumps({"command": command}).encode() + b"\n")
+    if (owner, had) != (command, want):
+        atomic_write(marker, json.dumps({"command": command, "settings": want}).encode() + b"\n")
     return path
 
 
-def _marker_command(marker: Path) -> str | None:
-    """The command named by an output folder's marker file (None: no marker, or unreadable)."""
+def _marker(marker: Path) -> tuple[str | None, dict | None]:
+    """(command, settings) named by an output folder's marker file ((None, None): no
+    marker, or an unreadable one)."""
     try:
-        return str(json.loads(marker.read_text())["command"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
+        d = json.loads(marker.read_text())
+        return str(d["command"]), d.get("settings")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None, None
 
 
 def _files(path: Path) -> list[str]:

@@ -233,3 +233,33 @@ def test_cli_preset_reproduces_shipped_sample_scan(tmp_path, samples_dir: Path):
     import cv2
     ia, ib = (cv2.imread(str(d / "image_2/000000.png")) for d in (new, shipped))
     assert ia.shape == ib.shape and (ia != ib).any(2).mean() < 1e-3
+
+
+def test_synth_out_is_never_mixed(tmp_path):
+    """synth reruns into its own --out with the same flags; another seed, or a folder with
+    other files, is refused before anything is rendered (--overwrite writes anyway)."""
+    from sal_lite.cli import main
+    small = ["--scans", "1", "--azimuth-steps", "128", "--image-scale", "0.25", "--no-shadows"]
+    out = tmp_path / "s"
+    assert main(["synth", *small, "--out", str(out)]) == 0
+    scan = out / "sequences" / "00" / "velodyne" / "000000.bin"
+    before = scan.read_bytes()
+    assert main(["synth", *small, "--out", str(out)]) == 0 and scan.read_bytes() == before
+    with pytest.raises(FileExistsError, match=r"written by 'synth' with other settings \(seed: 0 -> 1\)"):
+        cli_run(["synth", *small, "--seed", "1", "--out", str(out)])
+    assert scan.read_bytes() == before
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match=r"--out .*other: expected an empty or new folder, found 1 file "
+                                              r"\(notes\.txt\); --overwrite"):
+        cli_run(["synth", *small, "--out", str(other)])
+    assert not (other / "sequences").exists()
+    assert main(["synth", *small, "--seed", "1", "--out", str(out), "--overwrite"]) == 0
+    assert scan.read_bytes() != before
+
+
+def cli_run(argv: list[str]) -> int:
+    """``python -m sal_lite`` without the error reporting of ``main`` (errors propagate)."""
+    from sal_lite.cli import run_command
+    return run_command(argv)

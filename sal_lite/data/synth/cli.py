@@ -11,7 +11,7 @@ import time
 
 from .render import PRESETS
 from .rigs import RIGS
-from ...utils import ensure_writable_dir, positive_int
+from ...utils import claim_out_dir, positive_int
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -22,7 +22,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rig", choices=sorted(RIGS), default="kitti", help="sensor rig")
     p.add_argument("--scans", type=positive_int, default=4, help="number of scans (consecutive, see --interval)")
     p.add_argument("--seed", type=int, default=0, help="street / noise seed; same seed -> identical files")
-    p.add_argument("--out", required=True, help="output folder (gets sequences/00/)")
+    p.add_argument("--out", required=True, help="output folder (gets sequences/00/); refused if it holds other files, "
+                                                "or synth output made with other flags")
+    p.add_argument("--overwrite", action="store_true",
+                   help="write into an --out that holds other files (files of the same names are replaced, others kept)")
     p.add_argument("--preset", choices=sorted(PRESETS), default="samples",
                    help="realism settings: 'samples' = the shipped data_samples (0.3 deg, 2 cm, rolling shutter, "
                         "2 cm noise, 5 %% dropout), 'ideal' = no error, no noise, no rolling shutter")
@@ -56,9 +59,10 @@ def knobs_from_args(args: argparse.Namespace) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from .sequence import generate_sequence
-    ensure_writable_dir(args.out, "--out")                       # before rendering
+    knobs = knobs_from_args(args)
+    claim_out_dir(args.out, "synth", args.overwrite,                # before rendering
+                  settings={"rig": args.rig, "scans": args.scans, "seed": args.seed, **knobs})
     t0 = time.perf_counter()
-    root = generate_sequence(args.out, rig=args.rig, n_scans=args.scans, seed=args.seed, progress=True,
-                             **knobs_from_args(args))
+    root = generate_sequence(args.out, rig=args.rig, n_scans=args.scans, seed=args.seed, progress=True, **knobs)
     print(f"wrote {args.scans} {args.rig} scan(s) to {root} in {time.perf_counter() - t0:.1f} s")
     return 0
