@@ -367,6 +367,31 @@ def ignore_signals_in_worker() -> None:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, DeferredSignals.SIGNALS)
 
 
+def relative_name(text: object, where: str, single: bool = False) -> str:
+    """``text`` if it is a relative path inside its folder (no absolute path, drive, ``..``,
+    empty or ``.`` part; ``single``: also no separator at all, a plain file / folder name);
+    else ValueError naming ``where``. Used for names read from data files (camera names,
+    image folders) before they become paths."""
+    from pathlib import PurePosixPath, PureWindowsPath
+    s = str(text)
+    parts = s.replace("\\", "/").split("/")
+    bad = (not s or s != s.strip() or "\0" in s or PurePosixPath(s).is_absolute()
+           or PureWindowsPath(s).drive or any(p in ("", ".", "..") for p in parts)
+           or (single and len(parts) > 1))
+    if bad:
+        kind = "a plain name (no '/', '\\' or '..')" if single else "a relative path inside the folder (no '..', not absolute)"
+        raise ValueError(f"{where}: {s!r} is not {kind}")
+    return s
+
+
+def inside(path: str | os.PathLike, root: str | os.PathLike, where: str) -> Path:
+    """``path`` if it resolves (symlinks followed) inside ``root``; else ValueError naming ``where``."""
+    p, r = Path(path).resolve(), Path(root).resolve()
+    if p != r and r not in p.parents:
+        raise ValueError(f"{where}: {path} would be written outside {root}")
+    return Path(path)
+
+
 def positive_int(text: str) -> int:
     """argparse type: an integer >= 1 (``--workers``, ``--limit``, ``--scans`` ...)."""
     try:

@@ -260,3 +260,88 @@ def test_tour_on_converted_real_scan(nusc_sample, tmp_path, capsys):
     assert sorted(p.stem for p in (tmp_path / "fig").glob("*.png")) == [
         "bev", "camera_ring", "depth_overlay", "image", "panoptic"]
     assert "34688 points, 58.3% in a camera frustum, 66 instances"   # 69 boxes, 3 hold no point in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------- untrusted .pkl, --out
+class _Payload:
+    """Unpickling it creates ``marker`` (what a crafted info file would do)."""
+
+    def __init__(self, marker: Path):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def _tiny_info(tmp: Path, items: list[dict], metainfo: dict | None = None, name: str = "info.pkl") -> Path:
+    """An info .pkl beside a 2-point scan and an 8x8 image (every item uses them)."""
+    import pickle
+    np.zeros(10, np.float32).tofile(tmp / "scan.pcd.bin")
+    cv2.imwrite(str(tmp / "front.jpg"), np.zeros((8, 8, 3), np.uint8))
+    (tmp / name).write_bytes(pickle.dumps({"metainfo": metainfo or {"info_version": "1.1"}, "data_list": items}))
+    return tmp / name
+
+
+def _item(idx=0, cam="CAM_FRONT") -> dict:
+    return {"sample_idx": idx, "lidar_points": {"num_pts_feats": 5, "lidar_path": "scan.pcd.bin",
+                                                "lidar2ego": np.eye(4)},
+            "images": {cam: {"img_path": "front.jpg", "cam2img": np.eye(3), "lidar2cam": np.eye(4)}}}
+
+
+def test_crafted_pkl_never_runs(tmp_path):
+    """The payload is real (pickle.load creates the marker); convert refuses the file
+    without creating it, and writes nothing."""
+    import pickle
+    control = tmp_path / "control"
+    pickle.loads(pickle.dumps({"x": _Payload(control)}))
+    assert control.exists()
+    marker = tmp_path / "PWNED"
+    (tmp_path / "crafted.pkl").write_bytes(pickle.dumps({"metainfo": {}, "data_list": [_Payload(marker)]}))
+    with pytest.raises(ValueError, match=r"crafted\.pkl: expected a toolbox info \.pkl of plain values and numpy "
+                                         r"arrays, got a pickle that needs (io|builtins)\.open; refused"):
+        convert_toolbox_info(tmp_path / "crafted.pkl", tmp_path / "out")
+    assert not marker.exists() and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("items, meta, pattern", [
+    ([_item(cam="../../../X")], None, r"data_list\[0\]\['images'\]: camera name: '\.\./\.\./\.\./X' is not a plain name"),
+    ([_item(cam="/tmp/X")], None, r"camera name: '/tmp/X' is not a plain name"),
+    ([_item(cam="a\\b")], None, r"camera name: 'a\\\\b' is not a plain name"),
+    ([_item(idx=-1)], None, r"data_list\[0\]: sample_idx is -1, expected a non-negative integer"),
+    ([_item(idx="3")], None, r"data_list\[0\]: sample_idx is '3', expected a non-negative integer"),
+    ([_item(0), _item(1), _item(0)], None, r"data_list\[2\]: sample_idx 0 is also data_list\[0\]'s"),
+    ([_item()], {"info_version": "2.0"}, r"metainfo\['info_version'\] is '2\.0', expected one of \['1\.1'\]"),
+], ids=["cam-dotdot", "cam-absolute", "cam-backslash", "idx-negative", "idx-text", "idx-duplicate", "version-2.0"])
+def test_bad_names_and_ids_are_refused_before_anything_is_written(tmp_path, items, meta, pattern):
+    info = _tiny_info(tmp_path, items, meta)
+    with pytest.raises(ValueError, match=pattern):
+        convert_toolbox_info(info, tmp_path / "out")
+    assert not (tmp_path / "out").exists() and not (tmp_path / "X").exists()
+
+
+def test_convert_out_is_never_mixed(tmp_path):
+    """A rerun of the same conversion is fine; another .pkl into the same --out, or an --out
+    with other files, is refused before writing (--overwrite writes anyway)."""
+    from sal_lite.cli import run_command
+    a = _tiny_info(tmp_path, [_item(0), _item(1)], name="a.pkl")
+    b = _tiny_info(tmp_path, [_item(5)], name="b.pkl")
+    out = tmp_path / "out"
+    assert run_command(["convert", "toolbox-info", "--info", str(a), "--out", str(out)]) == 0
+    assert run_command(["convert", "toolbox-info", "--info", str(a), "--out", str(out)]) == 0
+    with pytest.raises(FileExistsError, match=r"written by 'convert' with other settings \(info: .*a\.pkl -> .*b\.pkl\)"):
+        run_command(["convert", "toolbox-info", "--info", str(b), "--out", str(out)])
+    assert sorted(p.name for p in (out / "sequences" / "00" / "velodyne").iterdir()) == ["000000.bin", "000001.bin"]
+    with pytest.raises(FileExistsError, match=r"--out .*sequences: expected an empty or new folder, found \d+ files"):
+        run_command(["convert", "toolbox-info", "--info", str(b), "--out", str(out / "sequences")])
+    assert run_command(["convert", "toolbox-info", "--info", str(b), "--out", str(out), "--overwrite"]) == 0
+    assert (out / "sequences" / "00" / "velodyne" / "000005.bin").is_file()
+
+
+def test_cameras_json_image_dir_outside_the_sequence_is_refused(tmp_path):
+    root = convert_toolbox_info(_tiny_info(tmp_path, [_item()]), tmp_path / "out")
+    spec = json.loads((root / "cameras.json").read_text())
+    spec["cameras"][0]["image_dir"] = "../../.."
+    (root / "cameras.json").write_text(json.dumps(spec))
+    with pytest.raises(ValueError, match=r"cameras\.json: camera 0 \('CAM_FRONT'\): key 'image_dir' .*'\.\./\.\./\.\.' "
+                                         r"is not a relative path inside the folder"):
+        load_sequence(root)

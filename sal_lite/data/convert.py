@@ -10,6 +10,13 @@ pseudo-labels nuScenes). Two sources, one output:
 * ``python -m sal_lite convert toolbox-info --info PKL --out OUT``: the info ``.pkl`` (version
   1.1: ``{metainfo, data_list}``, ``cam2img``, ``lidar2cam``, ``lidar2ego``, ``ego2global``,
   ``instances``) of a widely used 3D-detection toolbox; file paths relative to the pkl's folder.
+  The pickle is read by :class:`InfoUnpickler` (plain containers, numbers, strings and numpy
+  arrays only: a crafted file cannot run code), and every camera name and ``sample_idx`` is
+  checked (a plain name; non-negative, unique) before anything is written.
+
+Both refuse an ``--out`` that holds other files, or a conversion of another input
+(:func:`~sal_lite.utils.claim_out_dir`; ``--overwrite`` writes into it anyway), and never
+write outside ``--out``.
 
 Output: ``OUT/sequences/NN/`` exactly as :mod:`sal_lite.data.kitti` reads it (the layout of
 ``data_samples/nuscenes/sequences/00``): ``velodyne/NNNNNN.bin`` (N, 4) float32 x y z
@@ -55,7 +62,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..utils import atomic_write
+from ..utils import atomic_write, claim_out_dir, inside, relative_name
 from .frame import Camera, Frame
 from .kitti import read_bin, read_image, write_frame, write_lidar_poses, write_rig
 from .labels import encode_labels
@@ -74,6 +81,7 @@ CATEGORY_TO_SEMKITTI: tuple[tuple[str, int], ...] = (
     ("human.pedestrian", 30), ("pedestrian", 30),
 )
 OTHER_OBJECT = 99
+INFO_VERSIONS = ("1.1",)       # toolbox info versions read (metainfo['info_version'], when present)
 
 
 def semkitti_id(category: str) -> int:
@@ -145,29 +153,88 @@ def box_labels(box_index: np.ndarray, categories: list[str]) -> np.ndarray:
     return encode_labels(sem, inst)
 
 
-def write_scan(root: str | Path, frame: Frame, pose: np.ndarray | None = None) -> Path:
-    """Write one converted scan (multi-camera layout, calibration in ``cameras.json``)."""
+def write_scan(root: str | Path, frame: Frame, out: str | Path | None = None) -> Path:
+    """Write one converted scan (multi-camera layout, calibration in ``cameras.json``);
+    with ``out``, first check that every folder written resolves inside it."""
     root = Path(root)
+    for c in frame.cameras:
+        relative_name(c.name, f"scan {frame.scan_id}: camera name", single=True)
+    if out is not None:
+        for sub in ["velodyne", *(c.name for c in frame.cameras)]:
+            inside(root / sub, out, "--out")
     write_frame(root, frame, multi_camera=True)
     write_rig(root, frame.cameras, multi_camera=True)
     return root
 
 
 # --------------------------------------------------------------------------- toolbox info .pkl
+class InfoUnpickler(pickle.Unpickler):
+    """Unpickles plain values only: dicts, lists, tuples, sets, strings, bytes, numbers and
+    numpy arrays / scalars / dtypes. Any other global (a class, a function such as
+    ``os.system``) raises ``pickle.UnpicklingError`` before it is looked up, so a crafted
+    file cannot run code."""
+
+    ALLOWED = {
+        ("builtins", n) for n in ("set", "frozenset", "bytearray", "complex", "slice", "range")
+    } | {("collections", "OrderedDict"), ("_codecs", "encode")} | {
+        (m, n) for m in ("numpy.core.multiarray", "numpy._core.multiarray") for n in ("_reconstruct", "scalar")
+    } | {("numpy", "ndarray"), ("numpy", "dtype")}
+
+    def find_class(self, module: str, name: str):
+        if (module, name) in self.ALLOWED or (module == "numpy.dtypes" and name.endswith("DType")):
+            return super().find_class(module, name)
+        raise pickle.UnpicklingError(f"needs {module}.{name}")
+
+
 def read_toolbox_info(path: str | Path) -> dict:
-    """Load a toolbox info ``.pkl`` ({metainfo, data_list}); errors name the file and the key."""
+    """Load a toolbox info ``.pkl`` ({metainfo, data_list}) with :class:`InfoUnpickler`;
+    errors name the file and the key (a supported ``info_version`` only)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: info file not found")
     with open(path, "rb") as f:
         try:
-            info = pickle.load(f)
+            info = InfoUnpickler(f).load()
+        except pickle.UnpicklingError as e:
+            if str(e).startswith("needs "):
+                raise ValueError(f"{path}: expected a toolbox info .pkl of plain values and numpy arrays, got a "
+                                 f"pickle that {e}; refused: loading it could run code") from None
+            raise ValueError(f"{path}: not a readable pickle (UnpicklingError: {e})") from None
         except Exception as e:  # noqa: BLE001 - any unpickling failure is a bad file
             raise ValueError(f"{path}: not a readable pickle ({type(e).__name__}: {e})") from None
     if not isinstance(info, dict) or "data_list" not in info:
         raise ValueError(f"{path}: expected a dict with 'metainfo' and 'data_list' (info version 1.1), "
                          f"got {type(info).__name__}" + (f" with keys {sorted(info)}" if isinstance(info, dict) else ""))
+    meta = info.get("metainfo", {})
+    version = meta.get("info_version") if isinstance(meta, dict) else None
+    if version is not None and str(version) not in INFO_VERSIONS:
+        raise ValueError(f"{path}: metainfo['info_version'] is {version!r}, expected one of {list(INFO_VERSIONS)}")
+    if not isinstance(info["data_list"], list):
+        raise ValueError(f"{path}: 'data_list' is a {type(info['data_list']).__name__}, expected a list of samples")
+    check_samples(info["data_list"], str(path))
     return info
+
+
+def check_samples(data_list: list, where: str) -> None:
+    """Before anything is written: each entry is a dict, its ``sample_idx`` (default 0) a
+    non-negative integer unique in the list, its camera names plain names (they become
+    folders). Raises ValueError naming ``where`` and the entry."""
+    seen: dict[int, int] = {}
+    for i, item in enumerate(data_list):
+        w = f"{where}: data_list[{i}]"
+        if not isinstance(item, dict):
+            raise ValueError(f"{w}: expected a dict, got {type(item).__name__}")
+        idx = item.get("sample_idx", 0)
+        if isinstance(idx, bool) or not isinstance(idx, (int, np.integer)) or idx < 0:
+            raise ValueError(f"{w}: sample_idx is {idx!r}, expected a non-negative integer (it names the scan file)")
+        if int(idx) in seen:
+            raise ValueError(f"{w}: sample_idx {int(idx)} is also data_list[{seen[int(idx)]}]'s; "
+                             f"expected one sample per index")
+        seen[int(idx)] = i
+        images = item.get("images", {})
+        if isinstance(images, dict):
+            for name in images:
+                relative_name(name, f"{w}['images']: camera name", single=True)
 
 
 def _need(d: dict, key: str, where: str):
@@ -203,20 +270,24 @@ def toolbox_frame(item: dict, folder: Path, categories: list[str], where: str,
 
 
 def convert_toolbox_info(info: str | Path, out: str | Path, sequence: str = "00",
-                         image_scale: float = 1.0) -> Path:
+                         image_scale: float = 1.0, overwrite: bool = False) -> Path:
     """Convert every sample of a toolbox info ``.pkl`` into ``out/sequences/<sequence>``; returns it.
 
     image_scale: resize factor of the images (calibration scaled to match), 1 = as recorded.
+    ``out`` is claimed (:func:`~sal_lite.utils.claim_out_dir`) once the file has been read
+    and checked: new, empty, or this very conversion's, unless ``overwrite``.
     """
     info = Path(info)
     spec = read_toolbox_info(info)
     cat_map = spec.get("metainfo", {}).get("categories", {})
     categories = [n for n, _ in sorted(cat_map.items(), key=lambda kv: kv[1])]
+    claim_out_dir(out, "convert", overwrite, settings={"source": "toolbox-info", "info": str(info.resolve()),
+                                                       "sequence": sequence, "image_scale": image_scale})
     root = Path(out) / "sequences" / sequence
     poses = []
     for i, item in enumerate(spec["data_list"]):
         frame, _ = toolbox_frame(item, info.parent, categories, f"{info}: data_list[{i}]", image_scale)
-        write_scan(root, frame)
+        write_scan(root, frame, out)
         poses.append(frame.pose)
     write_lidar_poses(root, np.stack(poses), None)
     return root
@@ -269,10 +340,12 @@ def nuscenes_frame(nusc, sample: dict, sid: str, image_scale: float = 1.0) -> tu
 
 
 def convert_nuscenes(dataroot: str | Path, version: str, out: str | Path,
-                     scenes: list[str] | None = None, image_scale: float = 1.0) -> list[Path]:
+                     scenes: list[str] | None = None, image_scale: float = 1.0,
+                     overwrite: bool = False) -> list[Path]:
     """Convert the keyframes of each scene (all, or those named) into ``out/sequences/NN``.
 
     image_scale: resize factor of the images (calibration scaled to match), 1 = as recorded.
+    ``out`` is claimed as in :func:`convert_toolbox_info` once the tables are read.
     Writes ``out/scenes.json`` (sequence -> scene name, sample tokens); returns the sequence folders.
     """
     dataroot = Path(dataroot)
@@ -286,6 +359,8 @@ def convert_nuscenes(dataroot: str | Path, version: str, out: str | Path,
     if missing:
         raise ValueError(f"{dataroot / version}/scene.json: no scene {missing} (has "
                          f"{[s['name'] for s in nusc.scene][:10]}...)")
+    claim_out_dir(out, "convert", overwrite, settings={"source": "nuscenes", "dataroot": str(dataroot.resolve()),
+                                                       "version": version, "scenes": scenes, "image_scale": image_scale})
     index, roots = {}, []
     for k, scene in enumerate(chosen):
         root = Path(out) / "sequences" / f"{k:02d}"
@@ -293,7 +368,7 @@ def convert_nuscenes(dataroot: str | Path, version: str, out: str | Path,
         while token:
             sample = nusc.get("sample", token)
             frame, _ = nuscenes_frame(nusc, sample, f"{len(tokens):06d}", image_scale)
-            write_scan(root, frame)
+            write_scan(root, frame, out)
             poses.append(frame.pose)
             tokens.append(token)
             token = sample["next"]
@@ -314,18 +389,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     n.add_argument("--out", required=True, help="output root (sequences/NN/, one per scene)")
     n.add_argument("--scenes", nargs="*", default=None, help="scene names (default: all)")
     n.add_argument("--image-scale", type=float, default=1.0, help="resize images (and calibration) by this factor")
+    n.add_argument("--overwrite", action="store_true", help="write into an --out that holds other files")
     t = sub.add_parser("toolbox-info", help="a 3D-detection toolbox info .pkl (version 1.1)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     t.add_argument("--info", required=True, help="the .pkl; lidar and image paths are relative to its folder")
     t.add_argument("--out", required=True, help="output root (sequences/00/)")
     t.add_argument("--image-scale", type=float, default=1.0, help="resize images (and calibration) by this factor")
+    t.add_argument("--overwrite", action="store_true", help="write into an --out that holds other files")
 
 
 def run(args: argparse.Namespace) -> int:
     if args.source == "nuscenes":
-        roots = convert_nuscenes(args.dataroot, args.version, args.out, args.scenes, args.image_scale)
+        roots = convert_nuscenes(args.dataroot, args.version, args.out, args.scenes, args.image_scale, args.overwrite)
     else:
-        roots = [convert_toolbox_info(args.info, args.out, image_scale=args.image_scale)]
+        roots = [convert_toolbox_info(args.info, args.out, image_scale=args.image_scale, overwrite=args.overwrite)]
     for r in roots:
         print(f"wrote {r} ({len(list((r / 'velodyne').glob('*.bin')))} scans)")
     return 0

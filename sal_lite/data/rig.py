@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..utils import atomic_write
+from ..utils import atomic_write, relative_name
 from .frame import Camera
 
 POINT_COLUMNS = 4                          # SemanticKITTI: x y z remission
@@ -59,7 +59,9 @@ def _camera_entry(c, i: int, path: Path) -> tuple[Camera, str]:
     size = c["size"]
     if (not isinstance(size, list) or len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size)):
         raise ValueError(f"{where}: key 'size' is {size!r}, expected [width, height] (two positive integers, pixels)")
-    return Camera(str(c["name"]), P, T, tuple(size)), str(c.get("image_dir", c["name"]))
+    image_dir = relative_name(c.get("image_dir", c["name"]), f"{where}: key 'image_dir' (the image folder, "
+                              f"relative to the sequence folder)")
+    return Camera(str(c["name"]), P, T, tuple(size)), image_dir
 
 
 def _json_matrix(value, shape: tuple[int, int], where: str) -> np.ndarray:
