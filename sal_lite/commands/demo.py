@@ -25,6 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--query", action="append", default=None, metavar="TEXT",
                    help=f"any-text query, repeatable (default: {', '.join(QUERIES)})")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (report.md, PNGs)")
+    p.add_argument("--overwrite", action="store_true", help="write into an --out that holds files the demo did not write")
     p.add_argument("--threads", type=int, default=1,
                    help="torch CPU threads (1 is fastest on a shared 2-core machine; 0 = torch default)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -35,7 +36,8 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         import torch
         torch.set_num_threads(args.threads)
-    results, path = run_demo(args.data, args.scans, args.ckpt, args.query, args.out, not args.no_progress)
+    results, path = run_demo(args.data, args.scans, args.ckpt, args.query, args.out, not args.no_progress,
+                             overwrite=args.overwrite)
     print(headline(results))
     print(f"report: {path.resolve()}  ({results['meta']['seconds']:.0f} s)")
     return 0

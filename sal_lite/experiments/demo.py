@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 
 from ..data import samples
-from ..utils import ensure_writable_dir
+from ..utils import claim_out_dir
 
 VAL_SCANS = samples.VAL_SCANS
 CKPT: Path | None = None                                 # None = the shipped checkpoint (samples.checkpoint())
@@ -100,6 +100,10 @@ def remove_stale(out: Path, scans: list[str]) -> None:
                 f.unlink()
 
 
+#: the files the demo writes under ``out`` (a folder made before the marker file is its own)
+OWN_FILES = ("pseudo/*.npz", "predictions/*.npz", "*.png", "report.md", "results.json")
+
+
 def check_queries(texts, encoder) -> list[str]:
     from ..prompt.query import check_texts
     return check_texts(list(texts), encoder, "--query")
@@ -107,11 +111,12 @@ def check_queries(texts, encoder) -> list[str]:
 
 def run_demo(data: str | Path | None = None, scans: str | None = None, ckpt: Path | None = None,
              queries: list[str] | None = None, out: str | Path = "out/demo", progress: bool = True,
-             log: Callable[[str], None] = print) -> tuple[dict, Path]:
+             log: Callable[[str], None] = print, overwrite: bool = False) -> tuple[dict, Path]:
     """The demo on ``scans`` (see :func:`resolve_scans`) of ``data`` (default: the shipped
     sample): pseudo-label, predict with ``ckpt`` (default: the shipped checkpoint; absent ->
     the lifted baseline alone), evaluate, write figures, ``report.md`` and ``results.json`` to
-    ``out``. Returns (results, report path)."""
+    ``out`` (new, empty or the demo's own unless ``overwrite``: :func:`~sal_lite.utils.claim_out_dir`).
+    Returns (results, report path)."""
     from tqdm.auto import tqdm
 
     from ..data import load_sequence
@@ -122,7 +127,7 @@ def run_demo(data: str | Path | None = None, scans: str | None = None, ckpt: Pat
     seq = load_sequence(data)
     check_sequence(seq)
     scan_ids = resolve_scans(seq, scans)
-    ensure_writable_dir(out, "--out")                             # before any computation
+    claim_out_dir(out, "demo", overwrite, OWN_FILES)              # before any computation
     encoder = get_encoder()
     queries = check_queries(queries or QUERIES, encoder)
     sal, msg = load_checkpoint_source(ckpt, encoder)
