@@ -167,7 +167,57 @@ def make_env(tmp: Path) -> dict[str, Path]:
     ck = torch.load(CKPT, weights_only=True)
     torch.save(ck, e["resume"])
     e["outdir"] = tmp / "outdir"
+    _round_two_env(e, tmp)
     return e
+
+
+def _tiny_info(tmp: Path, name: str, items: list[dict], metainfo: dict | None = None) -> Path:
+    """A toolbox info .pkl ``tmp/name`` beside a 2-point scan and an 8x8 image."""
+    import pickle
+
+    import cv2
+    np.zeros(10, np.float32).tofile(tmp / "scan.pcd.bin")
+    cv2.imwrite(str(tmp / "front.jpg"), np.zeros((8, 8, 3), np.uint8))
+    (tmp / name).write_bytes(pickle.dumps({"metainfo": metainfo or {"info_version": "1.1"}, "data_list": items}))
+    return tmp / name
+
+
+def _info_item(idx=0, cam="CAM_FRONT") -> dict:
+    return {"sample_idx": idx, "lidar_points": {"num_pts_feats": 5, "lidar_path": "scan.pcd.bin",
+                                                "lidar2ego": np.eye(4)},
+            "images": {cam: {"img_path": "front.jpg", "cam2img": np.eye(3), "lidar2cam": np.eye(4)}}}
+
+
+def _round_two_env(e: dict[str, Path], tmp: Path) -> None:
+    """Inputs of the round-two (part A) cases: existing output folders, untrusted .pkl files,
+    a cameras.json pointing outside its sequence, a lock held by another run."""
+    import json
+    import pickle
+
+    from sal_lite.lidar.pseudo_io import pseudo_path, write_pseudo
+    e["dataset_root"] = tmp / "dataset_root"                          # an existing KITTI-layout root
+    copy_sequence(e["dataset_root"] / "sequences" / "00", scans=SCANS[:1])
+    e["pseudo_root"] = tmp / "pseudo_root"                            # an existing pseudo-label root
+    write_pseudo(pseudo_path(e["pseudo_root"], "00", SCANS[0]), np.zeros(4, np.int32), np.zeros((0, 8), np.float32), {})
+    (e["pseudo_root"] / ".sal_lite_out.json").write_text(json.dumps({"command": "pseudo-label", "settings": None}))
+    info = tmp / "info"
+    info.mkdir()
+    e["info_ok"] = _tiny_info(info, "ok.pkl", [_info_item()])
+    e["info_cam_dotdot"] = _tiny_info(info, "cam_dotdot.pkl", [_info_item(cam="../../../ESCAPED")])
+    e["info_neg_idx"] = _tiny_info(info, "neg_idx.pkl", [_info_item(idx=-1)])
+    e["info_dup_idx"] = _tiny_info(info, "dup_idx.pkl", [_info_item(0), _info_item(0)])
+    e["info_v2"] = _tiny_info(info, "v2.pkl", [_info_item()], {"info_version": "2.0"})
+    e["info_crafted"] = info / "crafted.pkl"
+    e["info_crafted"].write_bytes(pickle.dumps({"metainfo": {}, "data_list": [Payload(e["marker"])]}))
+    e["conv_out"] = tmp / "conv_out"
+    e["image_dir_up"] = _inverted_rig(tmp / "image_dir_up")
+    spec = json.loads((e["image_dir_up"] / "cameras.json").read_text())
+    spec["cameras"][0]["image_dir"] = "../../.."
+    (e["image_dir_up"] / "cameras.json").write_text(json.dumps(spec))
+    e["locked"] = tmp / "locked"                                      # a run on another host holds the lock
+    e["locked"].mkdir()
+    (e["locked"] / ".sal_lite.lock.shard0of1").write_text(json.dumps(
+        {"pid": 4242, "host": "otherhost", "command": "python -m sal_lite pseudo-label --data d --out locked"}))
 
 
 @dataclass(frozen=True)
@@ -322,6 +372,44 @@ CASES: tuple[Case, ...] = (
          ("predict", "--ckpt", "{ckpt}", "--data", "{rem255}", "--out", "{outdir}"), ("000012.bin", "remission")),
     Case("half_size_images", "images at half the size P2 was made for",
          (*PL, "--data", "{half}", "--out", "{outdir}"), ("image_2", "621x187")),
+    # round two (part A): writes, security
+    Case("predict_onto_pseudo_root", "predict --out onto an existing pseudo-label root (would replace its files)",
+         ("predict", "--ckpt", "{ckpt}", "--data", "{seq}", "--out", "{pseudo_root}"),
+         ("--out", "pseudo_root", "expected an empty or new folder", "written by 'pseudo-label'", "--overwrite")),
+    Case("predict_onto_dataset", "predict --out onto a dataset root (no marker file)",
+         ("predict", "--ckpt", "{ckpt}", "--data", "{seq}", "--out", "{dataset_root}"),
+         ("--out", "dataset_root", "found 5 files", "sequences/00/calib.txt", "--overwrite")),
+    Case("synth_onto_dataset", "synth --out onto an existing dataset (would mix two seeds)",
+         ("synth", "--scans", "1", "--out", "{dataset_root}"), ("--out", "dataset_root", "expected an empty or new folder")),
+    Case("pseudo_onto_dataset", "pseudo-label --out onto a dataset root",
+         (*PL, "--data", "{seq}", "--out", "{dataset_root}"), ("--out", "dataset_root", "expected an empty or new folder")),
+    Case("convert_onto_dataset", "convert toolbox-info --out onto an existing KITTI root",
+         ("convert", "toolbox-info", "--info", "{info_ok}", "--out", "{dataset_root}"),
+         ("--out", "dataset_root", "expected an empty or new folder")),
+    Case("tour_onto_dataset", "tour --out onto a dataset folder",
+         ("tour", "--data", "{seq}", "--out", "{dataset_root}"), ("--out", "dataset_root", "expected an empty or new folder")),
+    Case("demo_onto_dataset", "demo --out onto a dataset folder (the demo cleans its own pseudo/ there)",
+         ("demo", "--data", "{seq}", "--scans", "000012", "--out", "{dataset_root}", "--no-progress"),
+         ("--out", "dataset_root", "expected an empty or new folder")),
+    Case("out_locked", "pseudo-label into an --out another run (another host) is writing",
+         (*PL, "--data", "{seq}", "--out", "{locked}"),
+         ("--out", "locked", "another run is writing into it", "pid 4242 on otherhost", ".sal_lite.lock.shard0of1")),
+    Case("convert_crafted_pkl", "convert toolbox-info --info a crafted pickle (would create a file)",
+         ("convert", "toolbox-info", "--info", "{info_crafted}", "--out", "{conv_out}"),
+         ("crafted.pkl", "needs", "open", "refused")),
+    Case("convert_camera_dotdot", "a camera name '../../../ESCAPED' in the .pkl (would write outside --out)",
+         ("convert", "toolbox-info", "--info", "{info_cam_dotdot}", "--out", "{conv_out}"),
+         ("cam_dotdot.pkl", "camera name", "ESCAPED", "plain name")),
+    Case("convert_negative_idx", "a negative sample_idx in the .pkl (would write -00001.bin)",
+         ("convert", "toolbox-info", "--info", "{info_neg_idx}", "--out", "{conv_out}"),
+         ("neg_idx.pkl", "sample_idx is -1", "non-negative")),
+    Case("convert_duplicate_idx", "two samples with one sample_idx (the second would overwrite the first)",
+         ("convert", "toolbox-info", "--info", "{info_dup_idx}", "--out", "{conv_out}"),
+         ("dup_idx.pkl", "data_list[1]", "sample_idx 0")),
+    Case("convert_info_version", "info_version 2.0 in the .pkl",
+         ("convert", "toolbox-info", "--info", "{info_v2}", "--out", "{conv_out}"), ("v2.pkl", "info_version", "1.1")),
+    Case("image_dir_outside", "a cameras.json image_dir of '../../..' (outside the sequence)",
+         (*PL, "--data", "{image_dir_up}", "--out", "{outdir}"), ("cameras.json", "image_dir", "../../..")),
 )
 
 

@@ -87,3 +87,30 @@ def test_subprocess_prints_one_line_and_exits_2(env):
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and r.stderr.startswith("error: ") and "crafted.pt" in r.stderr
     assert not env["marker"].exists()
+
+
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_refused_outputs_are_left_untouched(env):
+    """Every command refused at an existing folder leaves it byte for byte as it was (no
+    marker file added either)."""
+    before = {k: _snapshot(env[k]) for k in ("dataset_root", "pseudo_root")}
+    for case in B.CASES:
+        if case.name.endswith(("_onto_dataset", "_onto_pseudo_root")):
+            code, err = B.run_case(case, env)
+            assert code == 2 and "expected an empty or new folder" in err, (case.name, err)
+    assert {k: _snapshot(env[k]) for k in before} == before
+
+
+def test_convert_refusals_write_nothing(env):
+    """A crafted .pkl runs nothing; a camera name with path parts, a bad sample_idx or
+    info_version are refused before --out is even created; nothing lands outside it."""
+    for case in B.CASES:
+        if case.name.startswith("convert_") and case.name != "convert_onto_dataset":
+            code, err = B.run_case(case, env)
+            assert code == 2 and "Traceback" not in err, (case.name, err)
+    assert not env["marker"].exists()
+    assert not env["conv_out"].exists()
+    assert not list(env["tmp"].rglob("ESCAPED"))

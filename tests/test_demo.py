@@ -76,7 +76,7 @@ def test_checkpoint_token_size_mismatch_message(tmp_path):
     ck = tmp_path / "d64.pt"
     torch.save({"model": SALModel(p.model, 64).state_dict(), "preset": p.to_dict(), "token_dim": 64}, ck)
     with pytest.raises(ValueError, match=r"token_dim 64.*D = 128"):
-        demo_cmd.run(_args(tmp_path, "--ckpt", str(ck)))
+        demo_cmd.run(_args(tmp_path / "out", "--ckpt", str(ck)))
 
 
 def test_sal_rows_match_direct_computation(tmp_path, samples_dir):

@@ -485,3 +485,10 @@ def test_sigterm_finishes_the_current_scan_and_stops(tmp_path):
     assert sorted(p.name for p in out.rglob("*.npz")) == ["000000.npz", "000001.npz"]
     summary = json.loads((out / "logs" / "pseudo_label_shard0of1.json").read_text())
     assert summary["interrupted"] == signal.SIGTERM and summary["processed"] == 2
+
+
+def test_out_may_be_the_data_root(tmp_path):
+    """``--out`` = ``--data`` (pseudo/ beside the scans, train's default labels root) is allowed."""
+    data = make_dataset(tmp_path / "data", 2)
+    assert run_dataset(data, data, CFG, progress=False, stages_factory=fake_stages)["processed"] == 2
+    assert pseudo_path(data, "00", "000001").is_file()

@@ -21,7 +21,9 @@ App. B, Table B.5 caption: "we can pseudo-label datasets in 1-3 days using a com
   byte-identical files); a shard summary (counts, mean seconds per stage) goes to
   ``OUT/logs/pseudo_label_shardKofN.json``;
 * ``--out`` is refused if it holds files that are not this command's
-  (:func:`~sal_lite.utils.claim_out_dir`; ``--overwrite`` writes into it anyway), and a
+  (:func:`~sal_lite.utils.claim_out_dir`; ``--overwrite`` writes into it anyway), except when
+  it is the ``--data`` root itself (``sequences/XX/pseudo/`` beside the scans, where
+  ``train --labels pseudo`` looks by default), and a
   lock file ``OUT/.sal_lite.lock.shardKofN`` (pid, host, command) makes a second run of the
   same shard refuse while the first is alive (a dead run's lock is taken over);
 * SIGINT / SIGTERM (Ctrl-C, also to the whole process group) stop the dispatching: scans
@@ -341,7 +343,8 @@ def run_dataset(data: str | Path, out: str | Path, config: EngineConfig | None =
     config = config or get_config("classroom")
     k, n = shard
     tasks = find_tasks(data)[k::n]
-    claim_out_dir(out, "pseudo-label", overwrite, OWN_FILES)        # before any computation
+    into_data = Path(out).resolve() == Path(data).resolve()        # pseudo/ beside the scans: train's default
+    claim_out_dir(out, "pseudo-label", overwrite or into_data, OWN_FILES)   # before any computation
     for folder in dict.fromkeys(t[1] for t in tasks):
         check_sequence(folder)
     with OutputLock(out, f"{LOCK_NAME}.shard{k}of{n}"):
