@@ -391,6 +391,8 @@ CASES: tuple[Case, ...] = (
     Case("demo_onto_dataset", "demo --out onto a dataset folder (the demo cleans its own pseudo/ there)",
          ("demo", "--data", "{seq}", "--scans", "000012", "--out", "{dataset_root}", "--no-progress"),
          ("--out", "dataset_root", "expected an empty or new folder")),
+    Case("reproduce_onto_dataset", "reproduce --out onto a dataset folder",
+         ("reproduce", "--quick", "--out", "{dataset_root}"), ("--out", "dataset_root", "expected an empty or new folder")),
     Case("out_locked", "pseudo-label into an --out another run (another host) is writing",
          (*PL, "--data", "{seq}", "--out", "{locked}"),
          ("--out", "locked", "another run is writing into it", "pid 4242 on otherhost", ".sal_lite.lock.shard0of1")),

@@ -119,9 +119,14 @@ def zero_shot(seq, sal, pseudo_dir: Path, encoder, scans):
     return zs, zs_ne, text, q
 
 
+#: what the chain writes under ``out`` (a folder made before the marker file is its own)
+OWN_FILES = ("data/*", "liteclip.pt", "liteclip.*", "pseudo/*", "streets/*", "models/*", "tables.json", "report.md")
+
+
 def reproduce(preset: str = "classroom", out: str | Path = "out/reproduce", quick: bool = False,
-              epochs: int | None = None, threads: int = 1, jobs: int = 2) -> Path:
-    """The whole chain (module doc); returns the path of ``report.md``."""
+              epochs: int | None = None, threads: int = 1, jobs: int = 2, overwrite: bool = False) -> Path:
+    """The whole chain (module doc); returns the path of ``report.md``. ``out`` must be new,
+    empty or the chain's own unless ``overwrite`` (:func:`~sal_lite.utils.claim_out_dir`)."""
     import torch
 
     from ..data import load_sequence
@@ -131,9 +136,9 @@ def reproduce(preset: str = "classroom", out: str | Path = "out/reproduce", quic
     from .zero_shot import model_scores, pseudo_label_table
     from ..model.sources import checkpoint_source
     from ..tokens import get_encoder
-    from ..utils import ensure_writable_dir
+    from ..utils import claim_out_dir
     torch.set_num_threads(threads)
-    ensure_writable_dir(out, "--out")                              # before any computation
+    claim_out_dir(out, "reproduce", overwrite, OWN_FILES)          # before any computation
     out = Path(out)
     c, run_epochs = Chain(out), epochs or (4 if quick else None)
     seq_dir = c.stage("synth", make_data, quick, out)
