@@ -492,3 +492,25 @@ def test_out_may_be_the_data_root(tmp_path):
     data = make_dataset(tmp_path / "data", 2)
     assert run_dataset(data, data, CFG, progress=False, stages_factory=fake_stages)["processed"] == 2
     assert pseudo_path(data, "00", "000001").is_file()
+
+
+def test_files_with_timings_inside_still_read(tmp_path):
+    """A file of an older version (timings in its settings, np.savez's real entry dates) reads
+    as before; read_timings takes its timings from it when the log has none."""
+    path = pseudo_path(tmp_path, "00", "000007")
+    path.parent.mkdir(parents=True)
+    np.savez_compressed(path, instance=np.array([0, 1], np.int32), tokens=np.ones((1, 4), np.float32),
+                        version=np.int64(1), settings=np.array('{"timings": {"masks": 1.5, "total": 2.0}}'))
+    inst, tok, settings = read_pseudo(path, 2)
+    assert inst.tolist() == [0, 1] and settings["timings"]["masks"] == 1.5
+    assert read_timings(tmp_path) == {"00/000007": {"masks": 1.5, "total": 2.0}}
+
+
+def test_same_content_same_bytes(tmp_path):
+    """write_pseudo's bytes depend on the arrays and settings only (fixed zip entry dates)."""
+    import zipfile
+    a = write_pseudo(tmp_path / "a.npz", np.array([0, 1, 1], np.int32), np.ones((1, 3), np.float32), {"x": 1})
+    time.sleep(2.1)                                      # zip dates have 2 s resolution
+    b = write_pseudo(tmp_path / "b.npz", np.array([0, 1, 1], np.int32), np.ones((1, 3), np.float32), {"x": 1})
+    assert a.read_bytes() == b.read_bytes()
+    assert {i.date_time for i in zipfile.ZipFile(a).infolist()} == {(1980, 1, 1, 0, 0, 0)}

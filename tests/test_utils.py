@@ -59,3 +59,64 @@ def test_positive_int(text, ok):
             positive_int(text)
     else:
         assert positive_int(text) == ok
+
+
+def test_claim_out_dir_accepts_new_empty_and_own_folders_only(tmp_path):
+    import json
+
+    from sal_lite.utils import OUT_MARKER, claim_out_dir
+    new = claim_out_dir(tmp_path / "new" / "deeper", "predict")                  # created, marker written
+    assert json.loads((new / OUT_MARKER).read_text()) == {"command": "predict", "settings": None}
+    (new / "sequences" / "00").mkdir(parents=True)                               # empty folders: still empty
+    assert claim_out_dir(new, "synth") == new                                    # only the marker there
+    (new / "sequences" / "00" / "a.bin").write_bytes(b"x")
+    assert claim_out_dir(new, "synth") == new                                    # synth's own now
+    with pytest.raises(FileExistsError, match=r"new/deeper: expected an empty or new folder, found 1 file written "
+                                              r"by 'synth' \(sequences/00/a\.bin\); --overwrite writes"):
+        claim_out_dir(new, "predict", own=("sequences/*",))                     # another command's marker wins
+    assert claim_out_dir(new, "predict", overwrite=True) == new
+    old = tmp_path / "old"                                                       # no marker: own patterns decide
+    (old / "pseudo").mkdir(parents=True)
+    (old / "pseudo" / "1.npz").write_bytes(b"x")
+    assert claim_out_dir(old, "demo", own=("pseudo/*.npz",)) == old
+    (old / "notes.txt").write_text("mine")
+    (old / OUT_MARKER).unlink()
+    with pytest.raises(FileExistsError, match=r"found 2 files \(notes\.txt, pseudo/1\.npz\)"):
+        claim_out_dir(old, "demo", own=("pseudo/*.npz",))
+
+
+def test_claim_out_dir_settings_and_many_files(tmp_path):
+    from sal_lite.utils import claim_out_dir
+    claim_out_dir(tmp_path / "s", "synth", settings={"seed": 0, "scans": 4})
+    (tmp_path / "s" / "f").write_text("x")
+    assert claim_out_dir(tmp_path / "s", "synth", settings={"seed": 0, "scans": 4})
+    with pytest.raises(FileExistsError, match=r"written by 'synth' with other settings \(scans: 4 -> 2; seed: 0 -> 1\)"):
+        claim_out_dir(tmp_path / "s", "synth", settings={"seed": 1, "scans": 2})
+    many = tmp_path / "many"
+    many.mkdir()
+    for i in range(1001):
+        (many / f"{i:04d}.txt").write_text("")
+    with pytest.raises(FileExistsError, match=r"found 1000\+ files \(0000\.txt, 0001\.txt, 0002\.txt, …\)"):
+        claim_out_dir(many, "tour")
+
+
+@pytest.mark.parametrize("text, single, ok", [
+    ("CAM_FRONT", True, True), ("image_2", False, True), ("cams/front", False, True), ("cams/front", True, False),
+    ("../x", False, False), ("a/../../b", False, False), ("/etc", False, False), ("C:x", False, False),
+    ("", False, False), (".", False, False), ("a\\b", True, False)])
+def test_relative_name(text, single, ok):
+    from sal_lite.utils import relative_name
+    if ok:
+        assert relative_name(text, "where", single) == text
+    else:
+        with pytest.raises(ValueError, match=r"^where: .* is not a"):
+            relative_name(text, "where", single)
+
+
+def test_inside_follows_symlinks(tmp_path):
+    from sal_lite.utils import inside
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "link").symlink_to(tmp_path)
+    assert inside(tmp_path / "out" / "a" / "b", tmp_path / "out", "--out")
+    with pytest.raises(ValueError, match=r"--out: .*link/x would be written outside"):
+        inside(tmp_path / "out" / "link" / "x", tmp_path / "out", "--out")
