@@ -514,3 +514,17 @@ def test_same_content_same_bytes(tmp_path):
     b = write_pseudo(tmp_path / "b.npz", np.array([0, 1, 1], np.int32), np.ones((1, 3), np.float32), {"x": 1})
     assert a.read_bytes() == b.read_bytes()
     assert {i.date_time for i in zipfile.ZipFile(a).infolist()} == {(1980, 1, 1, 0, 0, 0)}
+
+
+def _exit_now(image):
+    os._exit(3)                                          # a worker killed mid-scan (OOM, segfault)
+
+
+def test_a_dying_worker_fails_the_scans_not_the_run(tmp_path):
+    """A broken pool: every scan not written is reported as failed, the run returns."""
+    import functools
+    data = make_dataset(tmp_path / "data", 5)
+    s = run_dataset(data, tmp_path / "out", CFG, workers=2, progress=False,
+                    stages_factory=functools.partial(fake_stages, generate=_exit_now))
+    assert s["processed"] == 0 and len(s["failed"]) == 5
+    assert all("BrokenProcessPool" in f["error"] for f in s["failed"])

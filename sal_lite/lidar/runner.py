@@ -38,7 +38,7 @@ import json
 import logging
 import os
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, ProcessPoolExecutor, wait
 from dataclasses import asdict
 from multiprocessing import get_context
 from pathlib import Path
@@ -256,8 +256,8 @@ def _results(todo: list[Task], out: str, factory: Callable, config: EngineConfig
              signals: DeferredSignals):
     """Yield one result dict per scan, in-process (workers <= 1) or in a process pool.
 
-    A scan that raises (e.g. a missing image) yields ``{"scan", "error"}``; the others go on.
-    Once ``signals`` has a signal no scan is started: in-process the current one finishes;
+    A scan that raises (e.g. a missing image) yields ``{"scan", "error"}``; the others go on
+    (a broken pool, e.g. a killed worker: every scan left yields its error). Once ``signals`` has a signal no scan is started: in-process the current one finishes;
     in the pool the queued ones are cancelled and the running ones finish (and are yielded).
     """
     if workers <= 1:
@@ -277,7 +277,12 @@ def _results(todo: list[Task], out: str, factory: Callable, config: EngineConfig
         while queue or running:
             while queue and len(running) < 2 * workers and signals.signum is None:
                 t = queue.pop()
-                running[pool.submit(process_scan, t, out)] = t
+                try:
+                    running[pool.submit(process_scan, t, out)] = t
+                except BrokenExecutor as e:                # a worker died: no scan can run
+                    for t in [t, *reversed(queue)]:
+                        yield _failed(t, e)
+                    queue.clear()
             done, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
             for f in done:
                 t = running.pop(f)
