@@ -195,9 +195,9 @@ def claim_out_dir(path: str | os.PathLike, command: str, overwrite: bool = False
     sub-folders, :data:`OUT_MARKER` and lock files do not count), when its
     :data:`OUT_MARKER` names ``command`` (a folder this command created: a rerun, a
     resume) and, if ``settings`` is given, the same settings (JSON values: a rerun with other
-    ones would mix two outputs), when every file matches one of the ``own`` glob patterns
-    (relative POSIX paths: the files this command writes, for folders made before the marker
-    existed) and no marker names another command, or when ``overwrite``. Then (re)writes
+    ones would mix two outputs), when every file matches one of the ``own`` patterns
+    (relative POSIX paths, see :func:`_matches`: the files this command writes, for folders
+    made before the marker existed) and no marker names another command, or when ``overwrite``. Then (re)writes
     the marker. Otherwise raises FileExistsError naming the folder, how many files it has
     and the first few (or the settings that differ): nothing is written.
     """
@@ -212,7 +212,7 @@ def claim_out_dir(path: str | os.PathLike, command: str, overwrite: bool = False
         raise FileExistsError(f"{what} {path}: written by '{command}' with other settings ({'; '.join(diff[:4])}); "
                               f"use another {what}, or {flag} writes into it anyway")
     if files and not overwrite and (owner is not None or not own or not all(
-            any(fnmatch.fnmatchcase(f, pat) for pat in own) for f in files)):
+            any(_matches(f, pat) for pat in own) for f in files)):
         n = f"{len(files)}+" if len(files) >= _MAX_LISTED else str(len(files))
         shown = ", ".join(files[:3]) + (", …" if len(files) > 3 else "")
         by = f" written by '{owner}'" if owner else ""
@@ -222,6 +222,14 @@ def claim_out_dir(path: str | os.PathLike, command: str, overwrite: bool = False
     if (owner, had) != (command, want):
         atomic_write(marker, json.dumps({"command": command, "settings": want}).encode() + b"\n")
     return path
+
+
+def _matches(rel: str, pattern: str) -> bool:
+    """Whether relative path ``rel`` matches ``pattern``: ``DIR/**`` = anything below DIR,
+    else :func:`fnmatch.fnmatchcase` with ``*`` inside one path part (``*.png``: top level only)."""
+    if pattern.endswith("/**"):
+        return rel.startswith(pattern[:-2])
+    return rel.count("/") == pattern.count("/") and fnmatch.fnmatchcase(rel, pattern)
 
 
 def _marker(marker: Path) -> tuple[str | None, dict | None]:

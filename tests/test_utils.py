@@ -120,3 +120,12 @@ def test_inside_follows_symlinks(tmp_path):
     assert inside(tmp_path / "out" / "a" / "b", tmp_path / "out", "--out")
     with pytest.raises(ValueError, match=r"--out: .*link/x would be written outside"):
         inside(tmp_path / "out" / "link" / "x", tmp_path / "out", "--out")
+
+
+@pytest.mark.parametrize("rel, pattern, ok", [
+    ("a.png", "*.png", True), ("image_2/a.png", "*.png", False), ("sequences/00/pseudo/1.npz", "sequences/*/pseudo/*.npz", True),
+    ("sequences/00/velodyne/1.bin", "sequences/*/pseudo/*.npz", False), ("data/sequences/00/x.bin", "data/**", True),
+    ("database/x", "data/**", False)])
+def test_own_file_patterns(rel, pattern, ok):
+    from sal_lite.utils import _matches
+    assert _matches(rel, pattern) is ok

@@ -120,7 +120,7 @@ def zero_shot(seq, sal, pseudo_dir: Path, encoder, scans):
 
 
 #: what the chain writes under ``out`` (a folder made before the marker file is its own)
-OWN_FILES = ("data/*", "liteclip.pt", "liteclip.*", "pseudo/*", "streets/*", "models/*", "tables.json", "report.md")
+OWN_FILES = ("data/**", "liteclip.*", "pseudo/**", "streets/**", "models/**", "tables.json", "report.md")
 
 
 def reproduce(preset: str = "classroom", out: str | Path = "out/reproduce", quick: bool = False,
