@@ -197,9 +197,10 @@ def claim_out_dir(path: str | os.PathLike, command: str, overwrite: bool = False
     resume) and, if ``settings`` is given, the same settings (JSON values: a rerun with other
     ones would mix two outputs), when every file matches one of the ``own`` patterns
     (relative POSIX paths, see :func:`_matches`: the files this command writes, for folders
-    made before the marker existed) and no marker names another command, or when ``overwrite``. Then (re)writes
-    the marker. Otherwise raises FileExistsError naming the folder, how many files it has
-    and the first few (or the settings that differ): nothing is written.
+    made before the marker existed) and no marker names another command, or when
+    ``overwrite``. Then (re)writes the marker. Otherwise raises FileExistsError naming the
+    folder, how many files it has and the first few (or the settings that differ): nothing
+    is written.
     """
     path = ensure_writable_dir(path, what)
     marker = path / OUT_MARKER
@@ -244,12 +245,12 @@ def _marker(marker: Path) -> tuple[str | None, dict | None]:
 
 def _files(path: Path) -> list[str]:
     """Relative POSIX paths of the files under ``path`` (at most :data:`_MAX_LISTED`), without
-    the marker and lock files (``.sal_lite.lock*``)."""
+    the marker, its temp files and the lock files (``.sal_lite.lock*``)."""
     found = []
     for root, dirs, names in os.walk(path):
         dirs.sort()
         for name in sorted(names):
-            if name == OUT_MARKER or name.startswith((LOCK_NAME, ".write_probe.")):
+            if name == OUT_MARKER or name.startswith((LOCK_NAME, f".{OUT_MARKER}.", ".write_probe.")):
                 continue
             found.append(Path(root, name).relative_to(path).as_posix())
             if len(found) >= _MAX_LISTED:
@@ -276,13 +277,11 @@ class OutputLock:
             if self._create():
                 return self
             holder = self._holder()
-            if holder is None:                                     # vanished, or unreadable
-                if self.path.exists() and time.time() - self.path.stat().st_mtime < 5:
-                    time.sleep(0.2)                                # being written right now
-                    continue
-            elif holder.get("host") != self.me["host"] or _alive(int(holder.get("pid", -1))):
+            if holder is None and not self.path.exists():          # released meanwhile: try again
+                continue
+            if holder is not None and (holder.get("host") != self.me["host"] or _alive(holder["pid"])):
                 raise UserError(f"{self.what} {self.path.parent}: another run is writing into it (pid "
-                                f"{holder.get('pid')} on {holder.get('host')}: {holder.get('command', '?')}; "
+                                f"{holder['pid']} on {holder.get('host')}: {holder.get('command', '?')}; "
                                 f"lock {self.path}); wait for it to finish, or delete the lock if that run is gone")
             print(f"note: taking over the stale lock {self.path} (" + (
                   f"pid {holder['pid']} is gone)" if holder else "unreadable)"), file=sys.stderr)
@@ -291,7 +290,8 @@ class OutputLock:
         raise UserError(f"{self.what} {self.path.parent}: could not take the lock {self.path}")
 
     def _create(self) -> bool:
-        """Create the lock with its content in one step (link of a written temp file)."""
+        """Create the lock with its content in one step (a hard link of a written temp file;
+        where links are not supported, an exclusive create); False if it exists."""
         tmp = self.path.with_name(f"{self.path.name}.{self.me['host']}.{self.me['pid']}.tmp")
         tmp.write_text(json.dumps(self.me))
         try:
@@ -299,13 +299,22 @@ class OutputLock:
             return True
         except FileExistsError:
             return False
+        except OSError:                                            # no hard links here
+            try:
+                fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            except FileExistsError:
+                return False
+            with os.fdopen(fd, "w") as f:
+                f.write(json.dumps(self.me))
+            return True
         finally:
             tmp.unlink()
 
     def _holder(self) -> dict | None:
         try:
             holder = json.loads(self.path.read_text())
-            return holder if isinstance(holder, dict) and "pid" in holder else None
+            ok = isinstance(holder, dict) and isinstance(holder.get("pid"), int) and holder["pid"] > 0
+            return holder if ok else None
         except (OSError, ValueError):
             return None
 

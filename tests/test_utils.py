@@ -129,3 +129,29 @@ def test_inside_follows_symlinks(tmp_path):
 def test_own_file_patterns(rel, pattern, ok):
     from sal_lite.utils import _matches
     assert _matches(rel, pattern) is ok
+
+
+def test_output_lock_refuses_a_live_holder_and_takes_over_a_dead_or_broken_one(tmp_path, capsys):
+    import json
+    import socket
+    import subprocess
+    import sys
+
+    from sal_lite.errors import UserError
+    from sal_lite.utils import OutputLock
+    with OutputLock(tmp_path) as lock:
+        assert json.loads(lock.path.read_text())["pid"] == os.getpid()
+        with pytest.raises(UserError, match=rf"another run is writing into it \(pid {os.getpid()} on "):
+            OutputLock(tmp_path).__enter__()
+    assert not lock.path.exists()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    lock.path.write_text(json.dumps({"pid": dead.pid, "host": socket.gethostname(), "command": "x"}))
+    with OutputLock(tmp_path):
+        pass
+    lock.path.write_text("{half")
+    with OutputLock(tmp_path):
+        pass
+    err = capsys.readouterr().err
+    assert f"(pid {dead.pid} is gone)" in err and "(unreadable)" in err
+    assert list(tmp_path.iterdir()) == []
