@@ -26,6 +26,8 @@ def read_cameras_json(path: str | Path) -> list[tuple[Camera, str]]:
     ``[CAM, ...]``. Each CAM is ``{"name": str, "P": 3x4 | "K": 3x3, "T_cam_lidar": 4x4,
     "size": [W, H], "image_dir": str (optional, default name)}``; ``K`` stands for
     ``P = K · [I | 0]``. P/K in pixels, T_cam_lidar lidar -> camera frame, metres.
+    ``image_dir`` (or the name) must be a relative path inside the sequence folder (no
+    ``..``, not absolute): a ValueError naming the file otherwise.
     """
     path = Path(path)
     try:
