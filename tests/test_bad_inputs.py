@@ -114,3 +114,22 @@ def test_convert_refusals_write_nothing(env):
     assert not env["marker"].exists()
     assert not env["conv_out"].exists()
     assert not list(env["tmp"].rglob("ESCAPED"))
+
+
+def test_interruptions_print_one_line_and_exit_128_plus_the_signal(monkeypatch, env, capsys):
+    """Interrupted (a loop stopped between items) -> its message, 130 / 143; a bare Ctrl-C
+    elsewhere -> 'interrupted', 130; no traceback."""
+    import signal
+
+    from sal_lite.errors import Interrupted
+    from sal_lite.model import infer
+    argv = ["predict", "--ckpt", str(env["ckpt"]), "--data", str(env["seq"])]
+    for exc, code, line in ((Interrupted(signal.SIGTERM, "1 of 2 scans written; rerun"), 143,
+                             "interrupted: 1 of 2 scans written; rerun"),
+                            (Interrupted(signal.SIGINT, "0 of 2 scans written"), 130, "interrupted: 0 of 2 scans written"),
+                            (KeyboardInterrupt(), 130, "interrupted")):
+        def stop(args, exc=exc):
+            raise exc
+        monkeypatch.setattr(infer, "run", stop)
+        assert cli.main(argv) == code
+        assert capsys.readouterr().err.splitlines() == [line]
