@@ -13,7 +13,8 @@ the shared offset, so every predicted token leans toward the same direction (the
 notebook 07 measures) and text prompts find little.
 
 What. With the backbone, decoder, objectness and mask heads frozen (segments unchanged, to the
-bit), the model predicts every training scan as at inference (no augmentation); each predicted
+bit), the model predicts every training scan as at inference, ``rotations`` times rotated about z
+(the labelled frustum then lies at other azimuths, as the objects of a full cloud do); each predicted
 segment whose labelled part matches a pseudo-label segment (IoU > 0.5 over the labelled points, both
 ≥ ``min_points`` points) gives one
 pair (its final query embedding, the teacher token of that segment). A fresh token head of the
@@ -39,21 +40,27 @@ import torch.nn.functional as F
 from ..evaluate.tokens import match_segments
 from ..utils import atomic_write, positive_int
 from .data import Sample
+from .augment import TWO_PI, rotate_z
 from .decoder import mlp
 from .infer import load_checkpoint, load_model, predict_segments
 
 
-def collect_pairs(model, samples: list[Sample], min_points: int = 50, progress: bool = False
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def collect_pairs(model, samples: list[Sample], min_points: int = 50, rotations: int = 1, seed: int = 0,
+                  progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(embeds (M, d) float32, teacher tokens (M, D) float32) of every predicted segment of
     ``samples`` whose labelled part matches one of the scan's labelled segments (IoU > 0.5 over the
-    labelled points, the camera frustum of a pseudo-labelled scan; both ≥ ``min_points`` points)."""
+    labelled points, the camera frustum of a pseudo-labelled scan; both ≥ ``min_points`` points).
+    ``rotations`` > 1: each scan is predicted that many times, rotated about z by angles spread over
+    the circle (a random offset in each of ``rotations`` equal sectors), so that the pairs see the
+    labelled objects at every azimuth, as the full cloud holds them."""
     from tqdm import tqdm
+    rng = np.random.default_rng(seed)
     emb, tok = [], []
-    for s in tqdm(samples, desc="refit: predict", unit="scan", disable=not progress):
-        if s.tokens is None or not len(s.tokens) or not len(s.points):
-            continue
-        inst, final, kept = predict_segments(model, s.points)
+    views = [(s, k) for s in samples if s.tokens is not None and len(s.tokens) and len(s.points)
+             for k in range(rotations)]
+    for s, k in tqdm(views, desc="refit: predict", unit="view", disable=not progress):
+        angle = (k + rng.uniform()) * TWO_PI / rotations if rotations > 1 else 0.0
+        inst, final, kept = predict_segments(model, rotate_z(s.points, angle) if angle else s.points)
         if not final or not len(kept):
             continue
         e = final["embed"][kept].numpy()
@@ -111,7 +118,7 @@ def fit_head(embeds: np.ndarray, tokens: np.ndarray, hidden: int, steps: int = 3
 
 def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, steps: int = 3000,
                      lr: float = 3e-3, batch: int = 256, seed: int = 0, balance: float = 0.0, groups: int = 19,
-                     min_points: int = 50, progress: bool = True) -> dict:
+                     min_points: int = 50, rotations: int = 4, progress: bool = True) -> dict:
     """Refit the token head of checkpoint ``ckpt`` on ``samples`` (module docstring) and write the
     checkpoint to ``out`` (atomically); returns the settings and counts stored under
     ``"token_refit"``."""
@@ -126,7 +133,7 @@ def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, s
         raise ValueError(f"refit: training tokens have sizes {sorted(dims)}, the checkpoint's token head "
                          f"{model.token_dim}")
     torch.manual_seed(seed)
-    emb, tok = collect_pairs(model, samples, min_points, progress)
+    emb, tok = collect_pairs(model, samples, min_points, rotations, seed, progress)
     weights = balance_weights(tok, groups, balance, seed)
     old = model.decoder.heads.token
     head = fit_head(emb, tok, old[0].out_features, steps, lr, batch, seed=seed, weights=weights)
@@ -134,7 +141,7 @@ def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, s
     for k, v in head.state_dict().items():
         state[f"decoder.heads.token.{k}"] = v.detach().clone()
     info = {"pairs": int(len(emb)), "scans": len(samples), "steps": steps, "lr": lr, "batch": batch, "seed": seed,
-            "balance": balance, "groups": groups, "min_points": min_points, "source": str(ckpt),
+            "balance": balance, "groups": groups, "min_points": min_points, "rotations": rotations, "source": str(ckpt),
             "loss": "1 - cos (paper L_token)"}
     ck = {k: ck[k] for k in ("preset", "token_dim", "epoch") if k in ck} | {"model": state, "token_refit": info}
     out = Path(out)
@@ -156,6 +163,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the head's init and batches")
     p.add_argument("--balance", type=float, default=0.0,
                    help="draw pairs with probability ∝ (pairs in the same teacher-token cluster)^-BALANCE (0 = uniform)")
+    p.add_argument("--rotations", type=positive_int, default=4,
+                   help="predict each training scan this many times, rotated about z over the circle")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
 
 
@@ -171,7 +180,8 @@ def run(args: argparse.Namespace) -> int:
     samples = load_samples(args.data, "pseudo", args.labels_root, args.limit)
     for st in args.streets:
         samples += load_street(st, "pseudo")
-    info = refit_token_head(args.ckpt, samples, out, steps=args.steps, seed=args.seed, balance=args.balance)
+    info = refit_token_head(args.ckpt, samples, out, steps=args.steps, seed=args.seed, balance=args.balance,
+                            rotations=args.rotations)
     print(f"refit the token head on {info['pairs']} matched segments of {info['scans']} scans "
           f"in {info['wall_s']} s; checkpoint {out}")
     return 0
