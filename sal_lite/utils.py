@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import glob
+import math
 import os
 import random
 import socket
@@ -173,15 +174,37 @@ def ensure_writable_file(path: str | os.PathLike, what: str = "--out") -> Path:
     return path
 
 
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1 (``--workers``, ``--limit``, ``--scans`` ...)."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer (>= 1), got {n}")
-    return n
+def _number_type(cast: type, what: str, lo: float | None = None, hi: float | None = None,
+                 lo_open: bool = False, hi_open: bool = False) -> Callable[[str], int | float]:
+    """An argparse type: ``cast(text)``, finite, within ``lo`` .. ``hi`` (open or closed ends);
+    otherwise an ``ArgumentTypeError`` "expected <what>, got <text>" (argparse names the flag)."""
+    def parse(text: str) -> int | float:
+        try:
+            v = cast(text)
+        except (TypeError, ValueError):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)) \
+                or (hi is not None and (v >= hi if hi_open else v > hi)):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+        return v
+    parse.__name__ = what
+    return parse
+
+
+#: argparse types of the numeric flags of every command (a bad value: "argument --flag: expected ..., got ...")
+positive_int = _number_type(int, "a positive integer (>= 1)", lo=1)          # --workers, --limit, --scans ...
+nonneg_int = _number_type(int, "an integer >= 0", lo=0)                      # counts where 0 means off / all
+seed_int = _number_type(int, "a seed, an integer in [0, 2**32 - 1]", lo=0, hi=2**32 - 1)
+point_columns_int = _number_type(int, "an integer >= 4 (x y z remission, then any extra columns)", lo=4)
+positive_float = _number_type(float, "a finite number > 0", lo=0, lo_open=True)
+nonneg_float = _number_type(float, "a finite number >= 0", lo=0)
+probability = _number_type(float, "a probability in [0, 1]", lo=0, hi=1)
+fraction_below_1 = _number_type(float, "a number in [0, 1)", lo=0, hi=1, hi_open=True)  # dropout, EMA decay
+
+
+def int_at_least(n: int, note: str = "") -> Callable[[str], int]:
+    """argparse type: an integer >= ``n`` (``note``, e.g. why, in the message)."""
+    return _number_type(int, f"an integer >= {n}" + (f" ({note})" if note else ""), lo=n)
 
 
 def seed_everything(seed: int) -> np.random.Generator:

@@ -16,6 +16,7 @@ import numpy as np
 from ..data.kitti import read_bin
 from ..lidar.dbscan import PAPER_RADII, cluster_pool, dbscan_ensemble, same_partition
 from ..lidar.ground import PRESETS as GROUND_PRESETS, remove_ground
+from ..utils import positive_float, positive_int
 from . import add_json_argument, report, text_output
 
 
@@ -25,9 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="(N, 4) float32 .bin scan (default: ../shared/real/kitti_raw_scans/000000.bin)")
     parser.add_argument("--ground", choices=["patchworkpp", "plane", "none"], default="patchworkpp",
                         help="ground removal before clustering (paper preset parameters)")
-    parser.add_argument("--radii", type=float, nargs="+", default=list(PAPER_RADII), help="metres")
-    parser.add_argument("--min-samples", type=int, default=1, help="DBSCAN min_samples")
-    parser.add_argument("--repeats", type=int, default=3, help="timed repeats (median reported)")
+    parser.add_argument("--radii", type=positive_float, nargs="+", default=list(PAPER_RADII), help="metres")
+    parser.add_argument("--min-samples", type=positive_int, default=1, help="DBSCAN min_samples")
+    parser.add_argument("--repeats", type=positive_int, default=3, help="timed repeats (median reported)")
     add_json_argument(parser)
 
 

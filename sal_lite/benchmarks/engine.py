@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..utils import nonneg_int, positive_int
 from . import add_json_argument, report, text_output
 
 # App. B, Table B.6: Scan, SAM, CLIP, Unprojection, DBSCAN (seconds per scan, A100)
@@ -26,9 +27,9 @@ PAPER_A6 = {"SemanticKITTI (1 cam)": (31.9, 6.7, 1.8, 0.9, 22.2),
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", default=None, help="a sequence folder (default: data_samples/kitti/sequences/00)")
-    p.add_argument("--scan", type=int, default=0, help="scan index in the sequence")
+    p.add_argument("--scan", type=nonneg_int, default=0, help="scan index in the sequence")
     p.add_argument("--preset", default="classroom", choices=["classroom", "paper"])
-    p.add_argument("--repeat", type=int, default=1, help="runs (median reported)")
+    p.add_argument("--repeat", type=positive_int, default=1, help="runs (median reported)")
     add_json_argument(p)
     p.add_argument("--no-baseline", action="store_true", help="skip the IoU-loop baseline")
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..data.labels import STUFF_IDS, THING_IDS
 from ..evaluate import PanopticEvaluator
+from ..utils import positive_int, seed_int
 from . import add_json_argument, report, text_output
 
 
@@ -70,11 +71,11 @@ def brute_force_counts(scan, n_classes=20, ignore=(0,), min_points=50) -> np.nda
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--points", type=int, default=120_000, help="points per scan")
-    parser.add_argument("--gt-segments", type=int, default=100, help="GT segments per scan")
-    parser.add_argument("--pred-segments", type=int, default=200, help="predicted segments per scan")
-    parser.add_argument("--scans", type=int, default=3, help="scans timed")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--points", type=positive_int, default=120_000, help="points per scan")
+    parser.add_argument("--gt-segments", type=positive_int, default=100, help="GT segments per scan")
+    parser.add_argument("--pred-segments", type=positive_int, default=200, help="predicted segments per scan")
+    parser.add_argument("--scans", type=positive_int, default=3, help="scans timed")
+    parser.add_argument("--seed", type=seed_int, default=0)
     add_json_argument(parser)
 
 

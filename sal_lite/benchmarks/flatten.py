@@ -17,6 +17,7 @@ import numpy as np
 
 from ..masks.flatten import flatten_masks, max_overlap, nms_indices, nms_indices_loop
 from ..masks.records import make_record
+from ..utils import positive_int, probability, seed_int
 from . import add_json_argument, report, text_output
 
 
@@ -37,12 +38,12 @@ def random_masks(n: int, width: int, height: int, seed: int = 0) -> list[dict]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--masks", type=int, default=200, help="number of masks")
-    parser.add_argument("--width", type=int, default=1242, help="image width (px)")
-    parser.add_argument("--height", type=int, default=375, help="image height (px)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed of the masks")
-    parser.add_argument("--iou", type=float, default=0.01, help="NMS IoU threshold (Table A.1)")
-    parser.add_argument("--repeat", type=int, default=3, help="runs of each; the fastest is reported")
+    parser.add_argument("--masks", type=positive_int, default=200, help="number of masks")
+    parser.add_argument("--width", type=positive_int, default=1242, help="image width (px)")
+    parser.add_argument("--height", type=positive_int, default=375, help="image height (px)")
+    parser.add_argument("--seed", type=seed_int, default=0, help="random seed of the masks")
+    parser.add_argument("--iou", type=probability, default=0.01, help="NMS IoU threshold (Table A.1)")
+    parser.add_argument("--repeat", type=positive_int, default=3, help="runs of each; the fastest is reported")
     add_json_argument(parser)
 
 

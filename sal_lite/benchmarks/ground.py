@@ -16,6 +16,7 @@ import numpy as np
 from ..data.kitti import read_bin, read_label
 from ..data.labels import decode_labels, to_learning
 from ..lidar.ground import PRESETS, ground_precision_recall, remove_ground
+from ..utils import positive_int
 from . import add_json_argument, report, text_output
 
 
@@ -23,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scan", type=Path, default=None,
                         help="(N, 4) float32 .bin scan (default: ../shared/real/kitti_raw_scans/000000.bin)")
     parser.add_argument("--label", type=Path, default=None, help="its .label file (optional)")
-    parser.add_argument("--repeats", type=int, default=3, help="timed repeats (median reported)")
+    parser.add_argument("--repeats", type=positive_int, default=3, help="timed repeats (median reported)")
     add_json_argument(parser)
 
 

@@ -36,6 +36,7 @@ from . import report
 from ..masks import flatten_masks, get_mask_generator
 from ..masks.litesam_data import EVAL_SEED0
 from ..masks.quality import gt_thing_masks, object_scores
+from ..utils import nonneg_int
 
 BINS = {"small (<500 px)": (0, 500), "medium (500-2000 px)": (500, 2000), "large (>=2000 px)": (2000, np.inf)}
 
@@ -140,15 +141,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backends", nargs="+", default=["litesam", "classical"],
                         help="mask backends; the last one is the baseline of the time ratio")
     parser.add_argument("--preset", default="classroom", help="mask generator preset of every backend")
-    parser.add_argument("--streets", type=int, default=6, help="held-out streets (2 scans each)")
-    parser.add_argument("--sample-scans", type=int, nargs="*", default=[12, 13, 14, 15],
+    parser.add_argument("--streets", type=nonneg_int, default=6, help="held-out streets (2 scans each)")
+    parser.add_argument("--sample-scans", type=nonneg_int, nargs="*", default=[12, 13, 14, 15],
                         help="data_samples/kitti scans (the validation split)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.streets < 0:
-        raise ValueError(f"--streets: expected >= 0, got {args.streets}")
     sets = {"heldout": heldout_images(args.streets), "samples": sample_images(args.sample_scans)}
     res = {"torch_threads": __import__("torch").get_num_threads(), "preset": args.preset,
            "baseline": args.backends[-1], "results": {}}

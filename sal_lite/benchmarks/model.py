@@ -33,6 +33,7 @@ from ..data.samples import kitti_sequence, real_kitti_scan
 from ..model.augment import standard_augment
 from ..model.data import load_samples
 from ..model.infer import predict_points
+from ..utils import nonneg_int, positive_int
 from ..model.losses import scan_loss
 from ..model.network import SALModel, count_parameters
 from ..model.presets import get_preset
@@ -42,18 +43,16 @@ from . import add_json_argument, report, text_output
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--threads", type=int, default=0,
-                   help="torch CPU threads (0 = torch's default, one per core, as predict runs; measured on a "
-                        "2-core box on 2026-12-23: two threads take ~0.6x the inference time of one on the real "
-                        "scan and train ~1.5x as many steps per second)")
+    p.add_argument("--threads", type=nonneg_int, default=0,
+                   help="torch CPU threads (0 = torch's default, one per core, as predict runs)")
     p.add_argument("--scan", nargs="*", default=None, help="velodyne .bin files (default: sample + real)")
     p.add_argument("--preset", default="classroom", help="preset of the 'random' model (a checkpoint brings its own)")
     p.add_argument("--ckpt", default="shipped",
                    help="model timed: 'shipped' (sal_lite/assets/sal_classroom_pseudo.pt, what the demo runs), a "
                         "checkpoint path, or 'random' (an untrained --preset model with --token-dim)")
-    p.add_argument("--token-dim", type=int, default=512, help="token head size of the 'random' model (CLIP ViT-L: 768)")
-    p.add_argument("--repeats", type=int, default=5, help="timed runs per measurement (the median is reported)")
-    p.add_argument("--train-steps", type=int, default=4)
+    p.add_argument("--token-dim", type=positive_int, default=512, help="token head size of the 'random' model (CLIP ViT-L: 768)")
+    p.add_argument("--repeats", type=positive_int, default=5, help="timed runs per measurement (the median is reported)")
+    p.add_argument("--train-steps", type=positive_int, default=4)
     add_json_argument(p)
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
+from ..utils import seed_int
 from . import report
 
 SCANS = (0, 4, 8, 12)
@@ -44,7 +45,7 @@ def street_scores(seed: int, backend: str, scans=SCANS) -> dict[str, dict[str, f
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seed", type=int, nargs="+", default=[51234],
+    parser.add_argument("--seed", type=seed_int, nargs="+", default=[51234],
                         help="street seed(s) (ones nothing was tuned on); several: mean ± std over streets")
     parser.add_argument("--backends", nargs="+", default=["litesam", "classical"],
                         help="mask backends; the last one is the baseline")

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from ..data.samples import ENV, VAL_SCANS
 from ..experiments.demo import QUERIES
+from ..utils import nonneg_int
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -25,7 +26,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--query", action="append", default=None, metavar="TEXT",
                    help=f"any-text query, repeatable (default: {', '.join(QUERIES)})")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (report.md, PNGs)")
-    p.add_argument("--threads", type=int, default=1,
+    p.add_argument("--threads", type=nonneg_int, default=1,
                    help="torch CPU threads (1 is fastest on a shared 2-core machine; 0 = torch default)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 

@@ -7,10 +7,12 @@ from __future__ import annotations
 import argparse
 import json
 
+from ..utils import positive_float
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ckpt", nargs="+", required=True, help="checkpoints to probe")
-    p.add_argument("--C", type=float, default=1.0, help="inverse L2 strength of the probe")
+    p.add_argument("--C", type=positive_float, default=1.0, help="inverse L2 strength of the probe")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 

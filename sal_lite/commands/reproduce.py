@@ -20,7 +20,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output folder")
     p.add_argument("--quick", action="store_true", help="shipped samples + LiteCLIP, 4 training epochs")
     p.add_argument("--epochs", type=positive_int, default=None, help="override the training epochs")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 is fastest on a shared 2-core box)")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch CPU threads (1 is fastest on a shared 2-core box)")
     p.add_argument("--jobs", type=positive_int, default=2, help="models trained at once (separate processes, 1 thread each)")
 
 

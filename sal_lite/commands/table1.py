@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..utils import positive_int
+from ..utils import positive_int, seed_int
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -25,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="train on the sample's 12 scans only (preset epochs), validate on its 4 (no rendered streets)")
     p.add_argument("--streets-root", type=Path, default=Path("out/streets"),
                    help="where the rendered training / validation streets are built and reused")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0], metavar="SEED",
+    p.add_argument("--seeds", type=seed_int, nargs="+", default=[0], metavar="SEED",
                    help="training seeds of the headline rows (mix, gt): seed 0 is the shipped one; e.g. "
                         "--seeds 0 1 2 trains mix and gt twice more and adds table 'seeds' (mean ± std)")
     p.add_argument("--ship", action="store_true",

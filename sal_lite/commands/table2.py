@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..utils import positive_int
+from ..utils import positive_int, seed_int
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -30,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--streets-root", type=Path, default=Path("out/streets"),
                    help="where the rendered training / validation streets are built and reused")
     p.add_argument("--ship", action="store_true", help="also copy table2.json to sal_lite/assets/table2_classroom.json")
-    p.add_argument("--fresh", type=int, nargs="+", default=None, metavar="SEED",
+    p.add_argument("--fresh", type=seed_int, nargs="+", default=None, metavar="SEED",
                    help="instead: evaluate every trained row on streets rendered with these seeds (built under "
                         "--streets-root if absent, ~1-2 min each; e.g. 31415 77001, which nobody tuned on), full "
                         "cloud and frustum, with the pseudo / GT ratios; writes out-dir/table2_fresh.json")

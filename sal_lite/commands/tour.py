@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import argparse
 
+from ..utils import point_columns_int
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", default="data_samples/kitti/sequences/00", help="a SemanticKITTI-layout sequence folder")
     p.add_argument("--scan", default="0", help="scan index (0, 1, ...) or id ('000003')")
     p.add_argument("--out", default="out/tour", help="folder for the PNGs")
-    p.add_argument("--point-columns", type=int, default=None,
+    p.add_argument("--point-columns", type=point_columns_int, default=None,
                    help="float32 columns per point in velodyne/*.bin (default: the folder's layout.json, else 4)")
 
 

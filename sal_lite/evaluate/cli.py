@@ -19,6 +19,7 @@ from .oracle import gt_learning, merge_stuff as merge_stuff_fn, prepare_class_ag
 from .panoptic import PanopticEvaluator
 from .predictions import read_predictions
 from .table import PanopticResult
+from ..utils import nonneg_int
 
 
 def _scan_arrays(seq, sid: str, predictions, oracle: bool, merge: bool, frustum: bool):
@@ -73,7 +74,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="keep several predicted segments per stuff class")
     parser.add_argument("--frustum", action="store_true",
                         help="evaluate only points that project into a camera")
-    parser.add_argument("--min-points", type=int, default=50,
+    parser.add_argument("--min-points", type=nonneg_int, default=50,
                         help="unmatched segments smaller than this are not counted (SemanticKITTI: 50)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 

@@ -34,6 +34,7 @@ import torch
 import torch.nn.functional as F
 
 from .litesam import LiteSAM, LiteSAMConfig, default_checkpoint, save_litesam, to_input
+from ..utils import int_at_least, nonneg_float, positive_int, seed_int
 from .litesam_data import TRAIN_SEED0, WORK_SCALE, MaskSet, build_maskset, scan_jobs
 
 #: training presets (SAM is trained on SA-1B for 90k iterations on 256 GPUs; no "paper" preset)
@@ -224,22 +225,19 @@ def train_litesam(data: MaskSet, steps: int, batch: int, crop, prompts: int, lr:
 
 def add_arguments(p) -> None:
     p.add_argument("--preset", default="classroom", choices=sorted(PRESETS), help="training preset")
-    p.add_argument("--seed", type=int, default=0, help="torch / numpy seed of the training run")
-    p.add_argument("--threads", type=int, default=2, help="torch threads (the weights depend on it)")
-    p.add_argument("--workers", type=int, default=2, help="processes rendering the training images")
-    p.add_argument("--steps", type=int, default=None, help="override the preset's optimiser steps")
-    p.add_argument("--streets", type=int, default=None, help="override the preset's number of training streets")
-    p.add_argument("--aff-weight", type=float, default=None, help="override the preset's affinity-loss weight")
-    p.add_argument("--long-range", type=int, nargs="*", default=None,
+    p.add_argument("--seed", type=seed_int, default=0, help="torch / numpy seed of the training run")
+    p.add_argument("--threads", type=positive_int, default=2, help="torch threads (the weights depend on it)")
+    p.add_argument("--workers", type=positive_int, default=2, help="processes rendering the training images")
+    p.add_argument("--steps", type=positive_int, default=None, help="override the preset's optimiser steps")
+    p.add_argument("--streets", type=positive_int, default=None, help="override the preset's number of training streets")
+    p.add_argument("--aff-weight", type=nonneg_float, default=None, help="override the preset's affinity-loss weight")
+    p.add_argument("--long-range", type=int_at_least(2, "1 is the neighbour"), nargs="*", default=None,
                    help="override the preset's long-range affinity offsets (stride-4 px; none: short-range only)")
-    p.add_argument("--long-weight", type=float, default=None, help="override the preset's long-range loss weight")
+    p.add_argument("--long-weight", type=nonneg_float, default=None, help="override the preset's long-range loss weight")
     p.add_argument("--out", default=str(default_checkpoint()), help="checkpoint to write")
 
 
 def run(args) -> int:
-    for name in ("threads", "workers"):
-        if getattr(args, name) < 1:
-            raise ValueError(f"--{name}: expected a positive integer, got {getattr(args, name)}")
     P = dict(PRESETS[args.preset])
     if args.steps is not None:
         P["steps"] = args.steps
@@ -249,8 +247,6 @@ def run(args) -> int:
         if getattr(args, name) is not None:
             P[name] = getattr(args, name)
     if args.long_range is not None:
-        if any(d < 2 for d in args.long_range):
-            raise ValueError(f"--long-range: expected offsets >= 2 (1 is the neighbour), got {args.long_range}")
         P["long_range"] = tuple(args.long_range)
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()

@@ -27,7 +27,7 @@ from torch import nn
 from .captions import sample_caption, vocabulary_words
 from .dataset import EVAL_SEED0, TRAIN_SEED0, CropSet
 from .liteclip import LiteCLIP, LiteCLIPConfig
-from ..utils import ensure_writable_file
+from ..utils import ensure_writable_file, nonneg_int, positive_int, seed_int
 
 #: training presets (the paper uses a pretrained CLIP and trains none, so no "paper" preset)
 PRESETS: dict[str, dict] = {
@@ -117,13 +117,13 @@ def train_liteclip(data: CropSet, epochs: int, batch: int, lr: float, weight_dec
 # ----------------------------------------------------------------------------- CLI
 def add_arguments(p) -> None:
     p.add_argument("--preset", choices=sorted(PRESETS), default="classroom")
-    p.add_argument("--seed", type=int, default=0, help="torch / numpy seed of the training run")
-    p.add_argument("--threads", type=int, default=2, help="torch threads (fixed: determinism)")
+    p.add_argument("--seed", type=seed_int, default=0, help="torch / numpy seed of the training run")
+    p.add_argument("--threads", type=positive_int, default=2, help="torch threads (fixed: determinism)")
     p.add_argument("--source", choices=("synth", "drawn"), default="synth",
                    help="synth: the synthetic world's photos; drawn: cv2 shapes (smoke runs)")
     p.add_argument("--out", default=None, help="checkpoint path (default: out/liteclip.pt; with --ship the shipped asset)")
     p.add_argument("--ship", action="store_true", help="write the shipped sal_lite/assets/liteclip.pt (unless --out)")
-    p.add_argument("--eval-scenes", type=int, default=4,
+    p.add_argument("--eval-scenes", type=nonneg_int, default=4,
                    help="rendered held-out scenes (seeds EVAL_SEED0+) for the report (0: none)")
 
 
