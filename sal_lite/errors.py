@@ -21,6 +21,11 @@ class ScanIndexError(UserError, IndexError):
     that indexes a sequence like a list keeps working)."""
 
 
+class MissingPackageError(UserError, ImportError):
+    """An optional package a requested backend needs is not installed; the message says how to
+    install it (an ``ImportError`` too, so code that falls back on ImportError keeps working)."""
+
+
 #: exception types reported as ``error: <message>`` without a traceback
 #: (``json.JSONDecodeError`` is a ``ValueError``; ``FileExistsError`` is an existing output).
 USER_ERRORS: tuple[type[BaseException], ...] = (

@@ -128,6 +128,32 @@ def load_checkpoint(path: str | os.PathLike, kind: str, map_location: str = "cpu
     return ck
 
 
+def load_state(module, state, path: str | os.PathLike, kind: str) -> None:
+    """``module.load_state_dict(state)`` after checking that ``state`` has every tensor of
+    ``module`` with the same shape, no other, and finite values; otherwise a ValueError naming
+    ``path`` and the first tensor that does not fit (in the model's order), not torch's list."""
+    import torch
+    want = module.state_dict()
+    if not isinstance(state, dict):
+        raise ValueError(f"{path}: expected a {kind} holding a dict of tensors, got a {type(state).__name__}")
+    head = f"{path}: expected a {kind} matching its config,"
+    for name, w in want.items():
+        if name not in state:
+            raise ValueError(f"{head} tensor {name} {tuple(w.shape)} is missing ({len(want)} in the model, "
+                             f"{len(state)} in the file)")
+        got = state[name]
+        if not isinstance(got, torch.Tensor):
+            raise ValueError(f"{head} tensor {name} is a {type(got).__name__}")
+        if tuple(got.shape) != tuple(w.shape):
+            raise ValueError(f"{head} tensor {name} has shape {tuple(got.shape)}, the model wants {tuple(w.shape)}")
+        if got.is_floating_point() and not torch.isfinite(got).all():
+            raise ValueError(f"{head} tensor {name} has NaN or inf values")
+    extra = [k for k in state if k not in want]
+    if extra:
+        raise ValueError(f"{head} tensor {extra[0]} is not in the model ({len(extra)} such)")
+    module.load_state_dict(state)
+
+
 def _first_sentence(e: Exception) -> str:
     """The first sentence of an exception's message (its type name if empty), <= 100 chars."""
     text = " ".join(str(e).split()).split(". ")[0]

@@ -128,14 +128,11 @@ def test_seq_label_flags():
     assert (t.seq_labels, t.seq_radius, t.seq_p, t.seq_best_view, t.seq_min_fragment) == (6, 0.4, 0.5, True, 50)
     t = train.preset_for_args(p.parse_args(base)).train
     assert (t.seq_labels, t.seq_p, t.seq_best_view, t.seq_min_fragment) == (0, 1.0, False, 0)   # off in the presets
-    with pytest.raises(ValueError, match="seq-labels"):
-        train.preset_for_args(p.parse_args(base + ["--seq-labels", "-1"]))
-    with pytest.raises(ValueError, match="seq-radius"):
-        train.preset_for_args(p.parse_args(base + ["--seq-radius", "0"]))
-    with pytest.raises(ValueError, match="seq-p"):
-        train.preset_for_args(p.parse_args(base + ["--seq-p", "1.5"]))
-    with pytest.raises(ValueError, match="seq-min-fragment"):
-        train.preset_for_args(p.parse_args(base + ["--seq-min-fragment", "-3"]))
+    for bad in (["--seq-labels", "-1"], ["--seq-radius", "0"], ["--seq-p", "1.5"], ["--seq-min-fragment", "-3"]):
+        with pytest.raises(SystemExit):                                   # argparse: "argument --seq-...: expected"
+            p.parse_args(base + bad)
+    with pytest.raises(ValueError, match="only applies with --seq-labels"):
+        train.preset_for_args(p.parse_args(base + ["--seq-p", "0.5"]))
 
 
 def test_training_steps_use_sequence_labels_with_probability_seq_p(tmp_path, monkeypatch, one_torch_thread):

@@ -27,9 +27,8 @@ def test_cli_flags_map_to_preset_fields():
     assert (default.franken_p, default.franken_mix_p) == (1.0, 0.5)          # preset default = mix, every step
     half = train.preset_for_args(_args("--franken", "mix", "--franken-p", "0.5")).train
     assert (half.franken_p, half.franken_mix_p) == (0.5, 0.5)                # the recipe before 2026-12-15
-    for bad in (("--franken-p", "1.5"), ("--franken", "off", "--franken-p", "0.5")):
-        with pytest.raises(ValueError, match="franken-p"):
-            train.preset_for_args(_args(*bad))
+    with pytest.raises(ValueError, match="franken-p"):
+        train.preset_for_args(_args("--franken", "off", "--franken-p", "0.5"))
 
 
 def test_background_sampling_includes_unlabelled_points_only_when_asked():
@@ -132,7 +131,7 @@ def test_experiment_flags():
     t = train.preset_for_args(p.parse_args(base)).train
     assert (t.franken_inward, t.franken_slide) == (0.0, 0.0)                 # off in the presets
     with pytest.raises(ValueError, match="franken-slide"):
-        train.preset_for_args(p.parse_args(base + ["--franken-slide", "2"]))
+        train.preset_for_args(p.parse_args(base + ["--franken", "off", "--franken-slide", "1"]))
     t = train.preset_for_args(p.parse_args(base + ["--min-target-points", "20", "--token-temperature", "0.1"])).train
     assert (t.min_target_points, t.token_temperature) == (20, 0.1)
     t = train.preset_for_args(p.parse_args(base)).train
@@ -373,3 +372,33 @@ def test_street_frames_name_the_scans_of_pooled_streets_and_find_their_label_fil
     assert [f.scan_id for f in frames[n - 1:n + 1]] == [f"5_{one[-1].scan_id}", "6_000000"]
     assert files[n] == st.pseudo_dir_of(tmp_path / "street6") / "000000.npz" and files[n].is_file()
     assert frames[n].labels is not None and np.array_equal(frames[n].points, one[0].points)
+
+
+@pytest.mark.parametrize("flags", [("--franken-p", "1.5"), ("--franken-slide", "2"), ("--queries", "0"),
+                                   ("--loss-weights", "1", "1", "nan", "1", "1"), ("--lr", "-1"), ("--ema", "1"),
+                                   ("--seed", "-1"), ("--threads", "-2"), ("--seq-radius", "0"), ("--seq-p", "1.5"),
+                                   ("--seq-labels", "-1"), ("--seq-min-fragment", "-3"), ("--d-model", "0")])
+def test_numeric_flags_checked_at_parse_time(flags, capsys):
+    """A value out of range or not finite is an argparse error naming the flag, before anything runs."""
+    with pytest.raises(SystemExit):
+        _args(*flags)
+    assert f"argument {flags[0]}: expected" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flags, words", [
+    (("--resume", "--overwrite"), "not allowed with argument"),
+    (("--force",), "--force only applies with --resume"),
+    (("--labels", "gt", "--labels-root", "x"), "--labels-root"),
+    (("--seq-radius", "0.4"), "--seq-radius only applies with --seq-labels"),
+    (("--franken", "off", "--franken-inward", "0.5"), "--franken-inward only applies with FrankenFrustum"),
+    (("--loss-weights", "0", "0", "0", "0", "0"), "at least one weight"),
+])
+def test_unused_or_contradictory_flags_are_refused(flags, words, capsys):
+    try:
+        train.preset_for_args(_args(*flags))
+    except ValueError as e:
+        assert words in str(e)
+    except SystemExit:
+        assert words in capsys.readouterr().err
+    else:
+        raise AssertionError(f"{flags} accepted")

@@ -21,6 +21,8 @@ from ..tokens.vocab import BACKGROUND_PROMPT, TEMPLATES
 from ..data.checks import load_frame
 from ..utils import ensure_writable_file
 
+FIGURE_SUFFIXES = (".png", ".jpg", ".jpeg", ".pdf", ".svg")
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=True)
@@ -29,17 +31,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, required=True, help="sequence folder (sequences/XX)")
     p.add_argument("--scan", default=None, help="scan id, e.g. 000012 (default: the --labels file's stem)")
     p.add_argument("texts", nargs="+", metavar="TEXT", help="query text(s), e.g. 'trash bin'")
-    p.add_argument("--out", type=Path, default=None, help="figure path (PNG); default: no figure")
-    p.add_argument("--camera", default=None, help="camera drawn in the figure (default: the first)")
-    p.add_argument("--background", action="append", default=None, metavar="TEXT",
-                   help=f"background prompt a text must beat, repeatable (default: paper App. A.3's "
-                        f"{BACKGROUND_PROMPT!r})")
-    p.add_argument("--no-background", action="store_true",
+    p.add_argument("--out", type=Path, default=None, help=f"figure path ({', '.join(FIGURE_SUFFIXES)}); default: no figure")
+    p.add_argument("--camera", default=None, help="camera drawn in the figure (with --out; default: the first)")
+    bg = p.add_mutually_exclusive_group()
+    bg.add_argument("--background", action="append", default=None, metavar="TEXT",
+                    help=f"background prompt a text must beat, repeatable (default: paper App. A.3's "
+                         f"{BACKGROUND_PROMPT!r})")
+    bg.add_argument("--no-background", action="store_true",
                    help="no background prompt: every instance goes to its best text")
     p.add_argument("--no-templates", action="store_true", help="score the bare texts, no sentence templates")
     p.add_argument("--clip", default=None, help="text encoder backend: liteclip | openclip "
                                                 "(default $SAL_CLIP_BACKEND or liteclip)")
     p.add_argument("--clip-checkpoint", default=None, help="text encoder weights (default: the backend's)")
+
+
+def check_out(args) -> None:
+    """--out, when given: a writable file path with a figure suffix (ValueError)."""
+    if args.out is None:
+        return
+    if args.out.suffix.lower() not in FIGURE_SUFFIXES:
+        raise ValueError(f"--out {args.out}: expected a figure path ending in {', '.join(FIGURE_SUFFIXES)}, "
+                         f"got {args.out.suffix or 'no suffix'}")
+    ensure_writable_file(args.out, "--out")
 
 
 def _sequence_and_scan(args):
@@ -55,18 +68,19 @@ def _sequence_and_scan(args):
     names = [c.name for c in seq.cameras]
     if args.camera is not None and args.camera not in names:
         raise ValueError(f"--camera {args.camera}: {seq.root} has cameras {names}")
+    if args.camera is not None and args.out is None:
+        raise ValueError(f"--camera {args.camera}: only applies with --out (the camera drawn in the figure)")
     return seq, scan
 
 
 def run(args: argparse.Namespace) -> int:
     from ..tokens import get_encoder
+    check_out(args)                                          # before any computation
     seq, scan = _sequence_and_scan(args)
     encoder = get_encoder(args.clip, args.clip_checkpoint)
     templates = () if args.no_templates else TEMPLATES
     background = () if args.no_background else tuple(args.background or (BACKGROUND_PROMPT,))
     texts = check_texts(args.texts, encoder)
-    if args.out is not None:
-        ensure_writable_file(args.out, "--out")              # before any computation
     frame = load_frame(seq, scan, images=args.out is not None, labels=True)
     instance, tokens, source = load_instances(frame, encoder, args.ckpt, args.labels)
     check_token_dim(tokens, encoder, source)

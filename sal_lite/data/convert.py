@@ -55,7 +55,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..utils import atomic_write
+from ..errors import MissingPackageError
+from ..utils import atomic_write, positive_float
 from .frame import Camera, Frame
 from .kitti import read_bin, read_image, write_frame, write_lidar_poses, write_rig
 from .labels import encode_labels
@@ -230,7 +231,7 @@ def _devkit():
         from nuscenes.utils.geometry_utils import points_in_box, transform_matrix
         from pyquaternion import Quaternion
     except ImportError as e:
-        raise ImportError(f"convert nuscenes needs the official nuScenes devkit ({e.name} is missing): "
+        raise MissingPackageError(f"convert nuscenes needs the official nuScenes devkit ({e.name} is missing): "
                           "pip install --no-deps nuscenes-devkit==1.2.0 pyquaternion cachetools") from None
     return NuScenes, points_in_box, transform_matrix, Quaternion
 
@@ -313,12 +314,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     n.add_argument("--version", default="v1.0-mini", help="table version folder")
     n.add_argument("--out", required=True, help="output root (sequences/NN/, one per scene)")
     n.add_argument("--scenes", nargs="*", default=None, help="scene names (default: all)")
-    n.add_argument("--image-scale", type=float, default=1.0, help="resize images (and calibration) by this factor")
+    n.add_argument("--image-scale", type=positive_float, default=1.0, help="resize images (and calibration) by this factor")
     t = sub.add_parser("toolbox-info", help="a 3D-detection toolbox info .pkl (version 1.1)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     t.add_argument("--info", required=True, help="the .pkl; lidar and image paths are relative to its folder")
     t.add_argument("--out", required=True, help="output root (sequences/00/)")
-    t.add_argument("--image-scale", type=float, default=1.0, help="resize images (and calibration) by this factor")
+    t.add_argument("--image-scale", type=positive_float, default=1.0, help="resize images (and calibration) by this factor")
 
 
 def run(args: argparse.Namespace) -> int:

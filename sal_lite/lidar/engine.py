@@ -72,6 +72,9 @@ class EngineConfig:
         if pps is not None and self.mask_backend in ("classical", "offline"):
             raise ValueError(f"points_per_side={self.points_per_side}: the click grid belongs to the litesam / sam "
                              f"mask generators; the {self.mask_backend!r} backend has none")
+        if self.sam_checkpoint is not None and self.mask_backend in ("classical", "offline"):
+            raise ValueError(f"sam_checkpoint (--sam-checkpoint) {self.sam_checkpoint}: the weights of the litesam / "
+                             f"sam mask generators; the {self.mask_backend!r} backend uses none")
 
 
 def _from_stage_presets(preset: str, **overrides: Any) -> EngineConfig:

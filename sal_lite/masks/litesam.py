@@ -303,7 +303,7 @@ def load_litesam(path: str | Path | None = None) -> tuple[LiteSAM, dict]:
     plain containers is refused. A missing file, a corrupt file or a checkpoint of another
     model raises ``FileNotFoundError`` / ``ValueError`` naming the file and what was expected.
     """
-    from ..utils import load_checkpoint
+    from ..utils import load_checkpoint, load_state
     path = Path(path) if path is not None else default_checkpoint()
     if not path.exists():
         raise FileNotFoundError(f"{path}: LiteSAM checkpoint not found (rebuild it with "
@@ -317,9 +317,5 @@ def load_litesam(path: str | Path | None = None) -> tuple[LiteSAM, dict]:
         conf.setdefault("long_range", ())
     cfg = LiteSAMConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in conf.items()})
     model = LiteSAM(cfg)
-    try:
-        model.load_state_dict(ck["state_dict"])
-    except RuntimeError as e:
-        raise ValueError(f"{path}: LiteSAM weights do not fit {ARCH} "
-                         f"({str(e).splitlines()[0][:200]})") from None
+    load_state(model, ck.get("state_dict"), path, "LiteSAM checkpoint")
     return model.eval(), dict(ck.get("meta", {}))

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import MissingPackageError
 from .records import check_image, make_record
 
 ENV_CHECKPOINT = "SAL_SAM_CHECKPOINT"
@@ -53,7 +54,7 @@ def import_segment_anything():
     try:
         import segment_anything
     except ImportError as e:  # also torchvision import errors raised from inside it
-        raise ImportError(f"{_MISSING} (import error: {e})") from e
+        raise MissingPackageError(f"{_MISSING} (import error: {e})") from e
     return segment_anything
 
 

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from ..lidar.pseudo_io import pseudo_path, write_pseudo
-from ..utils import ensure_writable_dir, positive_int
+from ..utils import ensure_writable_dir, load_state, nonneg_int, point_columns_int, positive_int, probability
 from ..utils import load_checkpoint as _load
 from .network import SALModel
 from .presets import InferConfig, Preset, preset_from_dict
@@ -52,7 +52,7 @@ def load_model(path: str | Path, preset: str | None = None, token_dim: int | Non
     ck = load_checkpoint(path, preset, token_dim)
     p = preset_from_dict(ck["preset"])
     model = SALModel(p.model, int(ck["token_dim"]))
-    model.load_state_dict(ck["model"])
+    load_state(model, ck["model"], path, "SAL model checkpoint")
     model.infer_cfg = p.infer            # predict_points / predict_segments default to the checkpoint's own settings
     return model.to(device).eval(), p
 
@@ -142,12 +142,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="sequence folder or root with sequences/XX")
     p.add_argument("--out", default="out/predict",
                    help="output root: predictions go to OUT/sequences/XX/pseudo/NNNNNN.npz (the pseudo-label layout)")
-    p.add_argument("--point-columns", type=int, default=None,
+    p.add_argument("--point-columns", type=point_columns_int, default=None,
                    help="float32 columns per point in velodyne/*.bin (default: the folder's layout.json, else 4)")
     p.add_argument("--limit", type=positive_int, default=None, help="at most this many scans per sequence")
-    p.add_argument("--obj-threshold", type=float, default=None, help="override the preset's objectness cut")
-    p.add_argument("--overlap-threshold", type=float, default=None, help="override the overlap filter (0 = off)")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
+    p.add_argument("--obj-threshold", type=probability, default=None, help="override the preset's objectness cut")
+    p.add_argument("--overlap-threshold", type=probability, default=None, help="override the overlap filter (0 = off)")
+    p.add_argument("--threads", type=nonneg_int, default=0, help="torch CPU threads (0 = torch default)")
 
 
 def predict_dataset(ckpt: str | Path, data: str | Path, out: str | Path, obj_threshold: float | None = None,

@@ -26,7 +26,8 @@ import numpy as np
 import torch
 
 from ..errors import UserError
-from ..utils import atomic_write, ensure_writable_file, positive_int, seed_everything
+from ..utils import (atomic_write, ensure_writable_file, fraction_below_1, load_state, nonneg_float, nonneg_int,
+                     positive_float, positive_int, probability, seed_everything, seed_int)
 from .augment import (frankenfrustum, frankenslide, merge_small_segments, remove_unlabelled, standard_augment,
                       unlabel_non_targets)
 from .data import LABELS, Sample, load_samples, load_street
@@ -248,7 +249,7 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
     if resume and out.is_file():
         check_resume(out, preset, force)
         ck = load_checkpoint(out, preset.name, token_dim)
-        model.load_state_dict(ck.get("model_last", ck["model"]))
+        load_state(model, ck.get("model_last", ck["model"]), out, "SAL model checkpoint")
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])
         apply_train_config(opt, sched, t, ck["preset"]["train"], spe)
@@ -295,42 +296,41 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="training targets: pseudo-labels, GT, or GT inside the camera frustum only (partial-label oracle)")
     p.add_argument("--labels-root", default=None, help="root holding sequences/XX/pseudo (default: --data)")
     p.add_argument("--out", required=True, help="checkpoint path, e.g. runs/sal.pt (logs beside it)")
-    p.add_argument("--resume", action="store_true", help="continue from --out if it exists")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing checkpoint at --out")
+    existing = p.add_mutually_exclusive_group()
+    existing.add_argument("--resume", action="store_true", help="continue from --out if it exists")
+    existing.add_argument("--overwrite", action="store_true", help="replace an existing checkpoint at --out")
     p.add_argument("--force", action="store_true",
                    help="with --resume: continue even if hyper-parameters differ from the checkpoint's")
     p.add_argument("--epochs", type=positive_int, default=None, help="override the preset's epochs")
     p.add_argument("--limit", type=positive_int, default=None, help="at most this many scans per sequence")
-    p.add_argument("--seed", type=int, default=None, help="override the preset's seed")
-    p.add_argument("--lr", type=float, default=None, help="override the preset's learning rate")
-    p.add_argument("--queries", type=int, default=None, help="override the preset's number of queries Q")
-    p.add_argument("--d-model", type=int, default=None, metavar="D",
+    p.add_argument("--seed", type=seed_int, default=None, help="override the preset's seed")
+    p.add_argument("--lr", type=positive_float, default=None, help="override the preset's learning rate")
+    p.add_argument("--queries", type=positive_int, default=None, help="override the preset's number of queries Q")
+    p.add_argument("--d-model", type=positive_int, default=None, metavar="D",
                    help="override the preset's decoder width (and so the mask-embedding size; the FFN is 2 x D; "
                         "classroom: 64)")
-    p.add_argument("--pos-freqs", type=int, default=None,
-                   help="override the preset's Fourier position frequencies (0 = positions as xyz, the pre-2026-12 model)")
-    p.add_argument("--lr-drop", type=int, default=None, help="override the preset's lr-drop epoch")
-    p.add_argument("--loss-weights", type=float, nargs=5, default=None, metavar="W",
+    p.add_argument("--pos-freqs", type=nonneg_int, default=None,
+                   help="override the preset's Fourier position frequencies (0 = positions as xyz)")
+    p.add_argument("--lr-drop", type=nonneg_int, default=None, help="override the preset's lr-drop epoch")
+    p.add_argument("--loss-weights", type=nonneg_float, nargs=5, default=None, metavar="W",
                    help="override the loss weights: obj mask dice token token_aux")
     p.add_argument("--device", default=None, help="cpu | cuda (default: cuda when available)")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
+    p.add_argument("--threads", type=nonneg_int, default=0, help="torch CPU threads (0 = torch default)")
     p.add_argument("--no-frustum-filter", action="store_true",
                    help="keep unlabelled points as background (paper Table 1 'naive')")
-    p.add_argument("--loss-points", type=int, default=None,
-                   help="override the preset's points sampled per cloud for the mask losses (classroom: 16384; "
-                        "until 2026-12-21 4096)")
-    p.add_argument("--ema", type=float, default=None,
+    p.add_argument("--loss-points", type=positive_int, default=None,
+                   help="override the preset's points sampled per cloud for the mask losses (classroom: 16384)")
+    p.add_argument("--ema", type=fraction_below_1, default=None,
                    help="override the preset's weight-average decay (e.g. 0.995; 0 = off, keep the last weights)")
-    p.add_argument("--max-targets", type=int, default=None,
+    p.add_argument("--max-targets", type=nonneg_int, default=None,
                    help="at most this many (largest) targets per cloud, 0 = all (the classroom rows; paper: 100 with "
                         "FrankenFrustum)")
-    p.add_argument("--min-target-points", type=int, default=None, metavar="N",
+    p.add_argument("--min-target-points", type=nonneg_int, default=None, metavar="N",
                    help="segments with fewer points are no targets (and, unless --keep-non-targets, leave the cloud); "
                         "default: the preset's (classroom 10, paper preset 50)")
-    p.add_argument("--token-temperature", type=float, default=None, metavar="T",
+    p.add_argument("--token-temperature", type=nonneg_float, default=None, metavar="T",
                    help="experiment: add to L_token the KL between the teacher's and the prediction's softmax "
-                        "similarities to the cloud's target tokens at temperature T (default 0 = off; measured at "
-                        "0.1: the tokens collapse more, not less)")
+                        "similarities to the cloud's target tokens at temperature T (default 0 = off)")
     p.add_argument("--keep-non-targets", action="store_true",
                    help="keep the points of segments that are not targets (< --min-target-points, beyond --max-targets) "
                         "in the cloud, as negatives of every mask (before 2026-12-15; the presets now remove them)")
@@ -346,37 +346,33 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--franken", choices=tuple(FRANKEN), default=None,
                    help="FrankenFrustum on every partially labelled step: off | same (copies of the scan) | mix (copies from "
                         "other scans with p 0.5); default: the preset's franken_p (classroom, paper: 1.0)")
-    p.add_argument("--franken-p", type=float, default=None, metavar="P",
+    p.add_argument("--franken-p", type=probability, default=None, metavar="P",
                    help="probability of FrankenFrustum on a partially labelled step (with --franken same|mix or the "
-                        "preset's; presets: 1.0; 0.5 is what rows measured before 2026-12-15 trained with)")
-    p.add_argument("--franken-inward", type=float, default=None, metavar="P",
+                        "preset's; presets: 1.0)")
+    p.add_argument("--franken-inward", type=probability, default=None, metavar="P",
                    help="experiment: probability that a stitched copy slides toward the sensor along its bisector so the "
-                        "cloud is labelled down to the sensor (augment.shift_inward; default 0 = off; measured 2026-12-23, "
-                        "+mix seeds 0 / 1: full-cloud PQ 31.1 / 34.6 vs 34.9 / 30.9 without; GT-frustum labels 41.6 / 42.0 "
-                        "vs 36.6)")
-    p.add_argument("--franken-slide", type=float, default=None, metavar="P",
+                        "cloud is labelled down to the sensor (augment.shift_inward; default 0 = off; needs FrankenFrustum)")
+    p.add_argument("--franken-slide", type=probability, default=None, metavar="P",
                    help="experiment: probability that a FrankenFrustum step slides two frusta past the sensor (the back "
                         "one mirrored) instead of rotating copies about it (augment.frankenslide; default 0 = off; "
-                        "measured 2026-12-23, +mix seed 0: full-cloud PQ 34.9 -> 29.5 at 1.0, 24.3 at 0.5)")
-    p.add_argument("--seq-labels", type=int, default=None, metavar="K",
+                        "needs FrankenFrustum)")
+    p.add_argument("--seq-labels", type=nonneg_int, default=None, metavar="K",
                    help="our addition (not in the paper): label each partially labelled scan's unlabelled points (beside "
                         "and behind the sensor) from the frustum labels of the K scans before and after it, moved by the "
                         "sequence's poses.txt (model.propagate; default 0 = off; FrankenFrustum then only fills scans "
                         "still under 270 deg)")
-    p.add_argument("--seq-radius", type=float, default=None, metavar="M",
+    p.add_argument("--seq-radius", type=positive_float, default=None, metavar="M",
                    help="with --seq-labels: a carried-over label reaches points within M metres of a labelled one "
                         "(default 0.5)")
-    p.add_argument("--seq-p", type=float, default=None, metavar="P",
+    p.add_argument("--seq-p", type=probability, default=None, metavar="P",
                    help="with --seq-labels: probability that a step trains on a scan's sequence labels, else on its "
                         "frustum labels with FrankenFrustum (default 1.0)")
     p.add_argument("--seq-best-view", action="store_true", default=None,
                    help="with --seq-labels: every point, the scan's own frustum labels too, takes the label of the "
-                        "scan (within K) that saw it nearest its sensor; the teacher labels best near the sensor (measured "
-                        "2026-12-24, +mix seed 0: full-cloud PQ 34.0 -> 29.6, labels' own PQ +1.7..3.4; not adopted)")
-    p.add_argument("--seq-min-fragment", type=int, default=None, metavar="N",
+                        "scan (within K) that saw it nearest its sensor (the teacher labels best near the sensor)")
+    p.add_argument("--seq-min-fragment", type=nonneg_int, default=None, metavar="N",
                    help="with --seq-labels: a segment carried over from a neighbouring scan that covers fewer than N "
-                        "points of a scan is dropped there (its points unlabelled; default 0 = keep all; measured 2026-12-24 at "
-                        "50, +mix seed 0: full-cloud PQ 34.0 -> 31.1)")
+                        "points of a scan is dropped there (its points unlabelled; default 0 = keep all)")
 
 
 FRANKEN = {"off": {"franken_p": 0.0}, "same": {"franken_p": 1.0, "franken_mix_p": 0.0},
@@ -396,6 +392,8 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
                                             ("loss_points", getattr(args, "loss_points", None)),
                                             ("ema", getattr(args, "ema", None))) if v is not None}
     if getattr(args, "loss_weights", None):
+        if not any(args.loss_weights):
+            raise ValueError(f"--loss-weights: expected at least one weight > 0, got {args.loss_weights}")
         over["loss_weights"] = tuple(args.loss_weights)
     if getattr(args, "no_frustum_filter", False):
         over["frustum_filter"] = False
@@ -410,29 +408,15 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
         over["small_as_one"] = True
     over.update(FRANKEN.get(getattr(args, "franken", None) or "", {}))
     if getattr(args, "franken_p", None) is not None:
-        if not 0.0 <= args.franken_p <= 1.0:
-            raise ValueError(f"--franken-p must be a probability in [0, 1], got {args.franken_p}")
         if getattr(args, "franken", None) == "off" and args.franken_p > 0:
             raise ValueError("--franken off and --franken-p > 0 contradict each other")
         over["franken_p"] = args.franken_p
-    for flag in ("franken_inward", "franken_slide", "seq_p"):
-        v = getattr(args, flag, None)
-        if v is not None:
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f"--{flag.replace('_', '-')} must be a probability in [0, 1], got {v}")
-            over[flag] = v
-    for flag, unit in (("seq_labels", "scans"), ("seq_min_fragment", "points")):
-        v = getattr(args, flag, None)
-        if v is not None:
-            if v < 0:
-                raise ValueError(f"--{flag.replace('_', '-')} must be a number of {unit} >= 0, got {v}")
-            over[flag] = v
+    for flag in ("franken_inward", "franken_slide", "seq_labels", "seq_p", "seq_min_fragment", "seq_radius"):
+        if getattr(args, flag, None) is not None:
+            over[flag] = getattr(args, flag)
     if getattr(args, "seq_best_view", None):
         over["seq_best_view"] = True
-    if getattr(args, "seq_radius", None) is not None:
-        if not args.seq_radius > 0:
-            raise ValueError(f"--seq-radius must be a distance > 0 metres, got {args.seq_radius}")
-        over["seq_radius"] = args.seq_radius
+    _check_used(args, replace(preset.train, **over))
     if getattr(args, "queries", None):
         preset = replace(preset, model=replace(preset.model, num_queries=args.queries))
     if getattr(args, "pos_freqs", None) is not None:
@@ -442,6 +426,23 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
             raise ValueError(f"--d-model {args.d_model} must be a multiple of the preset's {preset.model.heads} heads")
         preset = replace(preset, model=replace(preset.model, d_model=args.d_model, ffn_dim=2 * args.d_model))
     return replace(preset, train=replace(preset.train, **over)) if over else preset
+
+
+def _check_used(args: argparse.Namespace, t) -> None:
+    """Refuse a flag that the other flags (or the preset, ``t`` its training settings with the
+    overrides) would leave unused: ValueError naming both."""
+    if getattr(args, "force", False) and not getattr(args, "resume", False):
+        raise ValueError("--force only applies with --resume (it continues despite changed hyper-parameters)")
+    if getattr(args, "labels_root", None) is not None and getattr(args, "labels", "pseudo") != "pseudo":
+        raise ValueError(f"--labels-root is where pseudo-labels are read; --labels {args.labels} does not read them")
+    given = [f for f in ("seq_radius", "seq_p", "seq_min_fragment", "seq_best_view") if getattr(args, f, None) is not None]
+    if given and not t.seq_labels:
+        raise ValueError(f"--{given[0].replace('_', '-')} only applies with --seq-labels K > 0 "
+                         f"(the preset's is {t.seq_labels})")
+    for flag in ("franken_inward", "franken_slide"):
+        if getattr(args, flag, None) and not t.franken_p:
+            raise ValueError(f"--{flag.replace('_', '-')} only applies with FrankenFrustum "
+                             f"(--franken same | mix, --franken-p > 0)")
 
 
 def run(args: argparse.Namespace) -> int:

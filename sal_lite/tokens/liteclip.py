@@ -159,14 +159,14 @@ class LiteCLIPEncoder:
         if not path.is_file():
             raise FileNotFoundError(f"LiteCLIP checkpoint {path} not found; train one with "
                                     f"'python -m sal_lite train-clip --out {path}'")
-        from ..utils import load_checkpoint
+        from ..utils import load_checkpoint, load_state
         ckpt = load_checkpoint(path, "LiteCLIP checkpoint")
         missing = [k for k in ("vocab", "config", "state_dict") if k not in ckpt]
         if missing:
             raise ValueError(f"{path}: expected a LiteCLIP checkpoint (keys state_dict, vocab, "
                              f"config), got keys {sorted(ckpt)[:6]}")
         model = LiteCLIP(ckpt["vocab"], LiteCLIPConfig(**ckpt["config"]))
-        model.load_state_dict(ckpt["state_dict"])
+        load_state(model, ckpt["state_dict"], path, "LiteCLIP checkpoint")
         return cls(model, ckpt.get("meta", {}), **kw)
 
     @torch.no_grad()

@@ -13,6 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..errors import MissingPackageError
 from .base import check_crops, l2_normalise
 
 DEFAULT_MODEL = "ViT-B-16"
@@ -31,7 +32,7 @@ class OpenCLIPEncoder:
         try:
             import open_clip
         except ImportError as e:
-            raise ImportError("the 'openclip' backend needs open_clip (pip install open-clip-torch;"
+            raise MissingPackageError("the 'openclip' backend needs open_clip (pip install open-clip-torch;"
                               " see scripts/setup_foundation.sh)") from e
         import torch
         torch.manual_seed(0)   # random-weight models (pretrained=None) are reproducible

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 from .render import PRESETS
 from .rigs import RIGS
-from ...utils import ensure_writable_dir, positive_int
+from ...utils import (ensure_writable_dir, fraction_below_1, int_at_least, nonneg_float, positive_float,
+                      positive_int, seed_int)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -21,22 +23,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      "Realism knobs default to --preset; any flag given overrides it.")
     p.add_argument("--rig", choices=sorted(RIGS), default="kitti", help="sensor rig")
     p.add_argument("--scans", type=positive_int, default=4, help="number of scans (consecutive, see --interval)")
-    p.add_argument("--seed", type=int, default=0, help="street / noise seed; same seed -> identical files")
+    p.add_argument("--seed", type=seed_int, default=0, help="street / noise seed; same seed -> identical files")
     p.add_argument("--out", required=True, help="output folder (gets sequences/00/)")
     p.add_argument("--preset", choices=sorted(PRESETS), default="samples",
                    help="realism settings: 'samples' = the shipped data_samples (0.3 deg, 2 cm, rolling shutter, "
                         "2 cm noise, 5 %% dropout), 'ideal' = no error, no noise, no rolling shutter")
     g = p.add_argument_group("realism knobs (recorded in meta/NNNNNN.json; default: from --preset)")
-    g.add_argument("--calib-rot-deg", type=float, help="rotation error of the written camera-lidar calibration, deg")
-    g.add_argument("--calib-trans-m", type=float, help="translation error of the calibration, metres")
+    g.add_argument("--calib-rot-deg", type=nonneg_float, help="rotation error of the written camera-lidar calibration, deg")
+    g.add_argument("--calib-trans-m", type=nonneg_float, help="translation error of the calibration, metres")
     g.add_argument("--rolling-shutter", choices=("on", "off"),
                    help="on: points time-stamped across the sweep; off: whole sweep cast from one pose")
-    g.add_argument("--ego-speed", type=float, help="ego speed, m/s")
-    g.add_argument("--range-noise", type=float, help="Gaussian range noise sigma, metres")
-    g.add_argument("--dropout", type=float, help="fraction of lidar rays randomly lost")
-    g.add_argument("--azimuth-steps", type=int, default=None, help="lidar columns per revolution (default 1024)")
-    g.add_argument("--interval", type=float, default=0.5, help="time between written scans, seconds")
-    g.add_argument("--image-scale", type=float, default=1.0, help="scale of the images (and intrinsics)")
+    g.add_argument("--ego-speed", type=nonneg_float, help="ego speed, m/s")
+    g.add_argument("--range-noise", type=nonneg_float, help="Gaussian range noise sigma, metres")
+    g.add_argument("--dropout", type=fraction_below_1, help="fraction of lidar rays randomly lost")
+    g.add_argument("--azimuth-steps", type=int_at_least(8), default=None, help="lidar columns per revolution (default 1024)")
+    g.add_argument("--interval", type=nonneg_float, default=0.5, help="time between written scans, seconds")
+    g.add_argument("--image-scale", type=positive_float, default=1.0, help="scale of the images (and intrinsics)")
     g.add_argument("--no-shadows", action="store_true", help="skip the shadow rays")
 
 
@@ -56,7 +58,7 @@ def knobs_from_args(args: argparse.Namespace) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from .sequence import generate_sequence
-    ensure_writable_dir(args.out, "--out")                       # before rendering
+    ensure_writable_dir(Path(args.out) / "sequences" / "00", "--out")   # before rendering
     t0 = time.perf_counter()
     root = generate_sequence(args.out, rig=args.rig, n_scans=args.scans, seed=args.seed, progress=True,
                              **knobs_from_args(args))
