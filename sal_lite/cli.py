@@ -7,9 +7,11 @@ A command module defines ``add_arguments(parser)`` and ``run(args) -> int``.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
 import sys
+from pathlib import Path
 
 from .errors import USER_ERRORS
 
@@ -66,6 +68,14 @@ def main(argv: list[str] | None = None) -> int:
             raise
         msg = " ".join(str(e).split()) or type(e).__name__
         print(f"error: {msg}", file=sys.stderr)
+        return 2
+    except OSError as e:                                      # a path no file system takes
+        if debug or e.errno != errno.ENAMETOOLONG:
+            raise
+        path = os.fsdecode(e.filename or "")
+        name = max(Path(path).parts or ("",), key=len)
+        print(f"error: {path.replace(name, name[:16] + '...')}: a path component is {len(os.fsencode(name))} "
+              f"bytes, longer than the file system allows (usually 255)", file=sys.stderr)
         return 2
 
 

@@ -31,7 +31,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None] | bytes) 
     On any error the temporary file is removed and ``path`` is untouched.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    make_dirs(path.parent)
     fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path), suffix=".tmp" + path.suffix, dir=path.parent)
     os.close(fd)
     umask = os.umask(0)
@@ -50,6 +50,18 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None] | bytes) 
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    return path
+
+
+def make_dirs(path: str | os.PathLike) -> Path:
+    """``path.mkdir(parents=True, exist_ok=True)``; a file where a folder should be raises
+    NotADirectoryError naming that file (not the OS's "[Errno 17] File exists")."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        blocker = next((p for p in [path, *path.parents] if p.exists() and not p.is_dir()), path)
+        raise NotADirectoryError(f"{path}: cannot create this folder, {blocker} is a file") from None
     return path
 
 
@@ -167,6 +179,16 @@ def _unpickle_reason(e: Exception) -> str:
                                                          "Check the documentation"))]
     reason = useful[-1] if useful else "not a torch checkpoint"
     return reason.replace("WeightsUnpickler error: ", "").split(" was not an allowed")[0][:100]
+
+
+def read_text(path: str | os.PathLike, expected: str) -> str:
+    """The UTF-8 text of ``path``; a binary file raises ValueError naming it and ``expected``
+    (what the file should hold), not the codec's message."""
+    try:
+        return Path(path).read_text()
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{path}: expected {expected}, got a binary file (byte 0x{e.object[e.start]:02x} at "
+                         f"offset {e.start} is not UTF-8 text)") from None
 
 
 def ensure_writable_dir(path: str | os.PathLike, what: str = "--out") -> Path:

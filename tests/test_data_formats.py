@@ -115,7 +115,7 @@ WARN_CASES = [
      lambda r: (r / "poses.txt").write_text(" ".join(["1"] * 11) + "\n"),
      r"poses\.txt:1: 11 values, expected 12 \(a 3x4 pose\); optional poses\.txt ignored"),
     ("poses-count", "`poses.txt` with 1 pose for 2 scans",
-     lambda r: (r / "poses.txt").write_text(" ".join(["0"] * 12) + "\n"),
+     lambda r: (r / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n"),
      r"poses\.txt: 1 poses for 2 scans in velodyne/; scans beyond the poses have no pose"),
     ("meta-bad", "`meta/000000.json` cut mid-file",
      lambda r: (r / "meta").mkdir() or (r / "meta" / "000000.json").write_text('{"instances": {'),

@@ -320,3 +320,17 @@ def _copy_sample_scans(samples_dir, tmp_path, n: int) -> Path:
             shutil.copy(p, seq / sub / p.name)
     shutil.copy(src / "calib.txt", seq / "calib.txt")
     return tmp_path / "data"
+
+
+def test_a_scan_no_camera_sees_is_written_empty_and_counted(tmp_path):
+    """A scan entirely behind the camera is legitimate: a warning, an empty file, and the
+    summary counts it among the empty scans (the CLI prints that count)."""
+    data = make_dataset(tmp_path / "data", 2)
+    f = data / "sequences" / "00" / "velodyne" / "000001.bin"
+    pts = np.fromfile(f, np.float32).reshape(-1, 4)
+    pts[:, 0] = -np.abs(pts[:, 0]) - 1.0                       # every point behind the front camera
+    pts.tofile(f)
+    s = run_dataset(data, tmp_path / "out", CFG, progress=False, stages_factory=fake_stages)
+    assert (s["processed"], s["empty"]) == (2, 1) and s["warnings"] >= 1
+    inst, _, _ = read_pseudo(pseudo_path(tmp_path / "out", "00", "000001"), len(pts))
+    assert not inst.any()

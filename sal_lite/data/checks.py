@@ -8,8 +8,13 @@ and every loader of the pseudo-label engine, ``predict`` and ``train`` calls the
 * points: finite, within :data:`MAX_RANGE_M` of the sensor, remission in [0, 1] (KITTI
   convention; raw 0-255 intensities change the model's input and the ground filter
   silently, so they are refused with a hint to rescale the files);
+* calibration: ``P`` a projection (its left 3x3 block invertible, not all zeros), each
+  lidar->camera transform and pose rigid (a rotation and a translation, finite);
 * camera geometry: the principal point near the image centre (images at another size
-  than the one ``P`` was made for, e.g. half size: ``cx`` lands near the right edge);
+  than the one ``P`` was made for, e.g. 80 % or half size: ``cx``, ``cy`` move off centre
+  together);
+* cameras present where a command needs them (``calib.txt`` and ``image_2/``, or
+  ``cameras.json`` and its image folders);
 * the lidar->camera transform: not its inverse (camera->lidar given by mistake) — the
   inverse both maps the lidar's up axis (+z) to image-up and projects more points.
 
@@ -28,6 +33,8 @@ from .frame import Camera, Frame, project_points
 MAX_RANGE_M = 1000.0       # metres; no automotive lidar measures beyond ~300 m
 REMISSION_RANGE = (0.0, 1.0)  # KITTI / SemanticKITTI remission convention
 PRINCIPAL_TOL = 0.2        # |cx / W - 0.5| and |cy / H - 0.5| allowed (KITTI P2: 0.01, 0.04; nuScenes <= 0.06)
+SCALE_TOL = 0.1            # |sqrt(2cx / W · 2cy / H) - 1| allowed (KITTI 0.05, nuScenes <= 0.07; 80 % images: 0.19)
+RIGID_TOL = 1e-3           # |R^T R - I| and |det R - 1| allowed in a rigid transform (KITTI Tr: 1e-7)
 NEAR_M = 80.0              # points nearer than this decide the transform check
 MIN_POINTS = 100           # fewer points: the transform check is skipped
 
@@ -54,12 +61,40 @@ def check_points(points: np.ndarray, where: str) -> None:
                          f"got {float(pts[:, 3].min()):.3g} .. {rmax:.3g}{hint}")
 
 
+def check_projection(P: np.ndarray, where: str) -> None:
+    """Raise ValueError naming ``where`` unless ``P`` (3, 4) is finite with an invertible left
+    3x3 block (K · R: focal lengths > 0) and a positive depth row (``P[2, :3]`` not zero)."""
+    P = np.asarray(P, np.float64)
+    if not np.isfinite(P).all():
+        raise ValueError(f"{where}: expected a finite 3x4 projection matrix, got NaN or inf")
+    det = float(np.linalg.det(P[:, :3]))
+    if not abs(det) > 1e-9 * max(1.0, float(np.abs(P[:, :3]).max()) ** 3):
+        raise ValueError(f"{where}: expected a projection matrix K·[R|t] (focal lengths > 0), got a "
+                         f"singular left 3x3 block (det {det:.3g}" + (", all zeros)" if not P.any() else ")"))
+
+
+def check_rigid(T: np.ndarray, where: str) -> None:
+    """Raise ValueError naming ``where`` unless ``T`` (4, 4) (or its top 3x4) is a finite rigid
+    transform: a rotation (orthonormal, det +1) and a translation."""
+    T = np.asarray(T, np.float64)
+    if not np.isfinite(T).all():
+        raise ValueError(f"{where}: expected a finite rigid transform, got NaN or inf")
+    R = T[:3, :3]
+    err = max(float(np.abs(R.T @ R - np.eye(3)).max()), abs(float(np.linalg.det(R)) - 1.0))
+    if err > RIGID_TOL or (T.shape[0] == 4 and not np.allclose(T[3], [0, 0, 0, 1])):
+        kind = "all zeros" if not R.any() else f"rotation error {err:.3g}"
+        raise ValueError(f"{where}: expected a rigid transform (a rotation and a translation), got "
+                         f"a 3x3 block that is not a rotation ({kind})")
+
+
 def check_camera_geometry(camera: Camera, where: str) -> None:
     """Raise ValueError naming ``where`` (the image folder) if the principal point of
-    ``camera.P`` is far from the centre of ``camera.size`` (images resized after calibration)."""
+    ``camera.P`` does not fit ``camera.size``: far from the centre on one axis, or off centre on
+    both by the same factor (images resized after calibration, e.g. to 80 %)."""
     w, h = camera.size
     cx, cy = camera.P[0, 2] / camera.P[2, 2], camera.P[1, 2] / camera.P[2, 2]
-    if abs(cx / w - 0.5) > PRINCIPAL_TOL or abs(cy / h - 0.5) > PRINCIPAL_TOL:
+    scale = np.sqrt(max(2 * cx / w * 2 * cy / h, 0.0))
+    if abs(cx / w - 0.5) > PRINCIPAL_TOL or abs(cy / h - 0.5) > PRINCIPAL_TOL or abs(scale - 1) > SCALE_TOL:
         raise ValueError(f"{where}: expected images of about {2 * cx:.0f}x{2 * cy:.0f} px for the "
                          f"calibration's principal point (cx {cx:.1f}, cy {cy:.1f}) of camera "
                          f"{camera.name}, got {w}x{h}; the images were resized after calibration "
@@ -118,9 +153,25 @@ def check_sequence(seq, cameras: bool = True) -> None:
     frame = load_frame(seq, seq.scan_ids[0], images=False, labels=False)
     if not cameras:
         return
+    require_cameras(seq)
     for cam in seq.cameras:
         check_camera_geometry(cam, str(seq.root / seq.image_dirs.get(cam.name, cam.name)))
     check_transform(frame.points, seq.cameras, str(calibration_file(seq.root)))
+
+
+def require_cameras(seq, why: str = "the command projects the scans into its cameras") -> None:
+    """Raise FileNotFoundError naming what is missing unless ``seq`` has a calibrated camera
+    (``calib.txt`` with images in ``image_2/``, or ``cameras.json``)."""
+    if seq.cameras:
+        return
+    from .kitti import KITTI_CAMERA
+    root, calib, images = seq.root, seq.root / "calib.txt", seq.root / KITTI_CAMERA
+    if not calib.is_file():
+        missing = f"{calib} (and no cameras.json)"
+    else:
+        missing = f"images in {images}/" + ("" if images.is_dir() else " (no such folder)")
+    raise FileNotFoundError(f"{root}: expected calibrated cameras ({why}): calib.txt with images in "
+                            f"{KITTI_CAMERA}/, or cameras.json; missing {missing}")
 
 
 def load_frame(seq, sid: str, images: bool = True, labels: bool = True) -> Frame:

@@ -31,7 +31,8 @@ import cv2
 import numpy as np
 
 from ..errors import ScanIndexError
-from ..utils import atomic_write
+from ..utils import atomic_write, read_text
+from .checks import check_projection, check_rigid
 from .frame import Camera, Frame
 from .rig import LAYOUT_FILE, POINT_COLUMNS, read_cameras_json, read_layout, write_layout  # noqa: F401 (re-exported)
 
@@ -57,6 +58,8 @@ def read_bin(path: str | Path, columns: int = POINT_COLUMNS) -> np.ndarray:
     if int(columns) < 4:
         raise ValueError(f"{path}: point_columns is {columns}, expected >= 4 (x y z remission ...)")
     size, row = path.stat().st_size, 4 * int(columns)
+    if size == 0:
+        raise ValueError(f"{path}: empty scan file (0 bytes), expected points of {columns} float32 columns")
     if size % row:
         raise ValueError(f"{path}: size {size} bytes is not a multiple of {row} "
                          f"({columns} float32 columns per point, x y z remission first); the file is "
@@ -142,7 +145,7 @@ def read_calib(path: str | Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: calibration file not found")
     out: dict[str, np.ndarray] = {}
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(read_text(path, "a KITTI calib.txt ('KEY: values' lines)").splitlines(), 1):
         if not line.strip():
             continue
         if ":" not in line:
@@ -152,6 +155,8 @@ def read_calib(path: str | Path) -> dict[str, np.ndarray]:
             out[key.strip()] = np.array([float(v) for v in vals.split()], np.float64)
         except ValueError as e:
             raise ValueError(f"{path}:{n}: non-numeric value in {key.strip()}") from e
+        if not np.isfinite(out[key.strip()]).all():
+            raise ValueError(f"{path}:{n}: {key.strip()} contains NaN or inf, expected finite numbers")
     return out
 
 
@@ -188,6 +193,8 @@ def calib_to_camera(calib: dict[str, np.ndarray], path: str | Path, size: tuple[
     else:
         raise ValueError(f"{path}: calibration key 'Tr' (or 'Tr_velo_to_cam' + 'R0_rect') is missing "
                          f"(has {sorted(calib)})")
+    check_projection(P2, f"{path}: P2")
+    check_rigid(T, f"{path}: the lidar->camera transform ({'Tr' if 'Tr' in calib else 'R0_rect · Tr_velo_to_cam'})")
     return Camera(name=name, P=P2, T_cam_lidar=T, size=size)
 
 
@@ -203,7 +210,8 @@ def write_calib(path: str | Path, P2: np.ndarray, Tr: np.ndarray) -> Path:
 def read_poses(path: str | Path) -> np.ndarray:
     """(S, 4, 4) float64 poses from a KITTI poses.txt (12 values a line)."""
     path = Path(path)
-    rows = [(n, l.split()) for n, l in enumerate(path.read_text().splitlines(), 1) if l.strip()]
+    text = read_text(path, "a KITTI poses.txt (12 numbers a line)")
+    rows = [(n, l.split()) for n, l in enumerate(text.splitlines(), 1) if l.strip()]
     out = np.tile(np.eye(4), (len(rows), 1, 1))
     for i, (n, r) in enumerate(rows):
         if len(r) != 12:
@@ -212,8 +220,7 @@ def read_poses(path: str | Path) -> np.ndarray:
             out[i, :3, :4] = np.array(r, np.float64).reshape(3, 4)
         except ValueError:
             raise ValueError(f"{path}:{n}: non-numeric value in a pose line") from None
-    if not np.isfinite(out).all():
-        raise ValueError(f"{path}: poses contain NaN or inf")
+        check_rigid(out[i], f"{path}:{n}")
     return out
 
 
@@ -286,10 +293,13 @@ def _read_meta(path: Path) -> dict:
     if not path.is_file():
         return {}
     try:
-        meta = json.loads(path.read_text())
+        meta = json.loads(read_text(path, "a JSON object"))
     except json.JSONDecodeError as e:
         warnings.warn(f"{path}: not valid JSON ({e.msg} at line {e.lineno}); optional metadata ignored",
                       DataWarning, stacklevel=3)
+        return {}
+    except ValueError as e:                                      # a binary file
+        warnings.warn(f"{e}; optional metadata ignored", DataWarning, stacklevel=3)
         return {}
     if not isinstance(meta, dict):
         warnings.warn(f"{path}: expected a JSON object, got {type(meta).__name__}; optional metadata ignored",
@@ -342,6 +352,8 @@ def load_sequence(root: str | Path, point_columns: int | None = None) -> Sequenc
     elif (root / "calib.txt").is_file():
         calib = read_calib(root / "calib.txt")
         Tr = _hom(_mat(calib, "Tr", (3, 4), root / "calib.txt")) if "Tr" in calib else None
+        if Tr is not None:
+            check_rigid(Tr, f"{root / 'calib.txt'}: the lidar->camera transform (Tr)")
         size = _image_size(root / KITTI_CAMERA)
         if size is not None:
             cameras.append(calib_to_camera(calib, root / "calib.txt", size))
@@ -417,7 +429,7 @@ class KittiObject:
 def read_kitti_objects(path: str | Path) -> list[KittiObject]:
     path = Path(path)
     out = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(read_text(path, "a KITTI label_2.txt").splitlines(), 1):
         f = line.split()
         if not f:
             continue

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..utils import atomic_write
+from ..utils import atomic_write, read_text
+from .checks import check_projection, check_rigid
 from .frame import Camera
 
 POINT_COLUMNS = 4                          # SemanticKITTI: x y z remission
@@ -29,7 +30,7 @@ def read_cameras_json(path: str | Path) -> list[tuple[Camera, str]]:
     """
     path = Path(path)
     try:
-        spec = json.loads(path.read_text())
+        spec = json.loads(read_text(path, 'a JSON rig description {"cameras": [...]}'))
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: not valid JSON ({e.msg} at line {e.lineno}, column {e.colno}); "
                          f'expected {{"cameras": [...]}} or a list of cameras') from None
@@ -55,7 +56,9 @@ def _camera_entry(c, i: int, path: Path) -> tuple[Camera, str]:
         P = np.c_[_json_matrix(c["K"], (3, 3), f"{where}: key 'K'"), np.zeros(3)]
     else:
         raise ValueError(f"{where}: key 'P' (3x4) or 'K' (3x3) is missing (has {sorted(c)})")
+    check_projection(P, f"{where}: key {'P' if 'P' in c else 'K'}")
     T = _json_matrix(c["T_cam_lidar"], (4, 4), f"{where}: key 'T_cam_lidar'")
+    check_rigid(T, f"{where}: key 'T_cam_lidar'")
     size = c["size"]
     if (not isinstance(size, list) or len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size)):
         raise ValueError(f"{where}: key 'size' is {size!r}, expected [width, height] (two positive integers, pixels)")
@@ -84,7 +87,7 @@ def read_layout(root: str | Path) -> dict:
     if not path.is_file():
         return {"point_columns": POINT_COLUMNS}
     try:
-        spec = json.loads(path.read_text())
+        spec = json.loads(read_text(path, 'a JSON object {"point_columns": C}'))
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: not valid JSON ({e.msg} at line {e.lineno}); "
                          f'expected {{"point_columns": C}}') from None

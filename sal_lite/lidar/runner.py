@@ -37,7 +37,7 @@ import numpy as np
 
 from ..data.checks import check_sequence, load_frame
 from ..errors import UserError
-from ..utils import atomic_write, ensure_writable_dir, positive_int, remove_stale_temps
+from ..utils import atomic_write, ensure_writable_dir, nonneg_int, positive_int, remove_stale_temps
 from .engine import (STAGE_KEYS, EngineConfig, build_stages, get_config, model_fingerprint,
                      pseudo_label_scan)
 from .pseudo_io import pseudo_path, read_pseudo, write_pseudo
@@ -175,11 +175,14 @@ def die_with_parent(parent_pid: int, poll_s: float = 1.0) -> None:
 
 def check_weights(config: EngineConfig) -> None:
     """Before any scan, in the parent process (a worker's failure would only read "process
-    pool broken"): the LiteCLIP weights load, and a SAM weights file named in ``config``
-    exists. Raises naming the file."""
+    pool broken"): the LiteCLIP and LiteSAM weights load, and a SAM weights file named in
+    ``config`` exists. Raises naming the file."""
     if config.token_backend == "liteclip":
         from ..tokens.liteclip import LiteCLIPEncoder
         LiteCLIPEncoder.load(config.clip_checkpoint)
+    if config.mask_backend == "litesam":
+        from ..masks.litesam import load_litesam
+        load_litesam(config.sam_checkpoint)
     sam = config.sam_checkpoint if config.mask_backend == "sam" else None
     if sam and not Path(sam).is_file():
         raise FileNotFoundError(f"--sam-checkpoint {sam}: SAM weights file not found")
@@ -278,7 +281,8 @@ def run_dataset(data: str | Path, out: str | Path, config: EngineConfig | None =
     k, n = shard
     tasks = find_tasks(data)[k::n]
     ensure_writable_dir(out, "--out")                 # before any computation
-    for folder in dict.fromkeys(t[1] for t in tasks):
+    for name, folder in dict.fromkeys((t[0], t[1]) for t in tasks):
+        ensure_writable_dir(pseudo_path(out, name, "x").parent, "--out")
         check_sequence(folder)
     todo, done = pending_tasks(tasks, out, config, overwrite)
     if todo and stages_factory is build_stages:
@@ -297,7 +301,8 @@ def run_dataset(data: str | Path, out: str | Path, config: EngineConfig | None =
     summary = {"shard": f"{k}/{n}", "scans": len(tasks), "skipped": done, "processed": len(results),
                "failed": failed,
                "mean_seconds": summarise(results), "config": asdict(config),
-               "warnings": sum(len(r["warnings"]) for r in results)}
+               "warnings": sum(len(r["warnings"]) for r in results),
+               "empty": sum(r["n_instances"] == 0 for r in results)}
     atomic_write(Path(out) / "logs" / f"pseudo_label_shard{k}of{n}.json",
                  json.dumps(summary, indent=1).encode())
     return summary
@@ -317,7 +322,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clip-checkpoint", default=None, help="CLIP / LiteCLIP weights")
     p.add_argument("--refine", default=None, choices=["replace", "filter", "none"],
                    help="DBSCAN refinement (preset: replace)")
-    p.add_argument("--erode-px", type=int, default=None, help="image-erosion baseline (0 = off)")
+    p.add_argument("--erode-px", type=nonneg_int, default=None, help="image-erosion baseline (0 = off)")
     p.add_argument("--points-per-side", type=positive_int, default=None, metavar="N",
                    help="click grid of the mask generator, N x N (litesam / sam; default: the preset's, Table A.1: 32). "
                         "Measured 2026-12-24 with LiteSAM: 64 raises the labels' own frustum PQ (streets 62002 / 62003: "
@@ -338,7 +343,8 @@ def run(args: argparse.Namespace) -> int:
     s = run_dataset(args.data, args.out, config, args.workers, parse_shard(args.shard),
                     args.overwrite, not args.no_progress)
     print(f"shard {s['shard']}: {s['processed']} scans written, {s['skipped']} already done "
-          f"(of {s['scans']}); {s['warnings']} warnings; mean seconds per scan: "
+          f"(of {s['scans']}), {s['empty']} of them empty (no point labelled); {s['warnings']} warnings; "
+          f"mean seconds per scan: "
           + ", ".join(f"{k} {v:.2f}" for k, v in s["mean_seconds"].items()))
     for f in s["failed"]:
         print(f"FAILED {f['scan']}: {f['error']}")

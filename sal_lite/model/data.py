@@ -95,6 +95,9 @@ def load_samples(data: str | Path, labels: str = "gt", labels_root: str | Path |
     out = []
     for seq_dir in sequence_dirs(data):
         seq = load_sequence(seq_dir)
+        if labels == "gt-frustum":
+            from ..data.checks import require_cameras
+            require_cameras(seq, "--labels gt-frustum keeps the labels inside the camera frustum")
         lab_dir = seq_dir / "pseudo" if labels_root is None else Path(labels_root) / "sequences" / seq_dir.name / "pseudo"
         for sid in seq.scan_ids[:limit]:
             out.append(_load_one(seq, sid, labels, lab_dir))

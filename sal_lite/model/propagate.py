@@ -24,6 +24,7 @@ seen from close by a few scans later.
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -177,8 +178,13 @@ def propagate_samples(samples: list[Sample], window: int = 6, radius: float = 0.
                       best_view: bool = False, min_fragment: int = 0) -> list[Sample]:
     """:func:`propagate_sequence` on each run of consecutive samples of one sequence (``Sample.sequence``)
     that carry partial labels and poses; other samples unchanged (a warning names each sequence whose
-    partially labelled scans have no pose: no ``poses.txt``, nothing to carry). Order kept."""
+    partially labelled scans have no pose: no ``poses.txt``, nothing to carry). Order kept. A
+    ``poses.txt`` that is there but malformed (e.g. a singular rotation) raises its ValueError."""
     bare = sorted({s.sequence or "(unnamed)" for s in samples if s.partial and s.pose is None})
+    from ..data.kitti import read_poses
+    for seq in bare:
+        if seq != "(unnamed)" and (Path(seq) / "poses.txt").is_file():
+            read_poses(Path(seq) / "poses.txt")                     # the reason it was ignored, naming the line
     if bare:
         warnings.warn(f"sequence labels: no pose (poses.txt) for the partially labelled scans of {', '.join(bare)}; "
                       f"their labels stay frustum-only", stacklevel=2)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..data.frame import Frame
 from ..data.tour import pixel_shift, true_camera
+from ..utils import make_dirs
 
 
 def make_tour(seq_root: str | Path, scan: int | str, out: str | Path,
@@ -25,7 +26,7 @@ def make_tour(seq_root: str | Path, scan: int | str, out: str | Path,
     from ..data.kitti import load_sequence
     frame = load_sequence(seq_root, point_columns).frame(scan)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     paths = []
     for name, fn in _figures(frame, Path(seq_root)).items():
         fig, ax = plt.subplots(figsize=(8, 8) if name == "bev" else (13, 4.5), dpi=80)
