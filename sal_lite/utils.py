@@ -250,6 +250,26 @@ probability = _number_type(float, "a probability in [0, 1]", lo=0, hi=1)
 fraction_below_1 = _number_type(float, "a number in [0, 1)", lo=0, hi=1, hi_open=True)  # dropout, EMA decay
 
 
+def float_in(lo: float, hi: float, lo_open: bool = False) -> Callable[[str], float]:
+    """argparse type: a number in [lo, hi] (``lo_open``: (lo, hi])."""
+    return _number_type(float, f"a number in {'(' if lo_open else '['}{lo:g}, {hi:g}]", lo=lo, hi=hi, lo_open=lo_open)
+
+
+def torch_device(text: str) -> str:
+    """argparse type: a torch device this machine has (``cpu``, ``cuda``, ``cuda:1``, ``mps``)."""
+    import torch
+    try:
+        dev = torch.device(text)
+    except (RuntimeError, ValueError):
+        raise argparse.ArgumentTypeError(f"expected a torch device (cpu, cuda, cuda:N, mps), got {text!r}") from None
+    have = {"cpu": True, "cuda": torch.cuda.is_available() and (dev.index or 0) < torch.cuda.device_count(),
+            "mps": torch.backends.mps.is_available()}.get(dev.type, False)
+    if not have:
+        raise argparse.ArgumentTypeError(f"expected a device this machine has, got {text!r} "
+                                         f"({torch.cuda.device_count()} CUDA devices)")
+    return text
+
+
 def int_at_least(n: int, note: str = "") -> Callable[[str], int]:
     """argparse type: an integer >= ``n`` (``note``, e.g. why, in the message)."""
     return _number_type(int, f"an integer >= {n}" + (f" ({note})" if note else ""), lo=n)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from sal_lite.data import Camera, load_sequence
-from sal_lite.data.checks import (check_camera_geometry, check_points, check_sequence,
-                                  check_transform, projected_fraction)
+from sal_lite.data.checks import (check_camera_geometry, check_points, check_projection, check_rigid,
+                                  check_sequence, check_transform, projected_fraction)
 
 
 @pytest.fixture(params=["kitti", "nuscenes"])
@@ -47,7 +47,7 @@ def test_raw_intensities_and_far_points_are_refused(seq):
         check_points(far, "x.bin")
 
 
-@pytest.mark.parametrize("scale", [0.5, 2.0])
+@pytest.mark.parametrize("scale", [0.5, 0.8, 1.25, 2.0])
 def test_images_of_another_size_than_the_calibration_are_refused(seq, scale):
     cam = seq.cameras[0]
     w, h = round(cam.width * scale), round(cam.height * scale)
@@ -101,3 +101,22 @@ def test_real_sensors_pass_and_their_inverse_is_caught(real_dir):
             for n, c in info["images"].items()]
     check_transform(pts, cams, "nuscenes")
     assert projected_fraction(pts[:, :3], cams) == pytest.approx(20206 / 34688, abs=0.01)   # README fact
+
+
+def test_projection_and_rigid_transform_checks(seq):
+    """The samples' P and T pass; all-zero, singular, scaled or NaN matrices are refused, naming ``where``."""
+    for cam in seq.cameras:
+        check_projection(cam.P, "P")
+        check_rigid(cam.T_cam_lidar, "T")
+    with pytest.raises(ValueError, match=r"calib: expected a projection .* all zeros"):
+        check_projection(np.zeros((3, 4)), "calib")
+    with pytest.raises(ValueError, match="NaN"):
+        check_projection(np.full((3, 4), np.nan), "calib")
+    T = seq.cameras[0].T_cam_lidar.copy()
+    with pytest.raises(ValueError, match=r"poses\.txt:3: expected a rigid transform .*not a rotation"):
+        check_rigid(np.diag([2.0, 2.0, 2.0, 1.0]) @ T, "poses.txt:3")
+    with pytest.raises(ValueError, match="all zeros"):
+        check_rigid(np.zeros((3, 4)), "Tr")
+    T[0, 3] = np.inf
+    with pytest.raises(ValueError, match="NaN or inf"):
+        check_rigid(T, "Tr")

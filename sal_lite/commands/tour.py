@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..utils import point_columns_int
+from ..utils import ensure_writable_dir, point_columns_int
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -21,6 +21,7 @@ def run(args: argparse.Namespace) -> int:
     from ..data.kitti import load_sequence
     from ..data.tour import scan_summary
     from ..viz.tour import make_tour
+    ensure_writable_dir(args.out, "--out")                       # before any computation
     scan = int(args.scan) if args.scan.isdigit() and len(args.scan) < 6 else args.scan
     s = scan_summary(load_sequence(args.data, args.point_columns).frame(scan))
     print(f"scan {scan}: {s['points']} points, {s['frustum_fraction']:.1%} in a camera frustum, "

@@ -56,7 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MissingPackageError
-from ..utils import atomic_write, positive_float
+from ..utils import atomic_write, float_in
 from .frame import Camera, Frame
 from .kitti import read_bin, read_image, write_frame, write_lidar_poses, write_rig
 from .labels import encode_labels
@@ -214,6 +214,8 @@ def convert_toolbox_info(info: str | Path, out: str | Path, sequence: str = "00"
     cat_map = spec.get("metainfo", {}).get("categories", {})
     categories = [n for n, _ in sorted(cat_map.items(), key=lambda kv: kv[1])]
     root = Path(out) / "sequences" / sequence
+    if not spec["data_list"]:
+        raise ValueError(f"{info}: data_list is empty, expected at least one sample")
     poses = []
     for i, item in enumerate(spec["data_list"]):
         frame, _ = toolbox_frame(item, info.parent, categories, f"{info}: data_list[{i}]", image_scale)
@@ -314,12 +316,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     n.add_argument("--version", default="v1.0-mini", help="table version folder")
     n.add_argument("--out", required=True, help="output root (sequences/NN/, one per scene)")
     n.add_argument("--scenes", nargs="*", default=None, help="scene names (default: all)")
-    n.add_argument("--image-scale", type=positive_float, default=1.0, help="resize images (and calibration) by this factor")
+    n.add_argument("--image-scale", type=float_in(0, 1, lo_open=True), default=1.0, help="resize images (and calibration) by this factor")
     t = sub.add_parser("toolbox-info", help="a 3D-detection toolbox info .pkl (version 1.1)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     t.add_argument("--info", required=True, help="the .pkl; lidar and image paths are relative to its folder")
     t.add_argument("--out", required=True, help="output root (sequences/00/)")
-    t.add_argument("--image-scale", type=positive_float, default=1.0, help="resize images (and calibration) by this factor")
+    t.add_argument("--image-scale", type=float_in(0, 1, lo_open=True), default=1.0, help="resize images (and calibration) by this factor")
 
 
 def run(args: argparse.Namespace) -> int:

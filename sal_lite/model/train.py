@@ -27,7 +27,7 @@ import torch
 
 from ..errors import UserError
 from ..utils import (atomic_write, ensure_writable_file, fraction_below_1, load_state, nonneg_float, nonneg_int,
-                     positive_float, positive_int, probability, seed_everything, seed_int)
+                     positive_float, positive_int, probability, seed_everything, seed_int, torch_device)
 from .augment import (frankenfrustum, frankenslide, merge_small_segments, remove_unlabelled, standard_augment,
                       unlabel_non_targets)
 from .data import LABELS, Sample, load_samples, load_street
@@ -314,7 +314,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lr-drop", type=nonneg_int, default=None, help="override the preset's lr-drop epoch")
     p.add_argument("--loss-weights", type=nonneg_float, nargs=5, default=None, metavar="W",
                    help="override the loss weights: obj mask dice token token_aux")
-    p.add_argument("--device", default=None, help="cpu | cuda (default: cuda when available)")
+    p.add_argument("--device", type=torch_device, default=None, help="cpu | cuda (default: cuda when available)")
     p.add_argument("--threads", type=nonneg_int, default=0, help="torch CPU threads (0 = torch default)")
     p.add_argument("--no-frustum-filter", action="store_true",
                    help="keep unlabelled points as background (paper Table 1 'naive')")
