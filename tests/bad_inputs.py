@@ -13,8 +13,10 @@ copies. Paths in the table are written relative to that folder as ``$TMP``.
 from __future__ import annotations
 
 import contextlib
+import copy
 import io
 import os
+import pickle
 import shutil
 import sys
 import zipfile
@@ -167,7 +169,100 @@ def make_env(tmp: Path) -> dict[str, Path]:
     ck = torch.load(CKPT, weights_only=True)
     torch.save(ck, e["resume"])
     e["outdir"] = tmp / "outdir"
+    make_env_part_b(tmp, e)
     return e
+
+
+def _calib_key(seq: Path, key: str, values) -> Path:
+    """Replace the values of ``key`` in ``seq/calib.txt`` by ``values`` (12 numbers); -> seq."""
+    lines = (seq / "calib.txt").read_text().splitlines()
+    lines = [f"{key}: " + " ".join(str(v) for v in values) if ln.startswith(f"{key}:") else ln for ln in lines]
+    (seq / "calib.txt").write_text("\n".join(lines) + "\n")
+    return seq
+
+
+def _resized_images(seq: Path, scale: float) -> Path:
+    """Replace the images of ``seq`` by copies resized by ``scale`` (calibration unchanged); -> seq."""
+    import cv2
+    for f in (seq / "image_2").glob("*.png"):
+        img = cv2.imread(str(f))
+        cv2.imwrite(str(f), cv2.resize(img, (round(img.shape[1] * scale), round(img.shape[0] * scale))))
+    return seq
+
+
+def _rig(dst: Path, edit) -> Path:
+    """The first scan of ``data_samples/nuscenes`` with ``edit(spec)`` applied to its cameras.json
+    (``edit`` may return bytes to write instead); -> the sequence folder."""
+    import json
+    src = ROOT / "data_samples" / "nuscenes" / "sequences" / "00"
+    spec = json.loads((src / "cameras.json").read_text())
+    (dst / "velodyne").mkdir(parents=True)
+    shutil.copy(src / "velodyne" / "000000.bin", dst / "velodyne")
+    for cam in spec["cameras"]:
+        (dst / cam["image_dir"]).mkdir()
+        shutil.copy(src / cam["image_dir"] / "000000.png", dst / cam["image_dir"])
+    out = edit(spec)
+    (dst / "cameras.json").write_bytes(out if isinstance(out, bytes) else json.dumps(spec).encode())
+    return dst
+
+
+def _edited_ckpt(src: Path, dst: Path, edit) -> Path:
+    """A copy of checkpoint ``src`` at ``dst`` with ``edit(checkpoint dict)`` applied; -> dst."""
+    import torch
+    ck = torch.load(src, weights_only=True)
+    edit(ck)
+    torch.save(ck, dst)
+    return dst
+
+
+BINARY = b"\xff\xd8\xff\xe0 JFIF binary, not text \x00\x01"
+POSE_I = "1 0 0 0 0 1 0 0 0 0 1 0"
+
+
+def make_env_part_b(tmp: Path, e: dict[str, Path]) -> None:
+    """The inputs of the round-two (part B) cases, added to ``e``: data that disagrees with
+    its calibration, missing or binary calibration files, checkpoints of another shape."""
+    e["resized80"] = _resized_images(copy_sequence(tmp / "resized80"), 0.8)
+    e["no_image_dir"] = copy_sequence(tmp / "no_image_dir", images=False)
+    shutil.rmtree(e["no_image_dir"] / "image_2")
+    e["no_calib"] = copy_sequence(tmp / "no_calib")
+    (e["no_calib"] / "calib.txt").unlink()
+    e["p2_zero"] = _calib_key(copy_sequence(tmp / "p2_zero"), "P2", [0] * 12)
+    e["tr_nan"] = _calib_key(copy_sequence(tmp / "tr_nan"), "Tr", [1, 0, 0, 0, 0, "nan", 0, 0, 0, 0, 1, 0])
+    e["tr_zero"] = _calib_key(copy_sequence(tmp / "tr_zero", images=False), "Tr", [0] * 12)
+    shutil.rmtree(e["tr_zero"] / "image_2")
+    (e["tr_zero"] / "poses.txt").write_text(f"{POSE_I}\n{POSE_I}\n")
+    e["empty_bin"] = copy_sequence(tmp / "empty_bin", images=False)
+    (e["empty_bin"] / "velodyne" / f"{SCANS[0]}.bin").write_bytes(b"")
+    e["singular_poses"] = copy_sequence(tmp / "singular_poses")
+    (e["singular_poses"] / "poses.txt").write_text(f"{POSE_I}\n" + " ".join(["0"] * 12) + "\n")
+    e["binary_poses"] = copy_sequence(tmp / "binary_poses")
+    (e["binary_poses"] / "poses.txt").write_bytes(BINARY)
+    e["binary_calib"] = copy_sequence(tmp / "binary_calib")
+    (e["binary_calib"] / "calib.txt").write_bytes(BINARY)
+    e["binary_layout"] = copy_sequence(tmp / "binary_layout", images=False)
+    (e["binary_layout"] / "layout.json").write_bytes(BINARY)
+    e["binary_rig"] = _rig(tmp / "binary_rig", lambda spec: BINARY)
+    e["rig_p_zero"] = _rig(tmp / "rig_p_zero", lambda spec: spec["cameras"][2].__setitem__("P", [[0] * 4] * 3))
+    e["rig_t_scaled"] = _rig(tmp / "rig_t_scaled", lambda spec: spec["cameras"][0].__setitem__(
+        "T_cam_lidar", (2 * np.array(spec["cameras"][0]["T_cam_lidar"])).tolist()))
+    e["seqs_is_file"] = tmp / "seqs_is_file"                    # an --out whose sequences/ is a file
+    e["seqs_is_file"].mkdir()
+    (e["seqs_is_file"] / "sequences").write_text("a file\n")
+    e["long_name"] = tmp / ("x" * 300)
+    e["empty_info"] = tmp / "empty_info.pkl"                    # a toolbox info .pkl without samples
+    e["empty_info"].write_bytes(pickle.dumps({"metainfo": {"version": "1.1"}, "data_list": []}))
+    e["ckpt_dmodel"] = _edited_ckpt(CKPT, tmp / "d_model_128.pt", lambda ck: ck["preset"]["model"].update(
+        d_model=128, ffn_dim=256))
+    e["ckpt_token_dim"] = _edited_ckpt(CKPT, tmp / "token_dim_64.pt", lambda ck: ck.update(token_dim=64))
+    e["ckpt_missing"] = _edited_ckpt(CKPT, tmp / "missing_tensor.pt", lambda ck: ck["model"].pop("mem_proj.weight"))
+    e["ckpt_nan"] = _edited_ckpt(CKPT, tmp / "nan_weights.pt", lambda ck: ck["model"]["mem_proj.weight"].fill_(np.nan))
+    e["clip_missing"] = _edited_ckpt(ASSETS / "liteclip.pt", tmp / "liteclip_missing.pt",
+                                     lambda ck: ck["state_dict"].pop(sorted(ck["state_dict"])[0]))
+    e["sam_shape"] = _edited_ckpt(ASSETS / "litesam.pt", tmp / "litesam_shape.pt", lambda ck: ck["state_dict"].update(
+        {k: v[:1].clone() for k, v in list(ck["state_dict"].items())[:1]}))
+    e["resume_other"] = _edited_ckpt(ASSETS / "sal_classroom_gt.pt", tmp / "resume_other.pt", lambda ck: ck.update(
+        model=copy.deepcopy(ck["model"]) | {"mem_proj.weight": ck["model"]["mem_proj.weight"][:, :8].clone()}))
 
 
 @dataclass(frozen=True)
@@ -180,6 +275,7 @@ class Case:
     argv: tuple[str, ...]
     words: tuple[str, ...]
     code: int = 2
+    absent: str = ""               # a module that must not be installed for the case (else it is skipped)
 
     def args(self, env: dict[str, Path]) -> list[str]:
         """argv with the placeholders filled in."""
@@ -187,6 +283,9 @@ class Case:
 
 
 PL = ("pseudo-label", "--no-progress")
+PRED = ("predict", "--ckpt", "{ckpt}", "--data", "{seq}", "--out", "{outdir}")
+TRAIN = ("train", "--data", "{seq}", "--labels", "gt", "--out", "{outdir}/t.pt")
+QUERY = ("prompt", "--ckpt", "{ckpt}", "--data", "{seq}", "--scan", "000012", "car")
 CASES: tuple[Case, ...] = (
     Case("missing_data", "--data does not exist", (*PL, "--data", "{tmp}/nope", "--out", "{outdir}"),
          ("nope", "velodyne")),
@@ -322,6 +421,144 @@ CASES: tuple[Case, ...] = (
          ("predict", "--ckpt", "{ckpt}", "--data", "{rem255}", "--out", "{outdir}"), ("000012.bin", "remission")),
     Case("half_size_images", "images at half the size P2 was made for",
          (*PL, "--data", "{half}", "--out", "{outdir}"), ("image_2", "621x187")),
+    # round two (part B): checks and messages
+    Case("synth_azimuth_0", "synth --azimuth-steps 0 (was ignored: 1024 used)",
+         ("synth", "--azimuth-steps", "0", "--out", "{outdir}"), ("--azimuth-steps", "integer >= 8", "'0'")),
+    Case("synth_dropout_1", "synth --dropout 1 (every ray lost)", ("synth", "--dropout", "1", "--out", "{outdir}"),
+         ("--dropout", "[0, 1)")),
+    Case("synth_seed_neg", "synth --seed -1", ("synth", "--seed", "-1", "--out", "{outdir}"), ("--seed", "2**32")),
+    Case("synth_scale_0", "synth --image-scale 0", ("synth", "--image-scale", "0", "--out", "{outdir}"),
+         ("--image-scale", "[0.01, 4]")),
+    Case("erode_neg", "pseudo-label --erode-px -3 (was stored in the settings)",
+         (*PL, "--data", "{seq}", "--out", "{outdir}", "--erode-px", "-3"), ("--erode-px", ">= 0", "'-3'")),
+    Case("obj_threshold_nan", "predict --obj-threshold nan (was 0 instances, exit 0)",
+         (*PRED, "--obj-threshold", "nan"), ("--obj-threshold", "[0, 1]", "'nan'")),
+    Case("obj_threshold_5", "predict --obj-threshold 5", (*PRED, "--obj-threshold", "5"),
+         ("--obj-threshold", "[0, 1]", "'5'")),
+    Case("overlap_inf", "predict --overlap-threshold inf", (*PRED, "--overlap-threshold", "inf"),
+         ("--overlap-threshold", "[0, 1]")),
+    Case("predict_threads_neg", "predict --threads -2 (was a torch traceback)", (*PRED, "--threads", "-2"),
+         ("--threads", ">= 0", "'-2'")),
+    Case("point_columns_3", "predict --point-columns 3", (*PRED, "--point-columns", "3"),
+         ("--point-columns", ">= 4")),
+    Case("train_queries_0", "train --queries 0 (was ignored: the preset's Q used)", (*TRAIN, "--queries", "0"),
+         ("--queries", "positive", "'0'")),
+    Case("loss_weights_nan", "train --loss-weights with a NaN (failed only after training started)",
+         (*TRAIN, "--loss-weights", "1", "1", "nan", "1", "1"), ("--loss-weights", ">= 0", "'nan'")),
+    Case("loss_weights_zero", "train --loss-weights all 0 (nothing to learn)",
+         (*TRAIN, "--loss-weights", "0", "0", "0", "0", "0"), ("--loss-weights", "at least one")),
+    Case("train_lr_0", "train --lr 0", (*TRAIN, "--lr", "0"), ("--lr", "> 0")),
+    Case("train_ema_1", "train --ema 1 (the average would never move)", (*TRAIN, "--ema", "1"), ("--ema", "[0, 1)")),
+    Case("train_franken_p", "train --franken-p 1.5", (*TRAIN, "--franken-p", "1.5"), ("--franken-p", "[0, 1]")),
+    Case("evaluate_min_points", "evaluate --min-points -1", ("evaluate", "--data", "{seq}", "--min-points", "-1"),
+         ("--min-points", ">= 0")),
+    Case("tour_point_columns", "tour --point-columns 2", ("tour", "--data", "{seq}", "--point-columns", "2"),
+         ("--point-columns", ">= 4")),
+    Case("convert_scale_0", "convert toolbox-info --image-scale 0",
+         ("convert", "toolbox-info", "--info", "{tmp}/x.pkl", "--out", "{outdir}", "--image-scale", "0"),
+         ("--image-scale", "(0, 1]")),
+    Case("convert_scale_2", "convert toolbox-info --image-scale 2 (images are only shrunk)",
+         ("convert", "toolbox-info", "--info", "{tmp}/x.pkl", "--out", "{outdir}", "--image-scale", "2"),
+         ("--image-scale", "(0, 1]", "'2'")),
+    Case("probe_c_0", "probe --C 0", ("probe", "--ckpt", "{ckpt}", "--C", "0"), ("--C", "> 0")),
+    Case("long_range_1", "train-sam --long-range 1 (the neighbour)", ("train-sam", "--long-range", "1", "--out", "{outdir}/s.pt"),
+         ("--long-range", ">= 2")),
+    Case("clip_threads_0", "train-clip --threads 0", ("train-clip", "--threads", "0"), ("--threads", "positive")),
+    Case("table1_seed_neg", "table1 --seeds -1", ("table1", "--seeds", "-1"), ("--seeds", "seed")),
+    Case("demo_threads_neg", "demo --threads -1", ("demo", "--threads", "-1"), ("--threads", ">= 0")),
+    Case("train_device_unknown", "train --device foo (was a torch traceback after loading the data)",
+         (*TRAIN, "--device", "foo"), ("--device", "torch device", "'foo'")),
+    Case("resume_and_overwrite", "train --resume --overwrite (one was ignored)",
+         (*TRAIN, "--resume", "--overwrite"), ("--overwrite", "not allowed with", "--resume")),
+    Case("force_without_resume", "train --force without --resume", (*TRAIN, "--force"), ("--force", "--resume")),
+    Case("seq_p_without_labels", "train --seq-p without --seq-labels", (*TRAIN, "--seq-p", "0.5"),
+         ("--seq-p", "--seq-labels")),
+    Case("labels_root_gt", "train --labels gt --labels-root (pseudo-labels not read)",
+         (*TRAIN, "--labels-root", "{tmp}"), ("--labels-root", "--labels gt")),
+    Case("table2_fresh_ship", "table2 --fresh with --ship (was ignored)", ("table2", "--fresh", "31415", "--ship"),
+         ("--ship", "--fresh")),
+    Case("background_and_none", "prompt --no-background --background X (one was ignored)",
+         (*QUERY, "--no-background", "--background", "road"), ("--background", "not allowed with", "--no-background")),
+    Case("camera_without_out", "prompt --camera without --out (no figure to draw it in)",
+         (*QUERY, "--camera", "image_2"), ("--camera", "--out")),
+    Case("classical_sam_ckpt", "pseudo-label --backend classical --sam-checkpoint X (was ignored)",
+         (*PL, "--data", "{seq}", "--out", "{outdir}", "--backend", "classical", "--sam-checkpoint", "{ckpt}"),
+         ("--sam-checkpoint", "classical")),
+    Case("classical_grid", "pseudo-label --backend classical --points-per-side 16",
+         (*PL, "--data", "{seq}", "--out", "{outdir}", "--backend", "classical", "--points-per-side", "16"),
+         ("--points-per-side", "classical")),
+    Case("ckpt_d_model", "a SAL checkpoint whose tensors are not of its config's d_model",
+         ("predict", "--ckpt", "{ckpt_dmodel}", "--data", "{seq}", "--out", "{outdir}"),
+         ("d_model_128.pt", "tensor", "has shape", "the model wants")),
+    Case("ckpt_token_dim", "a SAL checkpoint whose token head is not of its token_dim",
+         ("predict", "--ckpt", "{ckpt_token_dim}", "--data", "{seq}", "--out", "{outdir}"),
+         ("token_dim_64.pt", "tensor", "has shape", "(128")),
+    Case("ckpt_missing_tensor", "a SAL checkpoint with a tensor missing",
+         ("predict", "--ckpt", "{ckpt_missing}", "--data", "{seq}", "--out", "{outdir}"),
+         ("missing_tensor.pt", "mem_proj.weight", "missing")),
+    Case("ckpt_nan_weights", "a SAL checkpoint with NaN weights",
+         ("prompt", "--ckpt", "{ckpt_nan}", "--data", "{seq}", "--scan", "000012", "car"),
+         ("nan_weights.pt", "mem_proj.weight", "NaN")),
+    Case("resume_other_shape", "train --resume from a checkpoint whose tensors do not fit",
+         ("train", "--data", "{seq}", "--labels", "gt", "--out", "{resume_other}", "--resume", "--force"),
+         ("resume_other.pt", "mem_proj.weight", "the model wants")),
+    Case("liteclip_missing_tensor", "a LiteCLIP checkpoint with a tensor missing",
+         (*QUERY, "--clip-checkpoint", "{clip_missing}"), ("liteclip_missing.pt", "LiteCLIP", "missing")),
+    Case("litesam_shape", "a LiteSAM checkpoint with a tensor of another shape",
+         (*PL, "--data", "{seq}", "--out", "{outdir}", "--sam-checkpoint", "{sam_shape}"),
+         ("litesam_shape.pt", "LiteSAM", "the model wants")),
+    Case("images_80_percent", "images resized to 80 % with the calibration unchanged (was: silent)",
+         (*PL, "--data", "{resized80}", "--out", "{outdir}"), ("image_2", "994x300", "resized")),
+    Case("no_image_dir", "image_2/ missing (was: a warning and empty labels, exit 0)",
+         (*PL, "--data", "{no_image_dir}", "--out", "{outdir}"), ("no_image_dir", "image_2", "missing")),
+    Case("no_calib", "calib.txt missing (was: a warning and empty labels, exit 0)",
+         (*PL, "--data", "{no_calib}", "--out", "{outdir}"), ("calib.txt", "missing")),
+    Case("no_calib_frustum", "train --labels gt-frustum without calib.txt (was: no labels)",
+         ("train", "--data", "{no_calib}", "--labels", "gt-frustum", "--out", "{outdir}/t.pt"),
+         ("calib.txt", "gt-frustum")),
+    Case("p2_zero", "calib.txt P2 all zeros (was: empty labels, exit 0)",
+         (*PL, "--data", "{p2_zero}", "--out", "{outdir}"), ("calib.txt", "P2", "all zeros")),
+    Case("tr_nan", "calib.txt Tr with a NaN (was: empty labels, exit 0)",
+         (*PL, "--data", "{tr_nan}", "--out", "{outdir}"), ("calib.txt", "Tr", "NaN")),
+    Case("tr_zero_poses", "calib.txt Tr all zeros, with poses.txt (was: 'Singular matrix')",
+         ("predict", "--ckpt", "{ckpt}", "--data", "{tr_zero}", "--out", "{outdir}"), ("calib.txt", "Tr", "rigid")),
+    Case("empty_bin", "a zero-byte .bin (was: an empty result)",
+         ("predict", "--ckpt", "{ckpt}", "--data", "{empty_bin}", "--out", "{outdir}"), ("000012.bin", "0 bytes")),
+    Case("singular_poses", "a singular pose in poses.txt, train --seq-labels (was: accepted)",
+         ("train", "--data", "{singular_poses}", "--labels", "gt-frustum", "--out", "{outdir}/t.pt", "--seq-labels", "1"),
+         ("poses.txt:2", "rigid")),
+    Case("binary_poses", "a binary poses.txt, train --seq-labels (was: 'utf-8' codec can't decode)",
+         ("train", "--data", "{binary_poses}", "--labels", "gt-frustum", "--out", "{outdir}/t.pt", "--seq-labels", "1"),
+         ("poses.txt", "binary file")),
+    Case("binary_calib", "a binary calib.txt (was: 'utf-8' codec can't decode)",
+         (*PL, "--data", "{binary_calib}", "--out", "{outdir}"), ("calib.txt", "binary file")),
+    Case("binary_layout", "a binary layout.json", ("predict", "--ckpt", "{ckpt}", "--data", "{binary_layout}",
+                                                   "--out", "{outdir}"), ("layout.json", "binary file")),
+    Case("binary_rig", "a binary cameras.json", (*PL, "--data", "{binary_rig}", "--out", "{outdir}"),
+         ("cameras.json", "binary file")),
+    Case("rig_p_zero", "cameras.json: a camera's P all zeros", (*PL, "--data", "{rig_p_zero}", "--out", "{outdir}"),
+         ("cameras.json", "camera 2", "all zeros")),
+    Case("rig_t_scaled", "cameras.json: a T_cam_lidar that is not rigid (scaled by 2)",
+         (*PL, "--data", "{rig_t_scaled}", "--out", "{outdir}"), ("cameras.json", "T_cam_lidar", "rotation")),
+    Case("out_sequences_file", "synth --out whose sequences/ is a file (was: '[Errno 20] Not a directory')",
+         ("synth", "--scans", "1", "--out", "{seqs_is_file}"), ("--out", "sequences", "is a file")),
+    Case("out_sequences_file_pl", "pseudo-label --out whose sequences/ is a file",
+         (*PL, "--data", "{seq}", "--out", "{seqs_is_file}"), ("--out", "sequences", "is a file")),
+    Case("tour_out_is_file", "tour --out is a file (was: '[Errno 17] File exists')",
+         ("tour", "--data", "{seq}", "--out", "{afile}"), ("--out", "afile.txt", "is a file")),
+    Case("out_name_too_long", "an --out path component over 255 characters (was: a traceback)",
+         ("synth", "--scans", "1", "--out", "{long_name}"), ("xxxxxxxxxxxxxxxx", "300 bytes", "255")),
+    Case("data_name_too_long", "a --data path component over 255 characters",
+         ("predict", "--ckpt", "{ckpt}", "--data", "{long_name}", "--out", "{outdir}"), ("300 bytes",)),
+    Case("convert_no_samples", "convert toolbox-info with an empty data_list (was: 'need at least one array to stack')",
+         ("convert", "toolbox-info", "--info", "{empty_info}", "--out", "{outdir}"), ("empty_info.pkl", "data_list", "empty")),
+    Case("prompt_out_bin", "prompt --out a .bin (was refused only after the work)",
+         (*QUERY, "--out", "{outdir}/q.bin"), ("--out", "q.bin", ".png")),
+    Case("sam_not_installed", "--backend sam without segment_anything (was: a traceback, then the hint)",
+         (*PL, "--data", "{seq}", "--out", "{outdir}", "--backend", "sam"), ("segment_anything", "setup_foundation"),
+         absent="segment_anything"),
+    Case("openclip_not_installed", "prompt --clip openclip without open_clip (was: a traceback, then the hint)",
+         (*QUERY, "--clip", "openclip"), ("open_clip", "pip install"), absent="open_clip"),
 )
 
 

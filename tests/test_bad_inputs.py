@@ -3,6 +3,7 @@ or option, exit code 2, no traceback; crafted checkpoints never run; ``docs/bad_
 is what the code prints; ``--debug`` and genuine bugs keep their traceback."""
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -26,6 +27,8 @@ def env(tmp_path_factory):
 
 @pytest.mark.parametrize("case", B.CASES, ids=[c.name for c in B.CASES])
 def test_bad_input_gives_one_error_line(case, env, one_torch_thread):
+    if case.absent and importlib.util.find_spec(case.absent) is not None:
+        pytest.skip(f"{case.absent} is installed")
     code, err = B.run_case(case, env)
     lines = B.error_lines(err)
     assert code == case.code, err
@@ -54,7 +57,7 @@ def test_docs_table_is_what_the_code_prints(env, one_torch_thread):
     message printed now."""
     assert B.DOC.is_file(), "run: python tests/bad_inputs.py"
     assert B.table(env) in B.DOC.read_text(), "docs/bad_inputs.md is stale: run python tests/bad_inputs.py"
-    assert len(B.CASES) >= 40
+    assert len(B.CASES) >= 100
 
 
 def test_debug_flag_and_env_show_the_traceback(env, monkeypatch):

@@ -39,6 +39,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..experiments.scaling import fresh_streets, run_table2
     if args.fresh:
+        used = [f for f, on in (("--evaluate-only", args.evaluate_only), ("--ship", args.ship)) if on]
+        if used:
+            raise ValueError(f"{used[0]}: does not apply with --fresh (which only evaluates the trained rows "
+                             f"on fresh streets)")
         fresh_streets(args.fresh, args.out_dir, args.streets_root, args.rows)
         return 0
     run_table2(args.out_dir, args.rows, args.jobs, args.evaluate_only, args.ship, args.streets_root)

@@ -70,8 +70,8 @@ class EngineConfig:
         if pps is not None and (not isinstance(pps, int) or isinstance(pps, bool) or pps < 1):
             raise ValueError(f"points_per_side must be a positive integer or None, got {self.points_per_side!r}")
         if pps is not None and self.mask_backend in ("classical", "offline"):
-            raise ValueError(f"points_per_side={self.points_per_side}: the click grid belongs to the litesam / sam "
-                             f"mask generators; the {self.mask_backend!r} backend has none")
+            raise ValueError(f"points_per_side (--points-per-side) {self.points_per_side}: the click grid belongs to "
+                             f"the litesam / sam mask generators; the {self.mask_backend!r} backend has none")
         if self.sam_checkpoint is not None and self.mask_backend in ("classical", "offline"):
             raise ValueError(f"sam_checkpoint (--sam-checkpoint) {self.sam_checkpoint}: the weights of the litesam / "
                              f"sam mask generators; the {self.mask_backend!r} backend uses none")
