@@ -31,7 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, required=True, help="sequence folder (sequences/XX)")
     p.add_argument("--scan", default=None, help="scan id, e.g. 000012 (default: the --labels file's stem)")
     p.add_argument("texts", nargs="+", metavar="TEXT", help="query text(s), e.g. 'trash bin'")
-    p.add_argument("--out", type=Path, default=None, help=f"figure path ({', '.join(FIGURE_SUFFIXES)}); default: no figure")
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"figure path ({', '.join(FIGURE_SUFFIXES)}); default: no figure")
     p.add_argument("--camera", default=None, help="camera drawn in the figure (with --out; default: the first)")
     bg = p.add_mutually_exclusive_group()
     bg.add_argument("--background", action="append", default=None, metavar="TEXT",

@@ -316,12 +316,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     n.add_argument("--version", default="v1.0-mini", help="table version folder")
     n.add_argument("--out", required=True, help="output root (sequences/NN/, one per scene)")
     n.add_argument("--scenes", nargs="*", default=None, help="scene names (default: all)")
-    n.add_argument("--image-scale", type=float_in(0, 1, lo_open=True), default=1.0, help="resize images (and calibration) by this factor")
+    n.add_argument("--image-scale", type=float_in(0, 1, lo_open=True), default=1.0,
+                   help="resize images (and calibration) by this factor")
     t = sub.add_parser("toolbox-info", help="a 3D-detection toolbox info .pkl (version 1.1)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     t.add_argument("--info", required=True, help="the .pkl; lidar and image paths are relative to its folder")
     t.add_argument("--out", required=True, help="output root (sequences/00/)")
-    t.add_argument("--image-scale", type=float_in(0, 1, lo_open=True), default=1.0, help="resize images (and calibration) by this factor")
+    t.add_argument("--image-scale", type=float_in(0, 1, lo_open=True), default=1.0,
+                   help="resize images (and calibration) by this factor")
 
 
 def run(args: argparse.Namespace) -> int:

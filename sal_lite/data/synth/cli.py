@@ -36,7 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--ego-speed", type=nonneg_float, help="ego speed, m/s")
     g.add_argument("--range-noise", type=nonneg_float, help="Gaussian range noise sigma, metres")
     g.add_argument("--dropout", type=fraction_below_1, help="fraction of lidar rays randomly lost")
-    g.add_argument("--azimuth-steps", type=int_at_least(8), default=None, help="lidar columns per revolution (default 1024)")
+    g.add_argument("--azimuth-steps", type=int_at_least(8), default=None,
+                   help="lidar columns per revolution (default 1024)")
     g.add_argument("--interval", type=nonneg_float, default=0.5, help="time between written scans, seconds")
     g.add_argument("--image-scale", type=float_in(0.01, 4), default=1.0, help="scale of the images (and intrinsics)")
     g.add_argument("--no-shadows", action="store_true", help="skip the shadow rays")
