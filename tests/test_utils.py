@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from sal_lite.utils import ensure_writable_dir, load_checkpoint, positive_int
+from sal_lite import utils
+from sal_lite.utils import ensure_writable_dir, load_checkpoint, make_dirs, positive_int, read_text
 
 ASSETS = Path(__file__).resolve().parents[1] / "sal_lite" / "assets"
 
@@ -59,3 +60,42 @@ def test_positive_int(text, ok):
             positive_int(text)
     else:
         assert positive_int(text) == ok
+
+
+@pytest.mark.parametrize("kind, text, ok", [
+    ("nonneg_int", "0", 0), ("nonneg_int", "-3", None), ("nonneg_int", "2.5", None),
+    ("seed_int", "4294967295", 4294967295), ("seed_int", "4294967296", None), ("seed_int", "-1", None),
+    ("positive_float", "1e-9", 1e-9), ("positive_float", "0", None), ("positive_float", "inf", None),
+    ("nonneg_float", "0", 0.0), ("nonneg_float", "nan", None), ("probability", "1", 1.0),
+    ("probability", "1.01", None), ("probability", "nan", None), ("fraction_below_1", "0.999", 0.999),
+    ("fraction_below_1", "1", None), ("point_columns_int", "4", 4), ("point_columns_int", "3", None),
+    ("positive_int", str(10 ** 30), 10 ** 30)])
+def test_number_types_check_range_and_finiteness(kind, text, ok):
+    parse = getattr(utils, kind)
+    if ok is None:
+        with pytest.raises(argparse.ArgumentTypeError, match=rf"expected .*, got '{text}'"):
+            parse(text)
+    else:
+        assert parse(text) == ok
+
+
+def test_float_in_and_int_at_least_name_their_range():
+    with pytest.raises(argparse.ArgumentTypeError, match=r"expected a number in \(0, 1\], got '0'"):
+        utils.float_in(0, 1, lo_open=True)("0")
+    assert utils.float_in(0.01, 4)("4") == 4.0
+    with pytest.raises(argparse.ArgumentTypeError, match=r"an integer >= 8 \(why\), got '7'"):
+        utils.int_at_least(8, "why")("7")
+
+
+def test_read_text_names_a_binary_file(tmp_path):
+    (tmp_path / "calib.txt").write_bytes(b"\xff\x00")
+    with pytest.raises(ValueError, match=r"calib\.txt: expected text, got a binary file \(byte 0xff at offset 0"):
+        read_text(tmp_path / "calib.txt", "text")
+
+
+def test_make_dirs_names_the_file_in_the_way(tmp_path):
+    (tmp_path / "a").write_text("x")
+    for target in (tmp_path / "a", tmp_path / "a" / "b" / "c"):
+        with pytest.raises(NotADirectoryError, match=rf"cannot create this folder, {tmp_path / 'a'} is a file"):
+            make_dirs(target)
+    assert make_dirs(tmp_path / "b" / "c").is_dir()

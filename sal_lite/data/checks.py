@@ -63,14 +63,14 @@ def check_points(points: np.ndarray, where: str) -> None:
 
 def check_projection(P: np.ndarray, where: str) -> None:
     """Raise ValueError naming ``where`` unless ``P`` (3, 4) is finite with an invertible left
-    3x3 block (K · R: focal lengths > 0) and a positive depth row (``P[2, :3]`` not zero)."""
+    3x3 block (``K · R``: an all-zero or rank-deficient ``P`` projects nothing)."""
     P = np.asarray(P, np.float64)
     if not np.isfinite(P).all():
         raise ValueError(f"{where}: expected a finite 3x4 projection matrix, got NaN or inf")
     det = float(np.linalg.det(P[:, :3]))
     if not abs(det) > 1e-9 * max(1.0, float(np.abs(P[:, :3]).max()) ** 3):
-        raise ValueError(f"{where}: expected a projection matrix K·[R|t] (focal lengths > 0), got a "
-                         f"singular left 3x3 block (det {det:.3g}" + (", all zeros)" if not P.any() else ")"))
+        raise ValueError(f"{where}: expected a projection matrix K·[R|t] (invertible left 3x3 block), got a "
+                         f"singular one (det {det:.3g}" + (", all zeros)" if not P.any() else ")"))
 
 
 def check_rigid(T: np.ndarray, where: str) -> None:
@@ -81,10 +81,12 @@ def check_rigid(T: np.ndarray, where: str) -> None:
         raise ValueError(f"{where}: expected a finite rigid transform, got NaN or inf")
     R = T[:3, :3]
     err = max(float(np.abs(R.T @ R - np.eye(3)).max()), abs(float(np.linalg.det(R)) - 1.0))
-    if err > RIGID_TOL or (T.shape[0] == 4 and not np.allclose(T[3], [0, 0, 0, 1])):
+    if err > RIGID_TOL:
         kind = "all zeros" if not R.any() else f"rotation error {err:.3g}"
         raise ValueError(f"{where}: expected a rigid transform (a rotation and a translation), got "
                          f"a 3x3 block that is not a rotation ({kind})")
+    if T.shape[0] == 4 and not np.allclose(T[3], [0, 0, 0, 1]):
+        raise ValueError(f"{where}: expected a rigid transform, got a last row {T[3].tolist()} (expected [0, 0, 0, 1])")
 
 
 def check_camera_geometry(camera: Camera, where: str) -> None:

@@ -56,7 +56,7 @@ def _camera_entry(c, i: int, path: Path) -> tuple[Camera, str]:
         P = np.c_[_json_matrix(c["K"], (3, 3), f"{where}: key 'K'"), np.zeros(3)]
     else:
         raise ValueError(f"{where}: key 'P' (3x4) or 'K' (3x3) is missing (has {sorted(c)})")
-    check_projection(P, f"{where}: key {'P' if 'P' in c else 'K'}")
+    check_projection(P, f"{where}: key " + ("'P'" if "P" in c else "'K'"))
     T = _json_matrix(c["T_cam_lidar"], (4, 4), f"{where}: key 'T_cam_lidar'")
     check_rigid(T, f"{where}: key 'T_cam_lidar'")
     size = c["size"]
