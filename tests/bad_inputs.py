@@ -252,6 +252,13 @@ def make_env_part_b(tmp: Path, e: dict[str, Path]) -> None:
     e["long_name"] = tmp / ("x" * 300)
     e["empty_info"] = tmp / "empty_info.pkl"                    # a toolbox info .pkl without samples
     e["empty_info"].write_bytes(pickle.dumps({"metainfo": {"version": "1.1"}, "data_list": []}))
+    e["info_3x3"] = tmp / "info_3x3" / "info.pkl"              # a camera's lidar2cam given 3x3 (no translation)
+    e["info_3x3"].parent.mkdir()
+    np.zeros((10, 5), np.float32).tofile(e["info_3x3"].parent / "lidar.bin")
+    cam = {"img_path": "cam.png", "cam2img": np.eye(3).tolist(), "lidar2cam": np.eye(3).tolist()}
+    e["info_3x3"].write_bytes(pickle.dumps({"metainfo": {"version": "1.1"}, "data_list": [
+        {"lidar_points": {"lidar_path": "lidar.bin", "num_pts_feats": 5, "lidar2ego": np.eye(4).tolist()},
+         "images": {"CAM_FRONT": cam}, "sample_idx": 0}]}))
     e["ckpt_dmodel"] = _edited_ckpt(CKPT, tmp / "d_model_128.pt", lambda ck: ck["preset"]["model"].update(
         d_model=128, ffn_dim=256))
     e["ckpt_token_dim"] = _edited_ckpt(CKPT, tmp / "token_dim_64.pt", lambda ck: ck.update(token_dim=64))
@@ -461,7 +468,8 @@ CASES: tuple[Case, ...] = (
          ("convert", "toolbox-info", "--info", "{tmp}/x.pkl", "--out", "{outdir}", "--image-scale", "2"),
          ("--image-scale", "(0, 1]", "'2'")),
     Case("probe_c_0", "probe --C 0", ("probe", "--ckpt", "{ckpt}", "--C", "0"), ("--C", "> 0")),
-    Case("long_range_1", "train-sam --long-range 1 (the neighbour)", ("train-sam", "--long-range", "1", "--out", "{outdir}/s.pt"),
+    Case("long_range_1", "train-sam --long-range 1 (the neighbour)",
+         ("train-sam", "--long-range", "1", "--out", "{outdir}/s.pt"),
          ("--long-range", ">= 2")),
     Case("clip_threads_0", "train-clip --threads 0", ("train-clip", "--threads", "0"), ("--threads", "positive")),
     Case("table1_seed_neg", "table1 --seeds -1", ("table1", "--seeds", "-1"), ("--seeds", "seed")),
@@ -525,10 +533,12 @@ CASES: tuple[Case, ...] = (
     Case("empty_bin", "a zero-byte .bin (was: an empty result)",
          ("predict", "--ckpt", "{ckpt}", "--data", "{empty_bin}", "--out", "{outdir}"), ("000012.bin", "0 bytes")),
     Case("singular_poses", "a singular pose in poses.txt, train --seq-labels (was: accepted)",
-         ("train", "--data", "{singular_poses}", "--labels", "gt-frustum", "--out", "{outdir}/t.pt", "--seq-labels", "1"),
+         ("train", "--data", "{singular_poses}", "--labels", "gt-frustum", "--out", "{outdir}/t.pt",
+          "--seq-labels", "1"),
          ("poses.txt:2", "rigid")),
     Case("binary_poses", "a binary poses.txt, train --seq-labels (was: 'utf-8' codec can't decode)",
-         ("train", "--data", "{binary_poses}", "--labels", "gt-frustum", "--out", "{outdir}/t.pt", "--seq-labels", "1"),
+         ("train", "--data", "{binary_poses}", "--labels", "gt-frustum", "--out", "{outdir}/t.pt",
+          "--seq-labels", "1"),
          ("poses.txt", "binary file")),
     Case("binary_calib", "a binary calib.txt (was: 'utf-8' codec can't decode)",
          (*PL, "--data", "{binary_calib}", "--out", "{outdir}"), ("calib.txt", "binary file")),
@@ -551,7 +561,11 @@ CASES: tuple[Case, ...] = (
     Case("data_name_too_long", "a --data path component over 255 characters",
          ("predict", "--ckpt", "{ckpt}", "--data", "{long_name}", "--out", "{outdir}"), ("300 bytes",)),
     Case("convert_no_samples", "convert toolbox-info with an empty data_list (was: 'need at least one array to stack')",
-         ("convert", "toolbox-info", "--info", "{empty_info}", "--out", "{outdir}"), ("empty_info.pkl", "data_list", "empty")),
+         ("convert", "toolbox-info", "--info", "{empty_info}", "--out", "{outdir}"),
+         ("empty_info.pkl", "data_list", "empty")),
+    Case("convert_lidar2cam_3x3",
+         "convert toolbox-info: a camera's lidar2cam 3x3 (was: 'matmul: Input operand 1 has a mismatch')",
+         ("convert", "toolbox-info", "--info", "{info_3x3}", "--out", "{outdir}"), ("info.pkl", "lidar2cam", "(4, 4)")),
     Case("prompt_out_bin", "prompt --out a .bin (was refused only after the work)",
          (*QUERY, "--out", "{outdir}/q.bin"), ("--out", "q.bin", ".png")),
     Case("sam_not_installed", "--backend sam without segment_anything (was: a traceback, then the hint)",

@@ -60,6 +60,7 @@ from ..utils import atomic_write, float_in
 from .frame import Camera, Frame
 from .kitti import read_bin, read_image, write_frame, write_lidar_poses, write_rig
 from .labels import encode_labels
+from .rig import _json_matrix
 
 #: (4, 4) nuScenes lidar frame (x right, y forward, z up) -> project lidar frame (x forward, y left, z up)
 R_XFWD_NUSC = np.array([[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], np.float64)
@@ -186,7 +187,8 @@ def toolbox_frame(item: dict, folder: Path, categories: list[str], where: str,
     cams = []
     for name, im in _need(item, "images", where).items():
         w = f"{where}['images'][{name!r}]"
-        K, T = _need(im, "cam2img", w), _need(im, "lidar2cam", w)             # checked before any reading
+        K = _json_matrix(_need(im, "cam2img", w), (3, 3), f"{w}['cam2img']")   # checked before any reading
+        T = _json_matrix(_need(im, "lidar2cam", w), (4, 4), f"{w}['lidar2cam']")
         cams.append(camera_from_nusc(name, K, T, read_image(folder / _need(im, "img_path", w)), image_scale))
     boxes = [b for b in item.get("instances", []) if b.get("bbox_3d_isvalid", True)]
     labels, names = None, {}
