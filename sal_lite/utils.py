@@ -140,6 +140,17 @@ def load_checkpoint(path: str | os.PathLike, kind: str, map_location: str = "cpu
     return ck
 
 
+def from_settings(make: Callable[[], object], path: str | os.PathLike, kind: str):
+    """``make()``: a config or model built from a checkpoint's stored settings; a setting missing,
+    unknown or of another type (TypeError / KeyError / ValueError there) raises ValueError naming
+    ``path``, not a traceback."""
+    try:
+        return make()
+    except (TypeError, KeyError, ValueError, AttributeError) as e:
+        raise ValueError(f"{path}: expected a {kind} with settings this version reads, got "
+                         f"{type(e).__name__}: {_first_sentence(e)}") from None
+
+
 def load_state(module, state, path: str | os.PathLike, kind: str) -> None:
     """``module.load_state_dict(state)`` after checking that ``state`` has every tensor of
     ``module`` with the same shape, no other, and finite values; otherwise a ValueError naming

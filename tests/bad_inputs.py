@@ -264,6 +264,9 @@ def make_env_part_b(tmp: Path, e: dict[str, Path]) -> None:
     e["ckpt_token_dim"] = _edited_ckpt(CKPT, tmp / "token_dim_64.pt", lambda ck: ck.update(token_dim=64))
     e["ckpt_missing"] = _edited_ckpt(CKPT, tmp / "missing_tensor.pt", lambda ck: ck["model"].pop("mem_proj.weight"))
     e["ckpt_nan"] = _edited_ckpt(CKPT, tmp / "nan_weights.pt", lambda ck: ck["model"]["mem_proj.weight"].fill_(np.nan))
+    e["ckpt_no_d_model"] = _edited_ckpt(CKPT, tmp / "no_d_model.pt", lambda ck: ck["preset"]["model"].pop("d_model"))
+    e["sam_setting"] = _edited_ckpt(ASSETS / "litesam.pt", tmp / "litesam_setting.pt",
+                                    lambda ck: ck["config"].update(unknown_setting=1))
     e["clip_missing"] = _edited_ckpt(ASSETS / "liteclip.pt", tmp / "liteclip_missing.pt",
                                      lambda ck: ck["state_dict"].pop(sorted(ck["state_dict"])[0]))
     e["sam_shape"] = _edited_ckpt(ASSETS / "litesam.pt", tmp / "litesam_shape.pt", lambda ck: ck["state_dict"].update(
@@ -507,6 +510,12 @@ CASES: tuple[Case, ...] = (
     Case("ckpt_nan_weights", "a SAL checkpoint with NaN weights",
          ("prompt", "--ckpt", "{ckpt_nan}", "--data", "{seq}", "--scan", "000012", "car"),
          ("nan_weights.pt", "mem_proj.weight", "NaN")),
+    Case("ckpt_setting_missing", "a SAL checkpoint whose stored preset lacks d_model (was: a TypeError traceback)",
+         ("predict", "--ckpt", "{ckpt_no_d_model}", "--data", "{seq}", "--out", "{outdir}"),
+         ("no_d_model.pt", "settings", "d_model")),
+    Case("litesam_unknown_setting", "a LiteSAM checkpoint with a setting this version does not know",
+         (*PL, "--data", "{seq}", "--out", "{outdir}", "--sam-checkpoint", "{sam_setting}"),
+         ("litesam_setting.pt", "LiteSAM", "unknown_setting")),
     Case("resume_other_shape", "train --resume from a checkpoint whose tensors do not fit",
          ("train", "--data", "{seq}", "--labels", "gt", "--out", "{resume_other}", "--resume", "--force"),
          ("resume_other.pt", "mem_proj.weight", "the model wants")),

@@ -303,7 +303,7 @@ def load_litesam(path: str | Path | None = None) -> tuple[LiteSAM, dict]:
     plain containers is refused. A missing file, a corrupt file or a checkpoint of another
     model raises ``FileNotFoundError`` / ``ValueError`` naming the file and what was expected.
     """
-    from ..utils import load_checkpoint, load_state
+    from ..utils import from_settings, load_checkpoint, load_state
     path = Path(path) if path is not None else default_checkpoint()
     if not path.exists():
         raise FileNotFoundError(f"{path}: LiteSAM checkpoint not found (rebuild it with "
@@ -312,10 +312,11 @@ def load_litesam(path: str | Path | None = None) -> tuple[LiteSAM, dict]:
     if ck.get("arch") not in ARCHS_READ:
         raise ValueError(f"{path}: expected a LiteSAM checkpoint (arch {ARCH!r}), got arch "
                          f"{ck.get('arch')!r} (is this another model's checkpoint?)")
-    conf = dict(ck["config"])
-    if ck["arch"] == "litesam-v2":
-        conf.setdefault("long_range", ())
-    cfg = LiteSAMConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in conf.items()})
-    model = LiteSAM(cfg)
+    def build() -> LiteSAM:
+        conf = dict(ck["config"])
+        if ck["arch"] == "litesam-v2":
+            conf.setdefault("long_range", ())
+        return LiteSAM(LiteSAMConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in conf.items()}))
+    model = from_settings(build, path, "LiteSAM checkpoint")
     load_state(model, ck.get("state_dict"), path, "LiteSAM checkpoint")
     return model.eval(), dict(ck.get("meta", {}))

@@ -22,7 +22,8 @@ import numpy as np
 import torch
 
 from ..lidar.pseudo_io import pseudo_path, write_pseudo
-from ..utils import ensure_writable_dir, load_state, nonneg_int, point_columns_int, positive_int, probability
+from ..utils import (ensure_writable_dir, from_settings, load_state, nonneg_int, point_columns_int, positive_int,
+                     probability)
 from ..utils import load_checkpoint as _load
 from .network import SALModel
 from .presets import InferConfig, Preset, preset_from_dict
@@ -38,7 +39,9 @@ def load_checkpoint(path: str | Path, preset: str | None = None, token_dim: int 
     if "model" not in ck or "preset" not in ck or "token_dim" not in ck:
         raise ValueError(f"{path}: expected a SAL model checkpoint (keys model, preset, token_dim), "
                          f"got keys {sorted(ck)[:6]}")
-    have_p, have_d = ck["preset"]["name"], int(ck["token_dim"])
+    from_settings(lambda: preset_from_dict(ck["preset"]), path, "SAL model checkpoint")
+    have_p, have_d = from_settings(lambda: (ck["preset"]["name"], int(ck["token_dim"])), path,
+                                   "SAL model checkpoint")
     if (preset is not None and preset != have_p) or (token_dim is not None and int(token_dim) != have_d):
         raise ValueError(f"{path}: checkpoint has preset {have_p!r} with token_dim {have_d}, but preset "
                          f"{preset if preset is not None else have_p!r} with token_dim "

@@ -159,13 +159,14 @@ class LiteCLIPEncoder:
         if not path.is_file():
             raise FileNotFoundError(f"LiteCLIP checkpoint {path} not found; train one with "
                                     f"'python -m sal_lite train-clip --out {path}'")
-        from ..utils import load_checkpoint, load_state
+        from ..utils import from_settings, load_checkpoint, load_state
         ckpt = load_checkpoint(path, "LiteCLIP checkpoint")
         missing = [k for k in ("vocab", "config", "state_dict") if k not in ckpt]
         if missing:
             raise ValueError(f"{path}: expected a LiteCLIP checkpoint (keys state_dict, vocab, "
                              f"config), got keys {sorted(ckpt)[:6]}")
-        model = LiteCLIP(ckpt["vocab"], LiteCLIPConfig(**ckpt["config"]))
+        model = from_settings(lambda: LiteCLIP(ckpt["vocab"], LiteCLIPConfig(**ckpt["config"])), path,
+                              "LiteCLIP checkpoint")
         load_state(model, ckpt["state_dict"], path, "LiteCLIP checkpoint")
         return cls(model, ckpt.get("meta", {}), **kw)
 
