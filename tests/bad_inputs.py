@@ -484,6 +484,8 @@ CASES: tuple[Case, ...] = (
     Case("force_without_resume", "train --force without --resume", (*TRAIN, "--force"), ("--force", "--resume")),
     Case("seq_p_without_labels", "train --seq-p without --seq-labels", (*TRAIN, "--seq-p", "0.5"),
          ("--seq-p", "--seq-labels")),
+    Case("gt_franken_mix", "train --labels gt --franken mix (FrankenFrustum acts on partial labels only)",
+         (*TRAIN, "--franken", "mix"), ("--franken mix", "partially labelled", "--labels gt")),
     Case("labels_root_gt", "train --labels gt --labels-root (pseudo-labels not read)",
          (*TRAIN, "--labels-root", "{tmp}"), ("--labels-root", "--labels gt")),
     Case("table2_fresh_ship", "table2 --fresh with --ship (was ignored)", ("table2", "--fresh", "31415", "--ship"),

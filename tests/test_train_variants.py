@@ -392,6 +392,8 @@ def test_numeric_flags_checked_at_parse_time(flags, capsys):
     (("--seq-radius", "0.4"), "--seq-radius only applies with --seq-labels"),
     (("--franken", "off", "--franken-inward", "0.5"), "--franken-inward only applies with FrankenFrustum"),
     (("--loss-weights", "0", "0", "0", "0", "0"), "at least one weight"),
+    (("--labels", "gt", "--no-frustum-filter"), "--no-frustum-filter: acts on partially labelled scans only"),
+    (("--labels", "gt", "--seq-labels", "2"), "--seq-labels: acts on partially labelled scans only"),
 ])
 def test_unused_or_contradictory_flags_are_refused(flags, words, capsys):
     try:

@@ -435,6 +435,16 @@ def _check_used(args: argparse.Namespace, t) -> None:
         raise ValueError("--force only applies with --resume (it continues despite changed hyper-parameters)")
     if getattr(args, "labels_root", None) is not None and getattr(args, "labels", "pseudo") != "pseudo":
         raise ValueError(f"--labels-root is where pseudo-labels are read; --labels {args.labels} does not read them")
+    if getattr(args, "labels", None) == "gt":                   # every scan fully labelled
+        partial_only = [flag for flag, on in (
+            ("--no-frustum-filter", getattr(args, "no_frustum_filter", False)),
+            ("--small-as-one", getattr(args, "small_as_one", False)),
+            (f"--franken {getattr(args, 'franken', None)}", getattr(args, "franken", None) in ("same", "mix")),
+            ("--franken-p", bool(getattr(args, "franken_p", None))),
+            ("--seq-labels", bool(getattr(args, "seq_labels", None)))) if on]
+        if partial_only:
+            raise ValueError(f"{partial_only[0]}: acts on partially labelled scans only; --labels gt labels every "
+                             f"point (use --labels pseudo or gt-frustum)")
     given = [f for f in ("seq_radius", "seq_p", "seq_min_fragment", "seq_best_view") if getattr(args, f, None) is not None]
     if given and not t.seq_labels:
         raise ValueError(f"--{given[0].replace('_', '-')} only applies with --seq-labels K > 0 "
