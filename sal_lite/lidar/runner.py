@@ -282,8 +282,8 @@ def run_dataset(data: str | Path, out: str | Path, config: EngineConfig | None =
     tasks = find_tasks(data)[k::n]
     ensure_writable_dir(out, "--out")                 # before any computation
     for name, folder in dict.fromkeys((t[0], t[1]) for t in tasks):
-        ensure_writable_dir(pseudo_path(out, name, "x").parent, "--out")
         check_sequence(folder)
+        ensure_writable_dir(pseudo_path(out, name, "x").parent, "--out")
     todo, done = pending_tasks(tasks, out, config, overwrite)
     if todo and stages_factory is build_stages:
         check_weights(config)
