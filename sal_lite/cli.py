@@ -13,12 +13,13 @@ import os
 import sys
 from pathlib import Path
 
-from .errors import USER_ERRORS
+from .errors import USER_ERRORS, Interrupted
 
 #: command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("sal_lite.commands.demo", "the end-to-end demo on the shipped samples (writes a short report)"),
     "reproduce": ("sal_lite.commands.reproduce", "regenerate every table of notebook 08 from scratch"),
+    "report": ("sal_lite.commands.report", "the paper's claims judged on the shipped results (--markdown: the README's table)"),
     "synth": ("sal_lite.data.synth.cli", "generate synthetic SemanticKITTI-layout scans"),
     "tour": ("sal_lite.commands.tour", "render the data-tour figures of one scan"),
     "convert": ("sal_lite.data.convert", "convert nuScenes (devkit dataroot or toolbox info .pkl) to the project's multi-camera layout"),
@@ -27,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "pseudo-label": ("sal_lite.lidar.runner", "run the SAL pseudo-label engine over a dataset (resumable, sharded)"),
     "evaluate": ("sal_lite.evaluate.cli", "panoptic quality (PQ/SQ/RQ/PQ†/mIoU) of prediction .label files"),
     "train": ("sal_lite.model.train", "train the SAL zero-shot model on pseudo or GT labels"),
+    "refit-tokens": ("sal_lite.model.token_refit", "refit a trained model's CLIP-token head to its own queries (ours; segments unchanged)"),
     "predict": ("sal_lite.model.infer", "run a trained SAL model; writes instance ids + tokens (pseudo-label format)"),
     "prompt": ("sal_lite.commands.prompt", "any-text query of a scan's instances (bird's-eye view + camera figure), background prompt 'other'"),
     "table1": ("sal_lite.commands.table1", "paper Table 1 (partial labels, FrankenFrustum) + the Table 3 probe on the sample"),
@@ -55,7 +57,8 @@ def split_debug(argv: list[str]) -> tuple[list[str], bool]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run one command; -> exit code (2 for a user error, printed as ``error: ...``)."""
+    """Run one command; -> exit code (2 for a user error, printed as ``error: ...``; 128 + the
+    signal for a run stopped by SIGINT / SIGTERM, printed as ``interrupted: ...``)."""
     argv, debug = split_debug(sys.argv[1:] if argv is None else list(argv))
     try:
         return run_command(argv)
@@ -77,6 +80,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {path.replace(name, name[:16] + '...')}: a path component is {len(os.fsencode(name))} "
               f"bytes, longer than the file system allows (usually 255)", file=sys.stderr)
         return 2
+    except Interrupted as e:
+        print(f"interrupted: {e}", file=sys.stderr)
+        return 128 + e.signum
+    except KeyboardInterrupt:                                 # Ctrl-C outside a stoppable loop
+        if debug:
+            raise
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 def run_command(argv: list[str]) -> int:

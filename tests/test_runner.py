@@ -18,7 +18,7 @@ from test_engine import fake_stages, make_frame  # noqa: E402
 from sal_lite.data.kitti import write_frame, write_rig  # noqa: E402
 from sal_lite.lidar.engine import get_config, pseudo_label_scan  # noqa: E402
 from sal_lite.lidar.pseudo_io import pseudo_path, read_pseudo, write_pseudo  # noqa: E402
-from sal_lite.lidar.runner import find_tasks, parse_shard, run_dataset  # noqa: E402
+from sal_lite.lidar.runner import find_tasks, parse_shard, read_timings, run_dataset  # noqa: E402
 
 CFG = get_config("classroom")
 
@@ -60,7 +60,9 @@ def test_runner_matches_engine_and_resumes(tmp_path):
     inst, tok, settings = read_pseudo(pseudo_path(out, "00", "000001"), len(frame.points))
     np.testing.assert_array_equal(inst, ref.instance)
     np.testing.assert_allclose(tok, ref.tokens, rtol=1e-6)     # PNG round trip keeps the colours
-    assert settings["config"]["refine"] == "replace" and "dbscan" in settings["timings"]
+    assert settings["config"]["refine"] == "replace" and "timings" not in settings
+    assert set(read_timings(out)) == {"00/000000", "00/000001", "00/000002"}       # logged beside
+    assert "dbscan" in read_timings(out)["00/000001"]
     mtimes = [p.stat().st_mtime_ns for p in sorted(out.rglob("*.npz"))]
     s = run_dataset(data, out, CFG, progress=False, stages_factory=fake_stages)
     assert (s["processed"], s["skipped"]) == (0, 3)
@@ -334,3 +336,209 @@ def test_a_scan_no_camera_sees_is_written_empty_and_counted(tmp_path):
     assert (s["processed"], s["empty"]) == (2, 1) and s["warnings"] >= 1
     inst, _, _ = read_pseudo(pseudo_path(tmp_path / "out", "00", "000001"), len(pts))
     assert not inst.any()
+
+
+# --------------------------------------------------------------------------- --out, lock, signals, bytes
+def _cli(*argv: str) -> tuple[int, str]:
+    """``python -m sal_lite`` in-process -> (exit code, stderr)."""
+    import io
+    from contextlib import redirect_stderr, redirect_stdout
+
+    from sal_lite.cli import main
+    err = io.StringIO()
+    with redirect_stderr(err), redirect_stdout(io.StringIO()):
+        code = main(list(argv))
+    return code, err.getvalue()
+
+
+def _npz_bytes(out: Path) -> dict[str, bytes]:
+    return {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*.npz"))}
+
+
+@pytest.fixture(scope="module")
+def three_scans(tmp_path_factory):
+    """(data root with 3 sample scans, --out of a clean in-process CLI run over them, one
+    torch thread as in a worker)."""
+    import torch
+
+    from conftest import SAMPLES
+    tmp = tmp_path_factory.mktemp("three")
+    data = _copy_sample_scans(SAMPLES, tmp, 3)
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        code, err = _cli("pseudo-label", "--data", str(data), "--out", str(tmp / "clean"), "--no-progress")
+    finally:
+        torch.set_num_threads(n)
+    assert code == 0, err
+    return data, tmp / "clean"
+
+
+def test_two_clean_runs_give_byte_identical_files(three_scans, tmp_path, one_torch_thread):
+    """Same input, same seed -> the same .npz bytes (no timings inside, fixed zip dates);
+    the timings are in logs/pseudo_label_timings.jsonl."""
+    data, clean = three_scans
+    code, err = _cli("pseudo-label", "--data", str(data), "--out", str(tmp_path / "again"), "--no-progress")
+    assert code == 0, err
+    a, b = _npz_bytes(clean), _npz_bytes(tmp_path / "again")
+    assert len(a) == 3 and a == b
+    assert set(read_timings(clean)) == {"00/000000", "00/000001", "00/000002"}
+
+
+@pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="needs POSIX signal masks")
+def test_ctrl_c_to_the_group_stops_cleanly_and_the_rerun_completes(three_scans, tmp_path, one_torch_thread):
+    """SIGINT to the whole process group of ``pseudo-label --workers 2``: exit 130, one
+    'interrupted:' line, no traceback (workers ignore it), no temp files; the rerun resumes
+    and gives the clean run's bytes."""
+    import re
+    data, clean = three_scans
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "sal_lite", "pseudo-label", "--data", str(data), "--out", str(out),
+                             "--workers", "2", "--no-progress"], cwd=Path(__file__).resolve().parents[1],
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env=os.environ | {"OMP_NUM_THREADS": "1"})
+    try:
+        deadline = time.time() + 300
+        while not list(out.rglob("0*.npz")) and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before it could be interrupted"
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=300)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "error" not in err.lower(), err
+    lines = [ln for ln in err.splitlines() if "interrupted" in ln]
+    assert len(lines) == 1 and re.fullmatch(
+        r"interrupted: [123] of 3 scans written; rerun the same command to resume", lines[0]), err
+    assert not list(out.rglob(".*.tmp*")) and not list(out.glob(".sal_lite.lock*"))
+    code, err = _cli("pseudo-label", "--data", str(data), "--out", str(out), "--no-progress")
+    assert code == 0, err
+    assert _npz_bytes(out) == _npz_bytes(clean)
+
+
+def test_a_second_run_into_the_same_out_is_refused_until_the_first_is_gone(tmp_path, capsys):
+    """The lock file names the live holder; a dead holder's lock is taken over with a note."""
+    import json
+    import socket
+    data = make_dataset(tmp_path / "data", 2)
+    out = tmp_path / "out"
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        out.mkdir()
+        (out / ".sal_lite.lock.shard0of1").write_text(json.dumps(
+            {"pid": other.pid, "host": socket.gethostname(), "command": "python -m sal_lite pseudo-label ..."}))
+        with pytest.raises(RuntimeError, match=rf"another run is writing into it \(pid {other.pid} on "
+                                               rf"{socket.gethostname()}: python -m sal_lite pseudo-label"):
+            run_dataset(data, out, CFG, progress=False, stages_factory=fake_stages)
+        assert not list(out.rglob("*.npz"))
+        s = run_dataset(data, out, CFG, shard=(1, 2), progress=False, stages_factory=fake_stages)
+        assert s["processed"] == 1                     # another shard has its own lock
+    finally:
+        other.kill()
+        other.wait()
+    capsys.readouterr()
+    s = run_dataset(data, out, CFG, progress=False, stages_factory=fake_stages)
+    assert (s["processed"], s["skipped"]) == (1, 1)
+    assert f"taking over the stale lock {out / '.sal_lite.lock.shard0of1'} (pid {other.pid} is gone)" \
+        in capsys.readouterr().err
+    assert not list(out.glob(".sal_lite.lock*"))
+
+
+def test_out_with_other_files_is_refused(tmp_path):
+    """A folder holding files pseudo-label did not write is refused before any work
+    (--overwrite writes into it); one it wrote, marker or not, is resumed."""
+    data = make_dataset(tmp_path / "data", 2)
+    out = tmp_path / "out"
+    (out / "sequences" / "00" / "velodyne").mkdir(parents=True)
+    (out / "sequences" / "00" / "velodyne" / "000000.bin").write_bytes(b"\0" * 16)
+    with pytest.raises(FileExistsError, match=r"--out .*out: expected an empty or new folder, found 1 file "
+                                              r"\(sequences/00/velodyne/000000\.bin\); --overwrite"):
+        run_dataset(data, out, CFG, progress=False, stages_factory=fake_stages)
+    assert not list(out.rglob("*.npz"))
+    assert run_dataset(data, out, CFG, overwrite=True, progress=False, stages_factory=fake_stages)["processed"] == 2
+    legacy = tmp_path / "legacy"                        # written before the marker file existed
+    run_dataset(data, legacy, CFG, progress=False, stages_factory=fake_stages)
+    (legacy / ".sal_lite_out.json").unlink()
+    assert run_dataset(data, legacy, CFG, progress=False, stages_factory=fake_stages)["skipped"] == 2
+
+
+TERM_SCRIPT = """
+import sys, functools
+sys.path.insert(0, {tests!r})
+from test_engine import fake_stages
+from sal_lite.errors import Interrupted
+from sal_lite.lidar.engine import get_config
+from sal_lite.lidar.runner import run_dataset
+try:
+    run_dataset({data!r}, {out!r}, get_config("classroom"), progress=False,
+                stages_factory=functools.partial(fake_stages, delay_s=1.5))
+except Interrupted as e:
+    print(f"interrupted: {{e}}", file=sys.stderr)
+    sys.exit(128 + e.signum)
+"""
+
+
+def test_sigterm_finishes_the_current_scan_and_stops(tmp_path):
+    """SIGTERM during scan 2 of 4 (in-process): scan 2 is finished and written, 3 and 4 are
+    not started; Interrupted(SIGTERM) says 2 of 4 (the CLI exits 143); the summary is written."""
+    import json
+    data = make_dataset(tmp_path / "data", 4)
+    out = tmp_path / "out"
+    script = TERM_SCRIPT.format(tests=str(Path(__file__).parent), data=str(data), out=str(out))
+    proc = subprocess.Popen([sys.executable, "-c", script], start_new_session=True, stderr=subprocess.PIPE, text=True)
+    first = pseudo_path(out, "00", "000000")
+    deadline = time.time() + 120
+    while not first.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err and "interrupted: 2 of 4 scans written; rerun the same command to resume" in err
+    assert sorted(p.name for p in out.rglob("*.npz")) == ["000000.npz", "000001.npz"]
+    summary = json.loads((out / "logs" / "pseudo_label_shard0of1.json").read_text())
+    assert summary["interrupted"] == signal.SIGTERM and summary["processed"] == 2
+
+
+def test_out_may_be_the_data_root(tmp_path):
+    """``--out`` = ``--data`` (pseudo/ beside the scans, train's default labels root) is allowed."""
+    data = make_dataset(tmp_path / "data", 2)
+    assert run_dataset(data, data, CFG, progress=False, stages_factory=fake_stages)["processed"] == 2
+    assert pseudo_path(data, "00", "000001").is_file()
+
+
+def test_files_with_timings_inside_still_read(tmp_path):
+    """A file of an older version (timings in its settings, np.savez's real entry dates) reads
+    as before; read_timings takes its timings from it when the log has none."""
+    path = pseudo_path(tmp_path, "00", "000007")
+    path.parent.mkdir(parents=True)
+    np.savez_compressed(path, instance=np.array([0, 1], np.int32), tokens=np.ones((1, 4), np.float32),
+                        version=np.int64(1), settings=np.array('{"timings": {"masks": 1.5, "total": 2.0}}'))
+    inst, tok, settings = read_pseudo(path, 2)
+    assert inst.tolist() == [0, 1] and settings["timings"]["masks"] == 1.5
+    assert read_timings(tmp_path) == {"00/000007": {"masks": 1.5, "total": 2.0}}
+
+
+def test_same_content_same_bytes(tmp_path):
+    """write_pseudo's bytes depend on the arrays and settings only (fixed zip entry dates)."""
+    import zipfile
+    a = write_pseudo(tmp_path / "a.npz", np.array([0, 1, 1], np.int32), np.ones((1, 3), np.float32), {"x": 1})
+    time.sleep(2.1)                                      # zip dates have 2 s resolution
+    b = write_pseudo(tmp_path / "b.npz", np.array([0, 1, 1], np.int32), np.ones((1, 3), np.float32), {"x": 1})
+    assert a.read_bytes() == b.read_bytes()
+    assert {i.date_time for i in zipfile.ZipFile(a).infolist()} == {(1980, 1, 1, 0, 0, 0)}
+
+
+def _exit_now(image):
+    os._exit(3)                                          # a worker killed mid-scan (OOM, segfault)
+
+
+def test_a_dying_worker_fails_the_scans_not_the_run(tmp_path):
+    """A broken pool: every scan not written is reported as failed, the run returns."""
+    import functools
+    data = make_dataset(tmp_path / "data", 5)
+    s = run_dataset(data, tmp_path / "out", CFG, workers=2, progress=False,
+                    stages_factory=functools.partial(fake_stages, generate=_exit_now))
+    assert s["processed"] == 0 and len(s["failed"]) == 5
+    assert all("BrokenProcessPool" in f["error"] for f in s["failed"])

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..utils import atomic_write, read_text
+from ..utils import atomic_write, read_text, relative_name
 from .checks import check_projection, check_rigid
 from .frame import Camera
 
@@ -27,6 +27,8 @@ def read_cameras_json(path: str | Path) -> list[tuple[Camera, str]]:
     ``[CAM, ...]``. Each CAM is ``{"name": str, "P": 3x4 | "K": 3x3, "T_cam_lidar": 4x4,
     "size": [W, H], "image_dir": str (optional, default name)}``; ``K`` stands for
     ``P = K · [I | 0]``. P/K in pixels, T_cam_lidar lidar -> camera frame, metres.
+    ``image_dir`` (or the name) must be a relative path inside the sequence folder (no
+    ``..``, not absolute): a ValueError naming the file otherwise.
     """
     path = Path(path)
     try:
@@ -62,7 +64,9 @@ def _camera_entry(c, i: int, path: Path) -> tuple[Camera, str]:
     size = c["size"]
     if (not isinstance(size, list) or len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size)):
         raise ValueError(f"{where}: key 'size' is {size!r}, expected [width, height] (two positive integers, pixels)")
-    return Camera(str(c["name"]), P, T, tuple(size)), str(c.get("image_dir", c["name"]))
+    image_dir = relative_name(c.get("image_dir", c["name"]), f"{where}: key 'image_dir' (the image folder, "
+                              f"relative to the sequence folder)")
+    return Camera(str(c["name"]), P, T, tuple(size)), image_dir
 
 
 def _json_matrix(value, shape: tuple[int, int], where: str) -> np.ndarray:

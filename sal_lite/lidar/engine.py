@@ -26,6 +26,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..data.frame import Frame, project_points
+from ..masks.records import DEFAULT_PRESET
 from ..utils import seed_everything, timer
 from .dbscan import PAPER_RADII
 from .fusion import FusedMasks, insert_or_merge
@@ -99,7 +100,7 @@ PRESETS: dict[str, EngineConfig] = {
 }
 
 
-def get_config(preset: str = "classroom", **overrides: Any) -> EngineConfig:
+def get_config(preset: str = DEFAULT_PRESET, **overrides: Any) -> EngineConfig:
     """A named preset with keyword overrides (``None`` values are ignored); without a
     ``mask_backend`` override, ``$SAL_MASK_BACKEND`` picks the mask backend when set."""
     if preset not in PRESETS:
@@ -200,8 +201,9 @@ class PseudoLabel:
     stats: dict[str, Any] = field(default_factory=dict)
 
     def settings(self, config: EngineConfig) -> dict[str, Any]:
-        """The ``settings`` dict stored in the file (config + timings + statistics)."""
-        return {"config": asdict(config), **self.stats}
+        """The ``settings`` dict stored in the file: config + statistics, without the timings
+        (they vary from run to run; the runner logs them beside the files)."""
+        return {"config": asdict(config), **{k: v for k, v in self.stats.items() if k != "timings"}}
 
 
 def _warn(stats: dict, msg: str) -> None:
