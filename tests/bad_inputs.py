@@ -675,6 +675,11 @@ CASES: tuple[Case, ...] = (
          absent="segment_anything"),
     Case("openclip_not_installed", "prompt --clip openclip without open_clip (was: a traceback, then the hint)",
          (*QUERY, "--clip", "openclip"), ("open_clip", "pip install"), absent="open_clip"),
+    Case("refit_balance_neg", "refit-tokens --balance -1",
+         ("refit-tokens", "--ckpt", "{ckpt}", "--data", "{seq}", "--out", "{outdir}/r.pt", "--balance", "-1"),
+         ("--balance", ">= 0", "'-1'")),
+    Case("bench_tokens_street_neg", "bench tokens --streets -5 (a street seed)", ("bench", "tokens", "--streets", "-5"),
+         ("--streets", "seed", "'-5'")),
 )
 
 

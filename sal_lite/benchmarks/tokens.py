@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 
+from ..utils import seed_int
 from . import add_json_argument, report, text_output
 
 #: streets no experiment tuned on (disjoint from every seed in sal_lite.experiments.streets)
@@ -20,7 +21,7 @@ DEFAULT_STREETS = (66101, 66102)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--streets", type=int, nargs="+", default=list(DEFAULT_STREETS),
+    p.add_argument("--streets", type=seed_int, nargs="+", default=list(DEFAULT_STREETS),
                    help="seeds of the streets to render and evaluate (12 scans each)")
     p.add_argument("--root", default="out/streets", help="folder of the rendered streets (built on first use)")
     p.add_argument("--ckpt", default="shipped",

@@ -37,7 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from ..evaluate.tokens import match_segments
-from ..utils import atomic_write, positive_int
+from ..utils import atomic_write, nonneg_float, nonneg_int, positive_int, seed_int
 from .data import Sample
 from .decoder import mlp
 from .infer import load_checkpoint, load_model, predict_segments
@@ -153,10 +153,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="checkpoint to write (a new path; --overwrite replaces one)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing checkpoint at --out")
     p.add_argument("--steps", type=positive_int, default=3000, help="optimiser steps of the head fit")
-    p.add_argument("--seed", type=int, default=0, help="seed of the head's init and batches")
-    p.add_argument("--balance", type=float, default=0.0,
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of the head's init and batches")
+    p.add_argument("--balance", type=nonneg_float, default=0.0,
                    help="draw pairs with probability ∝ (pairs in the same teacher-token cluster)^-BALANCE (0 = uniform)")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
+    p.add_argument("--threads", type=nonneg_int, default=0, help="torch CPU threads (0 = torch default)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -164,8 +164,6 @@ def run(args: argparse.Namespace) -> int:
     from .train import check_out
     if args.threads:
         torch.set_num_threads(args.threads)
-    if not args.balance >= 0 or not np.isfinite(args.balance):
-        raise ValueError(f"--balance must be a number >= 0, got {args.balance}")
     out = Path(args.out)
     check_out(out, False, args.overwrite)
     samples = load_samples(args.data, "pseudo", args.labels_root, args.limit)
