@@ -21,6 +21,11 @@ class ScanIndexError(UserError, IndexError):
     that indexes a sequence like a list keeps working)."""
 
 
+class MissingPackageError(UserError, ImportError):
+    """An optional package a requested backend needs is not installed; the message says how to
+    install it (an ``ImportError`` too, so code that falls back on ImportError keeps working)."""
+
+
 class Interrupted(Exception):
     """A run stopped by SIGINT / SIGTERM between two items (nothing half-written); the
     message says what was written and how to go on. ``python -m sal_lite`` prints it as

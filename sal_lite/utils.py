@@ -14,6 +14,7 @@ import contextlib
 import fnmatch
 import glob
 import json
+import math
 import os
 import signal
 import sys
@@ -35,7 +36,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None] | bytes) 
     On any error the temporary file is removed and ``path`` is untouched.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    make_dirs(path.parent)
     fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path), suffix=".tmp" + path.suffix, dir=path.parent)
     os.close(fd)
     umask = os.umask(0)
@@ -54,6 +55,18 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None] | bytes) 
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    return path
+
+
+def make_dirs(path: str | os.PathLike) -> Path:
+    """``path.mkdir(parents=True, exist_ok=True)``; a file where a folder should be raises
+    NotADirectoryError naming that file (not the OS's "[Errno 17] File exists")."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        blocker = next((p for p in [path, *path.parents] if p.exists() and not p.is_dir()), path)
+        raise NotADirectoryError(f"{path}: cannot create this folder, {blocker} is a file") from None
     return path
 
 
@@ -132,6 +145,43 @@ def load_checkpoint(path: str | os.PathLike, kind: str, map_location: str = "cpu
     return ck
 
 
+def from_settings(make: Callable[[], object], path: str | os.PathLike, kind: str):
+    """``make()``: a config or model built from a checkpoint's stored settings; a setting missing,
+    unknown or of another type (TypeError / KeyError / ValueError there) raises ValueError naming
+    ``path``, not a traceback."""
+    try:
+        return make()
+    except (TypeError, KeyError, ValueError, AttributeError) as e:
+        raise ValueError(f"{path}: expected a {kind} with settings this version reads, got "
+                         f"{type(e).__name__}: {_first_sentence(e)}") from None
+
+
+def load_state(module, state, path: str | os.PathLike, kind: str) -> None:
+    """``module.load_state_dict(state)`` after checking that ``state`` has every tensor of
+    ``module`` with the same shape, no other, and finite values; otherwise a ValueError naming
+    ``path`` and the first tensor that does not fit (in the model's order), not torch's list."""
+    import torch
+    want = module.state_dict()
+    if not isinstance(state, dict):
+        raise ValueError(f"{path}: expected a {kind} holding a dict of tensors, got a {type(state).__name__}")
+    head = f"{path}: expected a {kind} matching its config,"
+    for name, w in want.items():
+        if name not in state:
+            raise ValueError(f"{head} tensor {name} {tuple(w.shape)} is missing ({len(want)} in the model, "
+                             f"{len(state)} in the file)")
+        got = state[name]
+        if not isinstance(got, torch.Tensor):
+            raise ValueError(f"{head} tensor {name} is a {type(got).__name__}")
+        if tuple(got.shape) != tuple(w.shape):
+            raise ValueError(f"{head} tensor {name} has shape {tuple(got.shape)}, the model wants {tuple(w.shape)}")
+        if got.is_floating_point() and not torch.isfinite(got).all():
+            raise ValueError(f"{head} tensor {name} has NaN or inf values")
+    extra = [k for k in state if k not in want]
+    if extra:
+        raise ValueError(f"{head} tensor {extra[0]} is not in the model ({len(extra)} such)")
+    module.load_state_dict(state)
+
+
 def _first_sentence(e: Exception) -> str:
     """The first sentence of an exception's message (its type name if empty), <= 100 chars."""
     text = " ".join(str(e).split()).split(". ")[0]
@@ -145,6 +195,16 @@ def _unpickle_reason(e: Exception) -> str:
                                                          "Check the documentation"))]
     reason = useful[-1] if useful else "not a torch checkpoint"
     return reason.replace("WeightsUnpickler error: ", "").split(" was not an allowed")[0][:100]
+
+
+def read_text(path: str | os.PathLike, expected: str) -> str:
+    """The UTF-8 text of ``path``; a binary file raises ValueError naming it and ``expected``
+    (what the file should hold), not the codec's message."""
+    try:
+        return Path(path).read_text()
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{path}: expected {expected}, got a binary file (byte 0x{e.object[e.start]:02x} at "
+                         f"offset {e.start} is not UTF-8 text)") from None
 
 
 def ensure_writable_dir(path: str | os.PathLike, what: str = "--out") -> Path:
@@ -409,15 +469,57 @@ def inside(path: str | os.PathLike, root: str | os.PathLike, where: str) -> Path
     return Path(path)
 
 
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1 (``--workers``, ``--limit``, ``--scans`` ...)."""
+def _number_type(cast: type, what: str, lo: float | None = None, hi: float | None = None,
+                 lo_open: bool = False, hi_open: bool = False) -> Callable[[str], int | float]:
+    """An argparse type: ``cast(text)``, finite, within ``lo`` .. ``hi`` (open or closed ends);
+    otherwise an ``ArgumentTypeError`` "expected <what>, got <text>" (argparse names the flag)."""
+    def parse(text: str) -> int | float:
+        try:
+            v = cast(text)
+        except (TypeError, ValueError):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)) \
+                or (hi is not None and (v >= hi if hi_open else v > hi)):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+        return v
+    parse.__name__ = what
+    return parse
+
+
+#: argparse types of the numeric flags of every command (a bad value: "argument --flag: expected ..., got ...")
+positive_int = _number_type(int, "a positive integer (>= 1)", lo=1)          # --workers, --limit, --scans ...
+nonneg_int = _number_type(int, "an integer >= 0", lo=0)                      # counts where 0 means off / all
+seed_int = _number_type(int, "a seed, an integer in [0, 2**32 - 1]", lo=0, hi=2**32 - 1)
+point_columns_int = _number_type(int, "an integer >= 4 (x y z remission, then any extra columns)", lo=4)
+positive_float = _number_type(float, "a finite number > 0", lo=0, lo_open=True)
+nonneg_float = _number_type(float, "a finite number >= 0", lo=0)
+probability = _number_type(float, "a probability in [0, 1]", lo=0, hi=1)
+fraction_below_1 = _number_type(float, "a number in [0, 1)", lo=0, hi=1, hi_open=True)  # dropout, EMA decay
+
+
+def float_in(lo: float, hi: float, lo_open: bool = False) -> Callable[[str], float]:
+    """argparse type: a number in [lo, hi] (``lo_open``: (lo, hi])."""
+    return _number_type(float, f"a number in {'(' if lo_open else '['}{lo:g}, {hi:g}]", lo=lo, hi=hi, lo_open=lo_open)
+
+
+def torch_device(text: str) -> str:
+    """argparse type: a torch device this machine has (``cpu``, ``cuda``, ``cuda:1``, ``mps``)."""
+    import torch
     try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer (>= 1), got {n}")
-    return n
+        dev = torch.device(text)
+    except (RuntimeError, ValueError):
+        raise argparse.ArgumentTypeError(f"expected a torch device (cpu, cuda, cuda:N, mps), got {text!r}") from None
+    have = {"cpu": True, "cuda": torch.cuda.is_available() and (dev.index or 0) < torch.cuda.device_count(),
+            "mps": torch.backends.mps.is_available()}.get(dev.type, False)
+    if not have:
+        raise argparse.ArgumentTypeError(f"expected a device this machine has, got {text!r} "
+                                         f"({torch.cuda.device_count()} CUDA devices)")
+    return text
+
+
+def int_at_least(n: int, note: str = "") -> Callable[[str], int]:
+    """argparse type: an integer >= ``n`` (``note``, e.g. why, in the message)."""
+    return _number_type(int, f"an integer >= {n}" + (f" ({note})" if note else ""), lo=n)
 
 
 def seed_everything(seed: int) -> np.random.Generator:

@@ -62,10 +62,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..utils import atomic_write, claim_out_dir, inside, relative_name
+from ..errors import MissingPackageError
+from ..utils import atomic_write, claim_out_dir, float_in, inside, relative_name
 from .frame import Camera, Frame
 from .kitti import read_bin, read_image, write_frame, write_lidar_poses, write_rig
 from .labels import encode_labels
+from .rig import _json_matrix
 
 #: (4, 4) nuScenes lidar frame (x right, y forward, z up) -> project lidar frame (x forward, y left, z up)
 R_XFWD_NUSC = np.array([[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], np.float64)
@@ -211,6 +213,8 @@ def read_toolbox_info(path: str | Path) -> dict:
         raise ValueError(f"{path}: metainfo['info_version'] is {version!r}, expected one of {list(INFO_VERSIONS)}")
     if not isinstance(info["data_list"], list):
         raise ValueError(f"{path}: 'data_list' is a {type(info['data_list']).__name__}, expected a list of samples")
+    if not info["data_list"]:
+        raise ValueError(f"{path}: data_list is empty, expected at least one sample")
     check_samples(info["data_list"], str(path))
     return info
 
@@ -252,7 +256,8 @@ def toolbox_frame(item: dict, folder: Path, categories: list[str], where: str,
     cams = []
     for name, im in _need(item, "images", where).items():
         w = f"{where}['images'][{name!r}]"
-        K, T = _need(im, "cam2img", w), _need(im, "lidar2cam", w)             # checked before any reading
+        K = _json_matrix(_need(im, "cam2img", w), (3, 3), f"{w}['cam2img']")   # checked before any reading
+        T = _json_matrix(_need(im, "lidar2cam", w), (4, 4), f"{w}['lidar2cam']")
         cams.append(camera_from_nusc(name, K, T, read_image(folder / _need(im, "img_path", w)), image_scale))
     boxes = [b for b in item.get("instances", []) if b.get("bbox_3d_isvalid", True)]
     labels, names = None, {}
@@ -301,7 +306,7 @@ def _devkit():
         from nuscenes.utils.geometry_utils import points_in_box, transform_matrix
         from pyquaternion import Quaternion
     except ImportError as e:
-        raise ImportError(f"convert nuscenes needs the official nuScenes devkit ({e.name} is missing): "
+        raise MissingPackageError(f"convert nuscenes needs the official nuScenes devkit ({e.name} is missing): "
                           "pip install --no-deps nuscenes-devkit==1.2.0 pyquaternion cachetools") from None
     return NuScenes, points_in_box, transform_matrix, Quaternion
 
@@ -388,13 +393,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     n.add_argument("--version", default="v1.0-mini", help="table version folder")
     n.add_argument("--out", required=True, help="output root (sequences/NN/, one per scene)")
     n.add_argument("--scenes", nargs="*", default=None, help="scene names (default: all)")
-    n.add_argument("--image-scale", type=float, default=1.0, help="resize images (and calibration) by this factor")
+    n.add_argument("--image-scale", type=float_in(0, 1, lo_open=True), default=1.0,
+                   help="resize images (and calibration) by this factor")
     n.add_argument("--overwrite", action="store_true", help="write into an --out that holds other files")
     t = sub.add_parser("toolbox-info", help="a 3D-detection toolbox info .pkl (version 1.1)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     t.add_argument("--info", required=True, help="the .pkl; lidar and image paths are relative to its folder")
     t.add_argument("--out", required=True, help="output root (sequences/00/)")
-    t.add_argument("--image-scale", type=float, default=1.0, help="resize images (and calibration) by this factor")
+    t.add_argument("--image-scale", type=float_in(0, 1, lo_open=True), default=1.0,
+                   help="resize images (and calibration) by this factor")
     t.add_argument("--overwrite", action="store_true", help="write into an --out that holds other files")
 
 
