@@ -73,10 +73,12 @@ def compare_flattening(image: np.ndarray, results: dict[str, Sequence[dict]], dp
     return fig
 
 
-def part_vs_whole_scores(masks: Sequence[dict], ax=None, key: str = "predicted_iou"):
+def part_vs_whole_scores(masks: Sequence[dict], ax=None, key: str = "predicted_iou", label: str | None = None):
     """Each nested pair (a part and the smallest mask holding ≥ 90 % of it,
     :func:`sal_lite.masks.flatten.nested_pairs`): the whole's score (x) against the part's (y).
-    Above the diagonal the part wins, so NMS by score keeps the part and drops the whole."""
+    Above the diagonal the part wins, so NMS by score keeps the part and drops the whole.
+    ``key``: the record field holding the score; ``label``: what the axes call it (default ``key``;
+    LiteSAM writes its boundary confidence into SAM's ``predicted_iou`` field)."""
     from ..masks.flatten import nested_pairs
     if ax is None:
         _, ax = plt.subplots(figsize=(5, 4), dpi=80)
@@ -91,8 +93,9 @@ def part_vs_whole_scores(masks: Sequence[dict], ax=None, key: str = "predicted_i
     ax.scatter(parent[wins], child[wins], s=12, c="tab:red", label=f"part scores higher ({wins.sum()})")
     lo, hi = float(min(child.min(), parent.min())), float(max(child.max(), parent.max()))
     ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
-    ax.set_xlabel(f"{key} of the whole (parent mask)")
-    ax.set_ylabel(f"{key} of the part (child mask)")
+    label = label or key
+    ax.set_xlabel(f"{label} of the whole (parent mask)")
+    ax.set_ylabel(f"{label} of the part (child mask)")
     ax.set_title(f"part vs the whole it lies in: part wins {100 * wins.mean():.0f} % of {len(pairs)} pairs")
     ax.legend(loc="upper left", fontsize=8)
     return ax
