@@ -1,4 +1,5 @@
-"""Small shared helpers: atomic file writes, safe checkpoint loading, output checks,
+"""Small shared helpers: atomic file writes, safe checkpoint loading, output checks
+(writable, not someone else's, not written by two runs at once), deferred SIGINT / SIGTERM,
 argparse types, seeding, timing.
 
 Used by every stage that writes files (no output file is ever left half-written:
@@ -10,8 +11,12 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import fnmatch
 import glob
+import json
 import os
+import signal
+import sys
 import random
 import socket
 import tempfile
@@ -171,6 +176,237 @@ def ensure_writable_file(path: str | os.PathLike, what: str = "--out") -> Path:
         raise IsADirectoryError(f"{what} {path}: expected a file path, got a folder")
     ensure_writable_dir(path.parent, what=f"{what} {path}: its folder")
     return path
+
+
+#: the file in an output folder that names the command which created it (see :func:`claim_out_dir`)
+OUT_MARKER = ".sal_lite_out.json"
+#: the lock file of a run writing into an output folder (see :class:`OutputLock`)
+LOCK_NAME = ".sal_lite.lock"
+_MAX_LISTED = 1000                     # files counted in a refusal before "1000+"
+
+
+def claim_out_dir(path: str | os.PathLike, command: str, overwrite: bool = False,
+                  own: tuple[str, ...] = (), settings: dict | None = None, what: str = "--out",
+                  flag: str = "--overwrite") -> Path:
+    """Make ``path`` this command's output folder, refusing another's; -> path.
+
+    Called by every command that writes a folder, before any computation. Creates the
+    folder (:func:`ensure_writable_dir`) and accepts it when it has no files (empty
+    sub-folders, :data:`OUT_MARKER` and lock files do not count), when its
+    :data:`OUT_MARKER` names ``command`` (a folder this command created: a rerun, a
+    resume) and, if ``settings`` is given, the same settings (JSON values: a rerun with other
+    ones would mix two outputs), when every file matches one of the ``own`` patterns
+    (relative POSIX paths, see :func:`_matches`: the files this command writes, for folders
+    made before the marker existed) and no marker names another command, or when
+    ``overwrite``. Then (re)writes the marker. Otherwise raises FileExistsError naming the
+    folder, how many files it has and the first few (or the settings that differ): nothing
+    is written.
+    """
+    path = ensure_writable_dir(path, what)
+    marker = path / OUT_MARKER
+    owner, had = _marker(marker)
+    want = json.loads(json.dumps(settings)) if settings is not None else None
+    files = [] if owner == command else _files(path)
+    if owner == command and want is not None and had != want and not overwrite:
+        diff = [f"{k}: {(had or {}).get(k)} -> {want.get(k)}" for k in sorted(set(had or {}) | set(want))
+                if (had or {}).get(k) != want.get(k)]
+        raise FileExistsError(f"{what} {path}: written by '{command}' with other settings ({'; '.join(diff[:4])}); "
+                              f"use another {what}, or {flag} writes into it anyway")
+    if files and not overwrite and (owner is not None or not own or not all(
+            any(_matches(f, pat) for pat in own) for f in files)):
+        n = f"{len(files)}+" if len(files) >= _MAX_LISTED else str(len(files))
+        shown = ", ".join(files[:3]) + (", …" if len(files) > 3 else "")
+        by = f" written by '{owner}'" if owner else ""
+        raise FileExistsError(f"{what} {path}: expected an empty or new folder, found {n} "
+                              f"file{'s' if len(files) != 1 else ''}{by} ({shown}); "
+                              f"{flag} writes into it anyway")
+    if (owner, had) != (command, want):
+        atomic_write(marker, json.dumps({"command": command, "settings": want}).encode() + b"\n")
+    return path
+
+
+def _matches(rel: str, pattern: str) -> bool:
+    """Whether relative path ``rel`` matches ``pattern``: ``DIR/**`` = anything below DIR,
+    else :func:`fnmatch.fnmatchcase` with ``*`` inside one path part (``*.png``: top level only)."""
+    if pattern.endswith("/**"):
+        return rel.startswith(pattern[:-2])
+    return rel.count("/") == pattern.count("/") and fnmatch.fnmatchcase(rel, pattern)
+
+
+def _marker(marker: Path) -> tuple[str | None, dict | None]:
+    """(command, settings) named by an output folder's marker file ((None, None): no
+    marker, or an unreadable one)."""
+    try:
+        d = json.loads(marker.read_text())
+        return str(d["command"]), d.get("settings")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None, None
+
+
+def _files(path: Path) -> list[str]:
+    """Relative POSIX paths of the files under ``path`` (at most :data:`_MAX_LISTED`), without
+    the marker, its temp files and the lock files (``.sal_lite.lock*``)."""
+    found = []
+    for root, dirs, names in os.walk(path):
+        dirs.sort()
+        for name in sorted(names):
+            if name == OUT_MARKER or name.startswith((LOCK_NAME, f".{OUT_MARKER}.", ".write_probe.")):
+                continue
+            found.append(Path(root, name).relative_to(path).as_posix())
+            if len(found) >= _MAX_LISTED:
+                return found
+    return found
+
+
+class OutputLock:
+    """A lock file (``folder / name``) held while a run writes into ``folder``.
+
+    ``with OutputLock(out): ...`` creates the file atomically with this process's pid,
+    host and command line; a second run finds it and raises :class:`~sal_lite.errors.UserError`
+    naming the holder. A lock of a dead process of this host (a killed run) is taken over,
+    with a note on stderr. The file is removed on exit if it is still this process's.
+    """
+
+    def __init__(self, folder: str | os.PathLike, name: str = LOCK_NAME, what: str = "--out"):
+        self.path, self.what = Path(folder) / name, what
+        self.me = {"pid": os.getpid(), "host": socket.gethostname(), "command": " ".join(sys.argv)}
+
+    def __enter__(self) -> "OutputLock":
+        from .errors import UserError
+        for _ in range(3):
+            if self._create():
+                return self
+            holder = self._holder()
+            if holder is None and not self.path.exists():          # released meanwhile: try again
+                continue
+            if holder is not None and (holder.get("host") != self.me["host"] or _alive(holder["pid"])):
+                raise UserError(f"{self.what} {self.path.parent}: another run is writing into it (pid "
+                                f"{holder['pid']} on {holder.get('host')}: {holder.get('command', '?')}; "
+                                f"lock {self.path}); wait for it to finish, or delete the lock if that run is gone")
+            print(f"note: taking over the stale lock {self.path} (" + (
+                  f"pid {holder['pid']} is gone)" if holder else "unreadable)"), file=sys.stderr)
+            with contextlib.suppress(FileNotFoundError):
+                self.path.unlink()
+        raise UserError(f"{self.what} {self.path.parent}: could not take the lock {self.path}")
+
+    def _create(self) -> bool:
+        """Create the lock with its content in one step (a hard link of a written temp file;
+        where links are not supported, an exclusive create); False if it exists."""
+        tmp = self.path.with_name(f"{self.path.name}.{self.me['host']}.{self.me['pid']}.tmp")
+        tmp.write_text(json.dumps(self.me))
+        try:
+            os.link(tmp, self.path)
+            return True
+        except FileExistsError:
+            return False
+        except OSError:                                            # no hard links here
+            try:
+                fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            except FileExistsError:
+                return False
+            with os.fdopen(fd, "w") as f:
+                f.write(json.dumps(self.me))
+            return True
+        finally:
+            tmp.unlink()
+
+    def _holder(self) -> dict | None:
+        try:
+            holder = json.loads(self.path.read_text())
+            ok = isinstance(holder, dict) and isinstance(holder.get("pid"), int) and holder["pid"] > 0
+            return holder if ok else None
+        except (OSError, ValueError):
+            return None
+
+    def __exit__(self, *exc) -> None:
+        if self._holder() == self.me:
+            with contextlib.suppress(FileNotFoundError):
+                self.path.unlink()
+
+
+class DeferredSignals:
+    """Hold SIGINT / SIGTERM while a loop runs, so that it stops between items.
+
+    ``with DeferredSignals() as sig: for item in items: if sig.pending(): break; ...``.
+    In the main thread a handler records the first signal in :attr:`signum` instead of
+    raising (threads started earlier, e.g. torch's, can receive it); the signals are also
+    blocked in this thread, so that child processes started inside the block begin with
+    them blocked (see :func:`ignore_signals_in_worker`), and :meth:`pending` collects them.
+    At exit the handlers and the mask are restored; signals still pending are consumed
+    (they were the same request).
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        import threading
+        self.signum: int | None = None
+        self.mask = hasattr(signal, "pthread_sigmask") and hasattr(signal, "sigtimedwait")
+        self.handlers = threading.current_thread() is threading.main_thread()
+
+    def _record(self, signum: int, frame=None) -> None:
+        if self.signum is None:
+            self.signum = signum
+
+    def __enter__(self) -> "DeferredSignals":
+        if self.handlers:
+            self._old_handlers = {s: signal.signal(s, self._record) for s in self.SIGNALS}
+        if self.mask:
+            self._old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, self.SIGNALS)
+        return self
+
+    def pending(self, timeout: float = 0.0) -> int | None:
+        """The signal received so far (waiting up to ``timeout`` s for one), None if none."""
+        if self.mask:
+            got = signal.sigtimedwait(self.SIGNALS, timeout)
+            if got is not None:
+                self._record(got.si_signo)
+        elif timeout:
+            time.sleep(timeout)
+        return self.signum
+
+    def __exit__(self, *exc) -> None:
+        if self.mask:
+            while signal.sigtimedwait(self.SIGNALS, 0) is not None:
+                pass
+            signal.pthread_sigmask(signal.SIG_SETMASK, self._old_mask)
+        if self.handlers:
+            for s, h in self._old_handlers.items():
+                signal.signal(s, h)
+
+
+def ignore_signals_in_worker() -> None:
+    """In a worker process: ignore SIGINT / SIGTERM (the parent, with :class:`DeferredSignals`,
+    decides when to stop) and unblock them (the mask is inherited from the parent)."""
+    for s in DeferredSignals.SIGNALS:
+        signal.signal(s, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, DeferredSignals.SIGNALS)
+
+
+def relative_name(text: object, where: str, single: bool = False) -> str:
+    """``text`` if it is a relative path inside its folder (no absolute path, drive, ``..``,
+    empty or ``.`` part; ``single``: also no separator at all, a plain file / folder name);
+    else ValueError naming ``where``. Used for names read from data files (camera names,
+    image folders) before they become paths."""
+    from pathlib import PurePosixPath, PureWindowsPath
+    s = str(text)
+    parts = s.replace("\\", "/").split("/")
+    bad = (not s or s != s.strip() or "\0" in s or PurePosixPath(s).is_absolute()
+           or PureWindowsPath(s).drive or any(p in ("", ".", "..") for p in parts)
+           or (single and len(parts) > 1))
+    if bad:
+        kind = "a plain name (no '/', '\\' or '..')" if single else "a relative path inside the folder (no '..', not absolute)"
+        raise ValueError(f"{where}: {s!r} is not {kind}")
+    return s
+
+
+def inside(path: str | os.PathLike, root: str | os.PathLike, where: str) -> Path:
+    """``path`` if it resolves (symlinks followed) inside ``root``; else ValueError naming ``where``."""
+    p, r = Path(path).resolve(), Path(root).resolve()
+    if p != r and r not in p.parents:
+        raise ValueError(f"{where}: {path} would be written outside {root}")
+    return Path(path)
 
 
 def positive_int(text: str) -> int:

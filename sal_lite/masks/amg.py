@@ -57,7 +57,7 @@ import numpy as np
 import torch
 
 from .litesam import LiteSAM, load_litesam, prepare_image, upsample_logits, upsample_partition
-from .records import check_image, preset_params, make_record
+from .records import DEFAULT_PRESET, check_image, preset_params, make_record
 
 #: AutomaticMaskGenerator parameters (SAM's names).
 PRESETS: dict[str, dict] = {
@@ -78,10 +78,9 @@ PRESETS: dict[str, dict] = {
         levels=(0, 1, 2),              # granularities decoded (0 sub-part, 1 part, 2 whole): all, as SAM
     ),
 }
-#: classroom: the same algorithm with LiteSAM's own score scale. Measured on 6 held-out renders
-#: (LiteSAM v2 weights, components decoder): the paper's 0.84 / 0.86 leave ~2 masks per image
-#: (its scores are not SAM's), so both filters are off; recall@0.5 of objects >= 2000 px 0.46
-#: vs 0.12 / 0.19 with thresholds 0.5 / 0.5 and 0.3 / 0.5.
+#: classroom: the same algorithm with LiteSAM's own score scale: its scores are not SAM's, and the paper's
+#: 0.84 / 0.86 keep too few masks (on the real KITTI photo they cover 0.37 of the pixels, without them
+#: 0.985; the measurement that set them off: docs/research_log.md), so both filters are off.
 PRESETS["classroom"] = dict(PRESETS["paper"], pred_iou_thresh=0.0, stability_score_thresh=0.0)
 
 
@@ -212,11 +211,11 @@ class LiteSamMaskGenerator:
 
     ``checkpoint``: LiteSAM weights (default: the shipped ``sal_lite/assets/litesam.pt``);
     ``model``: an already loaded :class:`LiteSAM` instead. ``preset``: ``"paper"`` (Table
-    A.1 values) or ``"classroom"``; ``overrides`` replace preset values. ``last_timing``
+    A.1 values) or ``"classroom"`` (the default, :data:`~sal_lite.masks.records.DEFAULT_PRESET`); ``overrides`` replace preset values. ``last_timing``
     holds the seconds per stage of the last call.
     """
 
-    def __init__(self, checkpoint=None, preset: str = "paper", model: LiteSAM | None = None, **overrides):
+    def __init__(self, checkpoint=None, preset: str = DEFAULT_PRESET, model: LiteSAM | None = None, **overrides):
         self.params = preset_params(PRESETS, preset, overrides, "LiteSamMaskGenerator")
         self.preset = preset
         self.model, self.meta = (model.eval(), {}) if model is not None else load_litesam(checkpoint)
