@@ -33,24 +33,41 @@ def _ends_inside(fig, src: str, dst: str, tol: float = 1e-3):
         assert bx - tol <= x <= bx + bw + tol and by - tol <= y <= by + bh + tol, (name, (x, y), (bx, by, bw, bh))
 
 
-def test_pipeline_stages_in_order_and_chained():
+def test_pipeline_rows_in_order_and_chained():
+    """Three rows (engine 7, student 6, prompting 5 boxes), each a chain left to right, the engine's last box
+    feeding the student's pseudo-labels and the losses' checkpoint feeding the trained model."""
     fig = diagrams.pipeline_figure()
     labels = diagrams.box_labels(fig)
-    assert labels == ["camera image", "SAM masks", "flattening", "CLIP tokens", "unprojection", "DBSCAN",
-                      "pseudo-labels", "student", "text prompts"]
-    assert diagrams.arrow_pairs(fig) == list(zip(labels, labels[1:]))        # one chain, no skipped stage
-    for a, b in zip(labels, labels[1:]):
+    rows = [[" ".join(t.split()) for t, _ in boxes] for _, _, boxes in diagrams.PIPELINE_ROWS]
+    assert [len(r) for r in rows] == [7, 6, 5] and labels == sum(rows, [])
+    assert rows[0][:2] == ["camera image", "SAM masks"] and rows[0][-1] == "fuse cameras"
+    assert rows[1][0] == "pseudo-labels (frustum only)" and rows[2][0] == "full 360° scan"
+    chains = [p for r in rows for p in zip(r, r[1:])]
+    links = [("fuse cameras", "pseudo-labels (frustum only)"), ("losses: obj, mask, Dice, token", "trained model")]
+    assert diagrams.arrow_pairs(fig) == chains + links                     # no skipped stage, no extra arrow
+    for a, b in chains:
         _ends_inside(fig, a, b)
+    ps = _patches(fig)
+    elbows = {ln.get_gid(): ln.get_xydata() for ln in fig.axes[0].lines}
+    for a, b in links:                      # dashed elbow down from a's box, then the arrow down into b's box
+        (x0, y0), (xe, ye) = elbows[f"elbow:{a}->{b}"][[0, -1]]
+        (xa, ya), (x1, y1) = ps[f"arrow:{a}->{b}"]._posA_posB
+        box_a, box_b = ps[f"box:{a}"], ps[f"box:{b}"]
+        assert box_a.get_x() < x0 < box_a.get_x() + box_a.get_width() and y0 < box_a.get_y()
+        assert (xe, ye) == (xa, ya) and xa == x1 and box_b.get_x() < x1 < box_b.get_x() + box_b.get_width()
+        assert y1 > box_b.get_y() + box_b.get_height() - 1e-3 and ya > y1 and y0 > ya
+    for a, b in chains:                                                     # in a row: rightwards, level
+        (x0, y0), (x1, y1) = ps[f"arrow:{a}->{b}"]._posA_posB
+        assert x1 > x0 and y0 == y1
     texts = {t.get_text() for t in fig.axes[0].texts}
-    assert set(labels) <= texts                                             # every box is labelled
+    assert {m for _, _, boxes in diagrams.PIPELINE_ROWS for _, m in boxes} <= texts   # each box names its module
 
 
-def test_pipeline_snake_layout():
-    boxes = diagrams.pipeline_boxes()
-    top, bottom = boxes[:5], boxes[5:]
-    assert [b.x for b in top] == sorted(b.x for b in top)                   # top row left to right
-    assert [b.x for b in bottom] == sorted((b.x for b in bottom), reverse=True)   # bottom row back
-    assert top[-1].x == bottom[0].x and top[-1].y > bottom[0].y             # unprojection directly above DBSCAN
+def test_pipeline_command_writes_png(tmp_path):
+    """``python -m sal_lite.viz.diagrams docs/pipeline.png`` (the README's figure) writes a PNG."""
+    out = tmp_path / "p.png"
+    assert diagrams.main([str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
 
 
 def test_architecture_flow_and_sizes():

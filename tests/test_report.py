@@ -227,11 +227,3 @@ def test_shipped_claims_file_equals_a_live_measurement():
             for m, v in r.values.items():
                 assert shipped[name].value(r.variant, m) == pytest.approx(v, abs=1e-6), (name, r.variant, m)
 
-
-def test_pipeline_diagram_draws_every_stage(tmp_path):
-    """docs/pipeline.png's code: one box per stage of the three rows, written by its command."""
-    from sal_lite.viz.pipeline import ROWS, main, pipeline_figure
-    from matplotlib.patches import FancyBboxPatch
-    fig = pipeline_figure()
-    assert sum(isinstance(p, FancyBboxPatch) for p in fig.axes[0].patches) == sum(len(r[2]) for r in ROWS) == 18
-    assert main([str(tmp_path / "p.png")]) == 0 and (tmp_path / "p.png").stat().st_size > 10_000

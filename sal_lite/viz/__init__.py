@@ -1,7 +1,8 @@
 """All plotting of sal_lite (notebooks never define their own plot helpers).
 
 One submodule per topic, imported on first use: ``viz.data`` (scans, images,
-projections), ``viz.masks``, ``viz.lidar``, ``viz.model``, ``viz.report``.
+projections), ``viz.masks``, ``viz.lidar``, ``viz.model``, ``viz.report``, ``viz.diagrams``
+(the pipeline figure and the model architecture).
 """
 from __future__ import annotations
 

@@ -1,8 +1,10 @@
-"""Block diagrams of SAL: the whole pipeline (paper Fig. 2) and the zero-shot model (App. A.2, Fig. A.1).
+"""Block diagrams of SAL: the whole pipeline (paper §3, Fig. 2; docs/design.md §1) and the zero-shot
+model (App. A.2, Fig. A.1).
 
-Boxes and arrows drawn with matplotlib, no data involved; notebook 00 shows the pipeline,
-notebook 06 the architecture.
+Boxes and arrows drawn with matplotlib, no data involved; the README and notebook 00 show the
+pipeline, notebook 06 the architecture.
 
+    python -m sal_lite.viz.diagrams docs/pipeline.png      # the figure of the README and notebook 00
     from sal_lite import viz
     viz.diagrams.pipeline_figure()
     viz.diagrams.architecture_figure(preset.model, token_dim=128)
@@ -12,13 +14,14 @@ so a figure can be checked without looking at pixels (``tests/test_diagrams.py``
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import matplotlib.pyplot as plt
 from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
 
 # colour per part of the method
-ENGINE, MODEL, TRAIN, PROMPT = "#dbe9f6", "#fde2c8", "#e3f1dc", "#eadcf2"
+ENGINE, MODEL, TRAIN, PROMPT = "#dbe9f6", "#fde2c8", "#e3f1dc", "#fbe5d6"
 
 
 @dataclass(frozen=True)
@@ -28,20 +31,6 @@ class Box:
     x: float                 # centre, axes units (0..1)
     y: float
     color: str
-
-
-# (label, detail, colour) in pipeline order; laid out as a snake of two rows
-PIPELINE_STAGES = (
-    ("camera image", "$I_k$, calibrated\n(nb 00, §3.1)", ENGINE),
-    ("SAM masks", "overlapping hierarchy\n(nb 01, Alg. 1 L6)", ENGINE),
-    ("flattening", "NMS sorted by area\n(nb 01, Alg. 1 L7)", ENGINE),
-    ("CLIP tokens", "one per mask\n(nb 02, Alg. 1 L8)", ENGINE),
-    ("unprojection", "pixels → lidar points\n(nb 03, Alg. 1 L9–12)", ENGINE),
-    ("DBSCAN", "refine in 3D\n(nb 04, App. A.1)", ENGINE),
-    ("pseudo-labels", "instances + tokens,\ncamera frustum only", ENGINE),
-    ("student", "sparse U-Net + decoder, trained\non them (nb 05–06, §3.4)", MODEL),
-    ("text prompts", "any vocabulary → panoptic\n(nb 07, App. A.3)", PROMPT),
-)
 
 
 def _draw_box(ax, b: Box, w: float, h: float):
@@ -80,25 +69,62 @@ def _canvas(figsize, title: str):
     return fig, ax
 
 
-def pipeline_boxes() -> list[Box]:
-    """The pipeline's boxes in order: five left to right on top, four right to left below."""
-    top, bottom = PIPELINE_STAGES[:5], PIPELINE_STAGES[5:]
-    xs = [0.1 + 0.2 * i for i in range(5)]
-    boxes = [Box(l, d, x, 0.72, c) for (l, d, c), x in zip(top, xs)]
-    boxes += [Box(l, d, x, 0.25, c) for (l, d, c), x in zip(bottom, xs[::-1])]
-    return boxes
+#: rows of the pipeline figure: (title, colour, [(box text, module), ...]); arrows run left to right in a row
+PIPELINE_ROWS = (
+    ("pseudo-label engine (paper Alg. 1)", ENGINE,
+     [("camera image", "data"), ("SAM masks", "masks"), ("flatten:\nNMS by area", "masks.flatten"),
+      ("one CLIP token\nper mask", "tokens.crops"), ("unproject\nto lidar points", "lidar.unproject"),
+      ("replace with\nDBSCAN clusters", "lidar.refine"), ("fuse cameras", "lidar.fusion")]),
+    ("student model (paper §3.4)", TRAIN,
+     [("pseudo-labels\n(frustum only)", "lidar.pseudo_io"), ("FrankenFrustum", "model.augment"),
+      ("sparse U-Net", "model.backbone"), ("Transformer\ndecoder", "model.decoder"),
+      ("Hungarian\nmatching", "model.matching"), ("losses: obj, mask,\nDice, token", "model.losses")]),
+    ("zero-shot prompting (paper §4.3)", PROMPT,
+     [("full 360° scan", "data"), ("trained model", "model.infer"), ("instances +\none token each", "model.infer"),
+      ("text prompts\n(+ \"other\")", "tokens.vocab"), ("classes / any-text\nquery hits", "prompt")]),
+)
+#: the links between rows: (row, box of that row, box of the next row, label); dashed elbows
+PIPELINE_LINKS = ((0, 6, 0, "its labels train the student"), (1, 5, 1, "its checkpoint"))
 
 
-def pipeline_figure(figsize=(13, 4.2)):
-    """SAL end to end: the pseudo-label engine (blue, camera → lidar, no training), the student it
-    trains (orange) and zero-shot prompting (purple). Returns the figure."""
-    fig, ax = _canvas(figsize, "SAL: pseudo-label engine (blue) → zero-shot lidar model (orange) → text prompts (purple)")
-    w, h = 0.16, 0.3
-    boxes = pipeline_boxes()
-    for b in boxes:
-        _draw_box(ax, b, w, h)
-    for a, b in zip(boxes, boxes[1:]):
-        _arrow(ax, a, b, w, h)
+def _stage(r: int, i: int) -> str:
+    """Box ``i`` of pipeline row ``r`` on one line (its gid's label)."""
+    return " ".join(PIPELINE_ROWS[r][2][i][0].split())
+
+
+def pipeline_figure():
+    """SAL end to end (paper Fig. 2): the pseudo-label engine (blue), the student trained on its labels
+    (green) and zero-shot prompting (orange), three rows of boxes, each naming the module that runs it
+    (grey). Box gids are ``box:<text on one line>``; a link between rows is a dashed line
+    (``elbow:<from>-><to>``) that ends in an arrow (``arrow:<from>-><to>``). Returns the figure."""
+    w, h, gap_x, gap_y = 1.55, 0.72, 0.35, 1.25
+    fig, ax = plt.subplots(figsize=(13.5, 4.6), dpi=100)
+    for r, (title, colour, boxes) in enumerate(PIPELINE_ROWS):
+        y = -r * gap_y
+        ax.text(-0.12, y, title.replace(" (", "\n("), fontsize=9, fontweight="bold", va="center", ha="right")
+        for i, (text, module) in enumerate(boxes):
+            x = i * (w + gap_x)
+            ax.add_patch(FancyBboxPatch((x, y - h / 2), w, h, boxstyle="round,pad=0.02,rounding_size=0.08",
+                                        fc=colour, ec="0.35", lw=1.0, gid=f"box:{_stage(r, i)}"))
+            ax.text(x + w / 2, y + 0.06, text, ha="center", va="center", fontsize=8.5)
+            ax.text(x + w / 2, y - h / 2 + 0.09, module, ha="center", va="center", fontsize=6.5, color="0.4",
+                    family="monospace")
+            if i:
+                ax.add_patch(FancyArrowPatch((x - gap_x, y), (x, y), arrowstyle="->", mutation_scale=12, lw=1.2,
+                                             shrinkA=0, shrinkB=0, gid=f"arrow:{_stage(r, i - 1)}->{_stage(r, i)}"))
+    # an elbow from the bottom of a box of one row to the top of a box of the next, between the rows
+    for r, src, dst, label in PIPELINE_LINKS:
+        x0, x1 = (src * (w + gap_x) + w / 2, dst * (w + gap_x) + w / 2)
+        y0, y1 = -r * gap_y - h / 2 - 0.02, -(r + 1) * gap_y + h / 2 + 0.02
+        ym = (y0 + y1) / 2
+        ax.plot([x0, x0, x1], [y0, ym, ym], ls="--", lw=1.0, color="0.3",
+                gid=f"elbow:{_stage(r, src)}->{_stage(r + 1, dst)}")
+        ax.add_patch(FancyArrowPatch((x1, ym), (x1, y1), arrowstyle="->", mutation_scale=12, lw=1.0, ls="--",
+                                     color="0.3", shrinkA=0, shrinkB=0,
+                                     gid=f"arrow:{_stage(r, src)}->{_stage(r + 1, dst)}"))
+        ax.text((x0 + x1) / 2, ym + 0.03, label, fontsize=8, color="0.3", ha="center", va="bottom")
+    ax.set(xlim=(-2.0, 7 * (w + gap_x)), ylim=(-2 * gap_y - h / 2 - 0.1, h / 2 + 0.1))
+    ax.axis("off")
     fig.tight_layout()
     return fig
 
@@ -178,3 +204,18 @@ def arrow_pairs(fig) -> list[tuple[str, str]]:
     """(from, to) of every arrow of a diagram, in drawing order."""
     return [tuple(p.get_gid()[6:].split("->")) for ax in fig.axes for p in ax.patches
             if (p.get_gid() or "").startswith("arrow:")]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Write the pipeline figure to the path given (default ``docs/pipeline.png``)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    argv = sys.argv[1:] if argv is None else argv
+    out = argv[0] if argv else "docs/pipeline.png"
+    pipeline_figure().savefig(out)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
