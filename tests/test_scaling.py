@@ -81,7 +81,7 @@ def test_shipped_table2_holds_every_row_and_agrees_with_table1():
     """The shipped Table 2 file: every row, its recorded settings, and the 300-query rows equal to Table 1's
     (the same shipped checkpoints, evaluated on the same 12 validation scans)."""
     from sal_lite.data import samples
-    t2 = table1.load_result(samples.asset(scaling.TABLE2_FILE))["scaling"]
+    t2 = table1.load_result(samples.asset(samples.TABLE2_FILE))["scaling"]
     t1 = table1.load_result()["partial_labels"]
     assert t2.variants == list(scaling.ROWS)
     for name, (_, queries, streets, _) in scaling.ROWS.items():

@@ -27,7 +27,9 @@ TRAIN_SCANS: tuple[str, ...] = tuple(f"{i:06d}" for i in range(12))        # 000
 VAL_SCANS: tuple[str, ...] = tuple(f"{i:06d}" for i in range(12, 16))      # 000012-000015
 #: shipped SAL checkpoints (sal_lite/assets): name -> file
 CHECKPOINTS = {"pseudo": "sal_classroom_pseudo.pt", "gt": "sal_classroom_gt.pt"}
+#: shipped result files (sal_lite/assets): Table 1 + seeds + the probe, Table 2
 TABLE1_FILE = "table1_classroom.json"
+TABLE2_FILE = "table2_classroom.json"
 
 
 def assets_dir() -> Path:

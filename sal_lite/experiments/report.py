@@ -274,9 +274,8 @@ def shipped_results() -> Results:
     notebook 08 (:data:`CLAIMS_FILE`); an absent file leaves its orderings "not measured"."""
     from ..data import samples
     from .results import read_results, results
-    from .scaling import TABLE2_FILE
     out = results()
-    for name in (CLAIMS_FILE, samples.TABLE1_FILE, TABLE2_FILE):
+    for name in (CLAIMS_FILE, samples.TABLE1_FILE, samples.TABLE2_FILE):
         path = samples.asset(name, must_exist=False)
         if path.is_file():
             out = out | read_results(path)

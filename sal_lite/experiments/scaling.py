@@ -55,7 +55,6 @@ from .results import Row, Table, read_results, results, write_results
 from .streets import DEFAULT_ROOT, SCANS_PER_STREET, TRAIN_STREETS, street, streets, val_street_frames
 
 BIG_STREETS = tuple(range(TRAIN_STREETS[0], TRAIN_STREETS[0] + 2 * len(TRAIN_STREETS)))   # 60 000-60 031
-TABLE2_FILE = "table2_classroom.json"
 
 
 #: row -> (Table 1 variant, decoder queries, training streets, epochs); the one definition of the table
@@ -176,7 +175,7 @@ def fresh_streets(seeds, out_dir: str | Path = Path("runs/table2"), root: str | 
 
 def _shipped_rows() -> dict[str, Row]:
     """The rows of the shipped ``table2_classroom.json`` (none if it is absent)."""
-    path = samples.assets_dir() / TABLE2_FILE
+    path = samples.assets_dir() / samples.TABLE2_FILE
     if not path.is_file():
         return {}
     return {r.variant: r for r in read_results(path)["scaling"].rows}
@@ -203,7 +202,8 @@ def run_table2(out_dir: str | Path = Path("runs/table2"), names=tuple(ROWS), job
             if name in shipped:                  # trained elsewhere and shipped: keep its measured values; its
                 row = shipped[name]              # command in today's flags (ROW_EXTRA: the same training)
                 rows.append(Row(name, row.values, dict(row.info, command=command(name, None, root))))
-                print(f"{name:9s} no checkpoint in {out_dir}: row kept from the shipped {TABLE2_FILE}", flush=True)
+                print(f"{name:9s} no checkpoint in {out_dir}: row kept from the shipped {samples.TABLE2_FILE}",
+                      flush=True)
             continue
         preds = predict_frames(ck, frames)
         full = _agnostic(preds, frames)  # Table 1's evaluation; things / stuff: present classes
@@ -229,5 +229,5 @@ def run_table2(out_dir: str | Path = Path("runs/table2"), names=tuple(ROWS), job
     path = out_dir / "table2.json"
     write_results(path, res)
     if ship_assets:
-        shutil.copyfile(path, samples.assets_dir() / TABLE2_FILE)
+        shutil.copyfile(path, samples.assets_dir() / samples.TABLE2_FILE)
     return res
