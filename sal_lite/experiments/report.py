@@ -131,22 +131,21 @@ WHY_NOT: dict[str, str] = {
     "frustum filter > naive": "one seed each on 12 scans; the naive model is the one the paper expects to fail",
     "+FrankenFrustum > frustum": "it fails when segments that are no target stay in the cloud as negatives of every "
                                  "mask (train --keep-non-targets): a stitched cloud holds four frusta of them "
-                                 "(notebook 05, section 6)",
+                                 "(notebook 05, section 5)",
     "+mix > +FrankenFrustum": "the paper's own gap is 0.3 PQ, less than our seed spread of either row",
     "GT-trained > pseudo-trained": "unexpected: GT labels are complete and exact; check the Table 1 file",
     "pseudo-trained >= 80 % of GT-trained": "59 % on the means over three seeds (32.4 vs 55.1; the shipped seed-0 "
-                                            "pair 60 %, 53-60 % on four never-tuned streets); denser supervision "
-                                            "(targets from 10 points, 4x the loss points) lifted it from 49 %. The "
-                                            "student now equals the GT-trained model on things but not on stuff "
-                                            "(27.5 vs 65.0 on the sample's val scans): it merges sidewalk and parking "
-                                            "into their neighbours and scores 0 on fence, trunk and pole (notebook 06, "
-                                            "section 7), whose labels exist only in the frustum and come in pieces",
+                                            "pair 60 %, 53-60 % on four never-tuned streets). The student equals the "
+                                            "GT-trained model on things but not on stuff (27.5 vs 65.0 on the "
+                                            "sample's val scans): it merges poles, trunks, fence and sidewalk into "
+                                            "their neighbours and scores 0 on six stuff classes (notebook 06, "
+                                            "appendix), whose labels exist only in the frustum and come in pieces",
     "SAL > lifted, frustum": "inside the frustum the baseline is the teacher itself (its segments and image tokens); "
                              "the model's segments there are weaker than its teacher's and its tokens share an "
-                             "offset that biases every class score (notebook 07, section 7)",
+                             "offset that biases every class score (notebook 07, appendix)",
     "SAL > lifted, full cloud": "seeds 0 and 2 beat the baseline (10.4, 9.1 vs 5.9), seed 1 does not (4.6): the "
                                 "model's class tokens share an offset that biases every class score (notebook 07, "
-                                "section 7), so its full-cloud segments are often named wrong",
+                                "appendix), so its full-cloud segments are often named wrong",
     "gap grows on the full cloud": "it grows only as far as SAL beats the baseline on the full cloud, which one seed "
                                    "of three does not",
     "super-classes > default": "unexpected: coarser classes are easier for any token; check the super-class GT mapping",
