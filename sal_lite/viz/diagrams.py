@@ -42,7 +42,7 @@ def _draw_box(ax, b: Box, w: float, h: float):
     return patch
 
 
-def _arrow(ax, a: Box, b: Box, w: float, h: float, text: str = "", rad: float = 0.0):
+def _arrow(ax, a: Box, b: Box, w: float, h: float):
     """An arrow from the edge of box ``a`` to the edge of box ``b`` (the side facing the other box)."""
     dx, dy = b.x - a.x, b.y - a.y
     if abs(dx) * h >= abs(dy) * w:                 # mostly horizontal: leave / enter through the sides
@@ -52,11 +52,8 @@ def _arrow(ax, a: Box, b: Box, w: float, h: float, text: str = "", rad: float = 
         sy = 1 if dy > 0 else -1
         start, end = (a.x, a.y + sy * h / 2), (b.x, b.y - sy * h / 2)
     arr = FancyArrowPatch(start, end, arrowstyle="-|>", mutation_scale=12, lw=1.2, color="0.2",
-                          connectionstyle=f"arc3,rad={rad}", gid=f"arrow:{a.label}->{b.label}")
+                          gid=f"arrow:{a.label}->{b.label}")
     ax.add_patch(arr)
-    if text:
-        ax.text((start[0] + end[0]) / 2, (start[1] + end[1]) / 2 + 0.03, text, ha="center", va="bottom",
-                fontsize=7, color="0.3", style="italic")
     return arr
 
 
@@ -154,21 +151,21 @@ def architecture_boxes(model=None, token_dim: int | None = None) -> list[Box]:
     ]
 
 
-# (from, to, note) of the architecture diagram
+# (from, to) of the architecture diagram
 ARCHITECTURE_EDGES = (
-    ("lidar points", "voxelisation", ""),
-    ("voxelisation", "sparse U-Net", ""),
-    ("sparse U-Net", "voxel features", ""),
-    ("voxel features", "Transformer decoder", ""),
-    ("learned queries", "Transformer decoder", ""),
-    ("Transformer decoder", "mask head", ""),
-    ("Transformer decoder", "objectness head", ""),
-    ("Transformer decoder", "CLIP token head", ""),
-    ("mask head", "Hungarian matching", ""),
-    ("objectness head", "Hungarian matching", ""),
-    ("pseudo-labels", "Hungarian matching", ""),
-    ("Hungarian matching", "losses", ""),
-    ("CLIP token head", "losses", ""),
+    ("lidar points", "voxelisation"),
+    ("voxelisation", "sparse U-Net"),
+    ("sparse U-Net", "voxel features"),
+    ("voxel features", "Transformer decoder"),
+    ("learned queries", "Transformer decoder"),
+    ("Transformer decoder", "mask head"),
+    ("Transformer decoder", "objectness head"),
+    ("Transformer decoder", "CLIP token head"),
+    ("mask head", "Hungarian matching"),
+    ("objectness head", "Hungarian matching"),
+    ("pseudo-labels", "Hungarian matching"),
+    ("Hungarian matching", "losses"),
+    ("CLIP token head", "losses"),
 )
 
 
@@ -183,8 +180,8 @@ def architecture_figure(model=None, token_dim: int | None = None, figsize=(13, 4
     boxes = {b.label: b for b in architecture_boxes(model, token_dim)}
     for b in boxes.values():
         _draw_box(ax, b, w, h)
-    for a, b, note in ARCHITECTURE_EDGES:
-        _arrow(ax, boxes[a], boxes[b], w, h, note)
+    for a, b in ARCHITECTURE_EDGES:
+        _arrow(ax, boxes[a], boxes[b], w, h)
     vf, mh = boxes["voxel features"], boxes["mask head"]     # the dot product with the voxel features
     ax.add_patch(FancyArrowPatch((vf.x, vf.y + h / 2), (mh.x - w / 2, mh.y + 0.04), arrowstyle="-|>",
                                  mutation_scale=12, lw=1.0, ls="--", color="0.35",
