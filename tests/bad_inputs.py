@@ -235,10 +235,6 @@ def make_env_part_b(tmp: Path, e: dict[str, Path]) -> None:
     (e["tr_zero"] / "poses.txt").write_text(f"{POSE_I}\n{POSE_I}\n")
     e["empty_bin"] = copy_sequence(tmp / "empty_bin", images=False)
     (e["empty_bin"] / "velodyne" / f"{SCANS[0]}.bin").write_bytes(b"")
-    e["singular_poses"] = copy_sequence(tmp / "singular_poses")
-    (e["singular_poses"] / "poses.txt").write_text(f"{POSE_I}\n" + " ".join(["0"] * 12) + "\n")
-    e["binary_poses"] = copy_sequence(tmp / "binary_poses")
-    (e["binary_poses"] / "poses.txt").write_bytes(BINARY)
     e["binary_calib"] = copy_sequence(tmp / "binary_calib")
     (e["binary_calib"] / "calib.txt").write_bytes(BINARY)
     e["binary_layout"] = copy_sequence(tmp / "binary_layout", images=False)
@@ -548,7 +544,6 @@ CASES: tuple[Case, ...] = (
     Case("loss_weights_zero", "train --loss-weights all 0 (nothing to learn)",
          (*TRAIN, "--loss-weights", "0", "0", "0", "0", "0"), ("--loss-weights", "at least one")),
     Case("train_lr_0", "train --lr 0", (*TRAIN, "--lr", "0"), ("--lr", "> 0")),
-    Case("train_ema_1", "train --ema 1 (the average would never move)", (*TRAIN, "--ema", "1"), ("--ema", "[0, 1)")),
     Case("train_franken_p", "train --franken-p 1.5", (*TRAIN, "--franken-p", "1.5"), ("--franken-p", "[0, 1]")),
     Case("evaluate_min_points", "evaluate --min-points -1", ("evaluate", "--data", "{seq}", "--min-points", "-1"),
          ("--min-points", ">= 0")),
@@ -572,8 +567,6 @@ CASES: tuple[Case, ...] = (
     Case("resume_and_overwrite", "train --resume --overwrite (one was ignored)",
          (*TRAIN, "--resume", "--overwrite"), ("--overwrite", "not allowed with", "--resume")),
     Case("force_without_resume", "train --force without --resume", (*TRAIN, "--force"), ("--force", "--resume")),
-    Case("seq_p_without_labels", "train --seq-p without --seq-labels", (*TRAIN, "--seq-p", "0.5"),
-         ("--seq-p", "--seq-labels")),
     Case("gt_franken_mix", "train --labels gt --franken mix (FrankenFrustum acts on partial labels only)",
          (*TRAIN, "--franken", "mix"), ("--franken mix", "partially labelled", "--labels gt")),
     Case("labels_root_gt", "train --labels gt --labels-root (pseudo-labels not read)",
@@ -633,14 +626,6 @@ CASES: tuple[Case, ...] = (
          ("predict", "--ckpt", "{ckpt}", "--data", "{tr_zero}", "--out", "{outdir}"), ("calib.txt", "Tr", "rigid")),
     Case("empty_bin", "a zero-byte .bin (was: an empty result)",
          ("predict", "--ckpt", "{ckpt}", "--data", "{empty_bin}", "--out", "{outdir}"), ("000012.bin", "0 bytes")),
-    Case("singular_poses", "a singular pose in poses.txt, train --seq-labels (was: accepted)",
-         ("train", "--data", "{singular_poses}", "--labels", "gt-frustum", "--out", "{outdir}/t.pt",
-          "--seq-labels", "1"),
-         ("poses.txt:2", "rigid")),
-    Case("binary_poses", "a binary poses.txt, train --seq-labels (was: 'utf-8' codec can't decode)",
-         ("train", "--data", "{binary_poses}", "--labels", "gt-frustum", "--out", "{outdir}/t.pt",
-          "--seq-labels", "1"),
-         ("poses.txt", "binary file")),
     Case("binary_calib", "a binary calib.txt (was: 'utf-8' codec can't decode)",
          (*PL, "--data", "{binary_calib}", "--out", "{outdir}"), ("calib.txt", "binary file")),
     Case("binary_layout", "a binary layout.json", ("predict", "--ckpt", "{ckpt}", "--data", "{binary_layout}",

@@ -111,71 +111,7 @@ def test_frankenfrustum_on_the_shipped_kitti_sample(samples_dir):
     assert abs(len(out.points) / len(base.points) - 2 * np.pi / azimuth_extent(base.points)[1]) < 0.3
 
 
-def test_shift_inward_slides_a_copy_rigidly_to_the_sensor_and_keeps_it_in_its_sector():
-    from sal_lite.model.augment import shift_inward
-    base = remove_unlabelled(_scan(5))                              # frustum |az| <= 40°, range 5..30 m
-    start, width = azimuth_extent(base.points)
-    out = shift_inward(base, start, width)
-    tag, idx = _trace(out)
-    src = base.points[np.searchsorted(np.rint((base.points[:, 3] % 1) * 20000).astype(int), idx)]
-    d = src[:, :2] - out.points[:, :2]                               # one translation for every point ...
-    assert np.allclose(d, d[0], atol=1e-4) and abs(d[0, 1]) < 0.3 and 4.5 < d[0, 0] < 5.5   # ... ~5 m along the bisector
-    assert np.allclose(out.points[:, 2], src[:, 2])                  # heights unchanged
-    assert np.array_equal(out.instance, _scan(5).instance[idx])      # labels follow their points
-    rel = np.mod(np.arctan2(out.points[:, 1], out.points[:, 0]) - start + 1e-9, 2 * np.pi)
-    assert (rel <= width).all()                                      # still inside its own sector
-    r = np.hypot(out.points[:, 0], out.points[:, 1])
-    assert r.min() < 0.5 and np.hypot(base.points[:, 0], base.points[:, 1]).min() > 5.0
-    assert 0.6 * len(base.points) < len(out.points) < len(base.points)   # the sector's edges lose what slid out
-
-
-def test_frankenfrustum_inward_fills_the_ring_near_the_sensor_without_overlap():
-    base = remove_unlabelled(_scan(6))
-    plain = frankenfrustum(base, np.random.default_rng(0))
-    near = frankenfrustum(base, np.random.default_rng(0), inward=1.0)
-    r = np.hypot(near.points[:, 0], near.points[:, 1])
-    assert np.hypot(plain.points[:, 0], plain.points[:, 1]).min() > 5.0 and (r < 5.0).mean() > 0.05
-    counts = np.histogram(np.arctan2(near.points[:, 1], near.points[:, 0]), bins=36, range=(-np.pi, np.pi))[0]
-    assert (counts > 0).all()                                        # every direction still covered
-    tag, idx = _trace(near)
-    for i in range(1, int(near.instance.max()) + 1):                 # one source instance per output id
-        members = _scan(6).instance[idx[near.instance == i]]
-        assert (members == members[0]).all()
-    assert frankenfrustum(base, np.random.default_rng(0), inward=0.0).points.tobytes() == plain.points.tobytes()
-
-
-def test_frankenslide_slides_the_frustum_past_the_sensor_and_mirrors_the_back_half():
-    from sal_lite.model.augment import frankenslide
-    scans = [_scan(20 + i, tag=float(i)) for i in range(3)]
-    base, others = remove_unlabelled(scans[0]), [remove_unlabelled(s) for s in scans[1:]]
-    for seed in range(4):
-        out = frankenslide(base, np.random.default_rng(seed), pool=others, mix=True)   # the back half from another scan
-        tag, idx = _trace(out)
-        src = np.concatenate([s.points for s in scans])[tag * 20000 + idx]
-        src_inst = np.concatenate([s.instance for s in scans])[tag * 20000 + idx]
-        front = tag == 0
-        assert np.allclose(out.points[:, 2], src[:, 2])                  # heights unchanged
-        # every source frustum faces +x here (|az| <= 40°, bisector within 1°): the front half moved straight
-        # back, the back half is the mirror x -> -x moved forward; lateral offsets (y: the right side stays right) kept
-        assert np.allclose(out.points[:, 1], src[:, 1], atol=0.1)
-        shift_f = src[front, 0] - out.points[front, 0]
-        assert np.allclose(shift_f, shift_f[0], atol=0.1) and 3.9 <= shift_f[0] <= 12.1
-        shift_b = out.points[~front, 0] + src[~front, 0]
-        assert np.allclose(shift_b, shift_b[0], atol=0.1) and 3.9 <= shift_b[0] <= 12.1
-        assert out.points[front, 0].min() >= out.points[~front, 0].max()  # the halves meet at one cut, no overlap
-        assert front.mean() > 0.3 and (~front).mean() > 0.1
-        for i in range(1, int(out.instance.max()) + 1):                  # one source instance per output id
-            m = out.instance == i
-            assert len(set(zip(tag[m], src_inst[m]))) == 1
-        assert not out.partial
-    same = frankenslide(base, np.random.default_rng(0))                 # without mix: both halves from the base
-    assert set(np.floor(same.points[:, 3]).astype(int)) == {0} and (same.points[:, 0] < 0).any()
-    assert int(same.instance.max()) > int(base.instance.max())           # the back half got fresh ids
-    full = Sample(scans[0].points, np.arange(20000) % 5 + 1, None, "full", False)
-    assert frankenslide(full, np.random.default_rng(0)) is full
-
-
-def test_prepare_slides_or_rotates_as_the_training_config_says():
+def test_prepare_stitches_copies_about_the_sensor_as_the_training_config_says():
     from dataclasses import replace
 
     from sal_lite.model.presets import CLASSROOM
@@ -185,8 +121,6 @@ def test_prepare_slides_or_rotates_as_the_training_config_says():
                 franken_mix_p=0.0)
     n = int((base.instance > 0).sum())
     rotated = prepare(base, np.random.default_rng(0), [base], t)
-    slid = prepare(base, np.random.default_rng(0), [base], replace(t, franken_slide=1.0))
     assert abs(len(rotated.points) / n - 4.5) < 0.1                     # 360° / 80° of copies about the sensor
-    assert 1.0 < len(slid.points) / n < 2.0                              # two frusta, each cut at the sensor
-    r = np.hypot(slid.points[:, 0], slid.points[:, 1])
-    assert r.min() < 1.0 < 5.0 < np.hypot(rotated.points[:, 0], rotated.points[:, 1]).min()
+    assert np.hypot(rotated.points[:, 0], rotated.points[:, 1]).min() > 5.0   # each copy keeps its range
+    assert len(prepare(base, np.random.default_rng(0), [base], replace(t, franken_p=0.0)).points) == n

@@ -83,20 +83,3 @@ def test_matched_bce_dice_are_the_diagonals_of_the_pairwise_costs():
     assert torch.allclose(bce, pairwise_bce(x, y).diagonal().mean(), rtol=1e-6)
     assert torch.allclose(dice, pairwise_dice(x, y).diagonal().mean(), rtol=1e-6)
     assert 0 < float(dice) < 1 and float(bce) > 0
-
-
-def test_token_relation_loss_is_zero_on_the_teacher_and_penalises_the_mean_token():
-    """The experiment's KL term (``--token-temperature``): 0 when every prediction is its target
-    token; for predictions that all equal the targets' mean token — what 1 − cos alone can settle
-    on — it equals the hand-computed KL of the teacher's softmax against the uniform-ish one."""
-    from sal_lite.model.losses import token_relation_loss
-    gen = torch.Generator().manual_seed(0)
-    tok = F.normalize(torch.randn(6, 16, generator=gen), dim=1)
-    cols = torch.tensor([0, 2, 4])
-    assert float(token_relation_loss(tok[cols], tok, cols, 0.1)) == pytest.approx(0.0, abs=1e-6)
-    mean = F.normalize(tok.mean(0, keepdim=True), dim=1).expand(3, -1)
-    p = torch.softmax(tok[cols] @ tok.T / 0.1, 1)
-    q = torch.softmax(mean @ tok.T / 0.1, 1)
-    want = float((p * (p.log() - q.log())).sum(1).mean())
-    got = float(token_relation_loss(mean, tok, cols, 0.1))
-    assert got == pytest.approx(want, rel=1e-5) and got > 0.5

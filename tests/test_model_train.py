@@ -82,29 +82,38 @@ def test_training_is_deterministic_and_resumes(tmp_path):
     assert load_checkpoint(tmp_path / "a.pt")["epoch"] == 3
 
 
-def test_weight_average_is_what_inference_loads_and_resume_continues_the_last_weights(tmp_path):
-    """--ema: the checkpoint's "model" is the running average, "model_last" the trained weights;
-    training itself is unchanged (same losses as without), and a resume continues both."""
-    import torch
-    plain = train.train(TINY, [_sample(3)] * 4, tmp_path / "plain.pt", progress=False)
-    p = replace(TINY, train=replace(TINY.train, ema=0.9))
-    rows = train.train(p, [_sample(3)] * 4, tmp_path / "ema.pt", progress=False)
-    assert [r["loss"] for r in rows] == [r["loss"] for r in plain]
-    ck, ref = load_checkpoint(tmp_path / "ema.pt"), load_checkpoint(tmp_path / "plain.pt")
-    assert ck["ema_updates"] == len(rows) == 8
-    w = "decoder.query_feat.weight" if "decoder.query_feat.weight" in ck["model"] else next(
-        k for k, v in ck["model"].items() if v.dtype.is_floating_point and v.ndim == 2)
-    assert torch.equal(ck["model_last"][w], ref["model"][w])       # the trained weights, as without --ema
-    assert not torch.equal(ck["model"][w], ref["model"][w])        # inference gets the average
-    p3 = replace(p, train=replace(p.train, epochs=3))
-    more = train.train(p3, [_sample(3)] * 4, tmp_path / "ema.pt", resume=True, progress=False)
-    full = train.train(p3, [_sample(3)] * 4, tmp_path / "ema3.pt", progress=False)
-    assert [r["loss"] for r in more] == [r["loss"] for r in full]
-    a, b = load_checkpoint(tmp_path / "ema.pt"), load_checkpoint(tmp_path / "ema3.pt")
-    assert a["ema_updates"] == b["ema_updates"] == 12
-    assert all(torch.allclose(a["model"][k].float(), b["model"][k].float()) for k in a["model"])
-    model, _ = load_model(tmp_path / "ema.pt")                     # loads the average
-    assert torch.equal(model.state_dict()[w], a["model"][w])
+def _with_train_keys(src, dst, **keys):
+    """Copy of the checkpoint ``src`` at ``dst`` whose stored train settings have ``keys`` added."""
+    ck = torch.load(src, weights_only=True)
+    ck["preset"]["train"].update(keys)
+    torch.save(ck, dst)
+    return dst
+
+
+def test_checkpoint_with_removed_options_off_loads_and_resumes_one_switched_on_is_named(tmp_path):
+    """Training options removed after the tag pre-cleanup (presets.REMOVED_TRAIN): a checkpoint that
+    stores them at their "off" values (every checkpoint written before) loads and resumes as without
+    them; one trained with such an option on is one line naming the file, the option and the tag."""
+    from sal_lite.model.presets import REMOVED_AT, REMOVED_TRAIN
+    one = replace(TINY, train=replace(TINY.train, epochs=1))
+    train.train(one, [_sample(3)], tmp_path / "new.pt", progress=False)
+    old = _with_train_keys(tmp_path / "new.pt", tmp_path / "old.pt", **REMOVED_TRAIN)
+    (tmp_path / "old.log.json").write_bytes((tmp_path / "new.log.json").read_bytes())
+    assert load_model(old)[1] == one
+    two = replace(one, train=replace(one.train, epochs=2))
+    train.check_resume(old, two)                                       # nothing differs
+    a = train.train(two, [_sample(3)], old, resume=True, progress=False)
+    b = train.train(two, [_sample(3)], tmp_path / "new.pt", resume=True, progress=False)
+    assert [r["loss"] for r in a] == [r["loss"] for r in b] and len(a) == 2
+    on = _with_train_keys(tmp_path / "new.pt", tmp_path / "ema.pt", ema=0.995)
+    with pytest.raises(ValueError, match=rf"ema\.pt: trained with train\.ema = 0\.995, .*{REMOVED_AT}") as e:
+        load_model(on)
+    assert "\n" not in str(e.value)
+    with pytest.raises(ValueError, match=r"train\.ema = 0\.995"):
+        train.check_resume(on, two)
+    unknown = _with_train_keys(tmp_path / "new.pt", tmp_path / "u.pt", no_such_option=1)
+    with pytest.raises(ValueError, match=r"u\.pt: expected a SAL model checkpoint with settings this version reads"):
+        load_model(unknown)                                            # an unknown setting is still refused
 
 
 def test_checkpoint_from_other_preset_or_token_size_is_refused(tmp_path):

@@ -2,11 +2,8 @@
 moved by the poses, label the rest of a scan, with ids linked across scans."""
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 
 from sal_lite.model.data import Sample
 from sal_lite.model.propagate import link_segments, propagate_samples, propagate_sequence, to_world, transfer
@@ -108,6 +105,17 @@ def test_scans_without_pose_or_full_labels_are_left_alone():
     assert np.array_equal(out[1].instance, s1.instance) and np.array_equal(out[0].instance, s0.instance)
 
 
+@pytest.mark.parametrize("text, words", [(b"1 0 0 0 0 1 0 0 0 0 1 0\n" + b"0 " * 12 + b"\n", r"poses\.txt:2: .*rigid"),
+                                         (b"\xff\xd8\xff\xe0 binary \x00\x01", r"poses\.txt: .*binary file")])
+def test_a_malformed_poses_file_is_named_not_ignored(tmp_path, text, words):
+    """A sequence whose poses.txt the loader ignored (malformed) is named with the reason."""
+    (tmp_path / "poses.txt").write_bytes(text)
+    s0 = _scans(1)[0][0]
+    bare = Sample(s0.points, s0.instance, s0.tokens, "x", True, None, str(tmp_path))
+    with pytest.raises(ValueError, match=words):
+        propagate_samples([bare])
+
+
 def test_load_samples_attaches_poses_and_sequence():
     from sal_lite.data.samples import kitti_sequence
     from sal_lite.model.data import load_samples
@@ -118,24 +126,8 @@ def test_load_samples_attaches_poses_and_sequence():
     assert (out[1].instance > 0).sum() > (s[1].instance > 0).sum()
 
 
-def test_seq_label_flags():
-    from sal_lite.model import train
-    p = argparse.ArgumentParser()
-    train.add_arguments(p)
-    base = ["--data", "d", "--out", "o.pt"]
-    t = train.preset_for_args(p.parse_args(base + ["--seq-labels", "6", "--seq-radius", "0.4", "--seq-p", "0.5",
-                                                   "--seq-best-view", "--seq-min-fragment", "50"])).train
-    assert (t.seq_labels, t.seq_radius, t.seq_p, t.seq_best_view, t.seq_min_fragment) == (6, 0.4, 0.5, True, 50)
-    t = train.preset_for_args(p.parse_args(base)).train
-    assert (t.seq_labels, t.seq_p, t.seq_best_view, t.seq_min_fragment) == (0, 1.0, False, 0)   # off in the presets
-    for bad in (["--seq-labels", "-1"], ["--seq-radius", "0"], ["--seq-p", "1.5"], ["--seq-min-fragment", "-3"]):
-        with pytest.raises(SystemExit):                                   # argparse: "argument --seq-...: expected"
-            p.parse_args(base + bad)
-    with pytest.raises(ValueError, match="only applies with --seq-labels"):
-        train.preset_for_args(p.parse_args(base + ["--seq-p", "0.5"]))
-
-
-def test_training_steps_use_sequence_labels_with_probability_seq_p(tmp_path, monkeypatch, one_torch_thread):
+def test_training_with_seq_labels_trains_every_step_on_the_sequence_labels(tmp_path, monkeypatch, one_torch_thread):
+    """``TrainConfig.seq_labels`` (the label factorial's recipe): every step sees a scan's carried-over labels."""
     from dataclasses import replace
 
     from sal_lite.model import train
@@ -147,12 +139,9 @@ def test_training_steps_use_sequence_labels_with_probability_seq_p(tmp_path, mon
     seen = []
     real = train.prepare
     monkeypatch.setattr(train, "prepare", lambda s, *a: seen.append((s.scan_id, (s.instance > 0).sum())) or real(s, *a))
-    for p, want in ((1.0, "carried"), (0.0, "own"), (0.5, "both")):
-        seen.clear()
-        t = replace(TINY.train, epochs=4, seq_labels=2, seq_radius=0.5, seq_p=p, franken_p=0.0)
-        rows = train.train(replace(TINY, train=t), scans, tmp_path / f"{p}.pt", progress=False)
-        got = {"carried" if n > own[sid] else "own" for sid, n in seen if sid != scans[0].scan_id}
-        assert got == ({"carried", "own"} if want == "both" else {want}), (p, seen)
+    t = replace(TINY.train, epochs=4, seq_labels=2, seq_radius=0.5, franken_p=0.0)
+    rows = train.train(replace(TINY, train=t), scans, tmp_path / "seq.pt", progress=False)
+    assert {"carried" if n > own[sid] else "own" for sid, n in seen if sid != scans[0].scan_id} == {"carried"}
     again = train.train(replace(TINY, train=t), scans, tmp_path / "again.pt", progress=False)
     assert [r["loss"] for r in again] == [r["loss"] for r in rows]        # same seed, same result
 
@@ -162,52 +151,3 @@ def test_a_scan_without_labels_is_labelled_from_its_neighbours():
     empty = Sample(b.points, np.zeros_like(b.instance), b.tokens[:0], b.scan_id, True, b.pose, "seq")
     out = propagate_sequence([a, empty, c], window=1, radius=0.3)
     assert (out[1].instance > 0).mean() > 0.5 and len(out[1].tokens) == out[1].instance.max()
-
-
-def test_best_view_relabels_far_points_from_the_scan_that_saw_them_near():
-    """The teacher merges sidewalk into road beyond 12 m (as LiteSAM's far-range labels blur); with
-    ``best_view`` scan 1's far sidewalk takes the sidewalk label of scans 2 / 3, which saw it near."""
-    scans = _scans(4)
-    bad = []
-    for s, g in scans:
-        inst = s.instance.copy()
-        far = (np.hypot(s.points[:, 0], s.points[:, 1]) > 12) & (g == 2) & (inst > 0)
-        inst[far] = inst[(g == 1) & (inst > 0)][0]                        # far sidewalk labelled road
-        bad.append(Sample(s.points, inst, s.tokens, s.scan_id, s.partial, s.pose, s.sequence))
-    g1 = scans[1][1]
-    far_walk = (np.hypot(bad[1].points[:, 0], bad[1].points[:, 1]) > 12) & (g1 == 2) & (bad[1].instance > 0)
-    w1, seen_near = to_world(bad[1]), np.zeros(len(g1), bool)             # ... by scan 2 or 3 within 12 m
-    for s, _ in scans[2:]:
-        near = (s.instance > 0) & (np.hypot(s.points[:, 0], s.points[:, 1]) <= 12)
-        seen_near |= np.isfinite(cKDTree(to_world(s)[near]).query(w1, distance_upper_bound=0.3)[0])
-
-    def merged(out, where):                                               # share sharing the road's id
-        road = np.unique(out[1].instance[(g1 == 1) & (out[1].instance > 0)])
-        return np.isin(out[1].instance[where], road).mean()
-    assert merged(propagate_sequence(bad, window=3, radius=0.3), far_walk) == 1.0      # own labels kept
-    best = propagate_sequence(bad, window=3, radius=0.3, best_view=True)
-    assert far_walk.sum() > 500 and (far_walk & seen_near).sum() > 400
-    assert merged(best, far_walk & seen_near) < 0.05                      # (border points within 0.3 m of road)
-    assert merged(best, far_walk & ~seen_near) == 1.0                     # no nearer view: own label stays
-    assert (best[1].instance[g1 == 3] > 0).all() and len(np.unique(best[1].instance[g1 == 3])) == 1   # car whole
-    assert (best[1].instance > 0).sum() >= (bad[1].instance > 0).sum()             # nothing lost
-
-
-def test_carried_over_fragments_below_min_fragment_are_dropped_own_segments_stay():
-    """A segment of scan 0 that reaches scan 1 with a handful of points is dropped there; scan 1's
-    own segments stay however small they are."""
-    a, b = [s for s, _ in _scans(2)]
-    ia = a.instance.copy()
-    tip = np.flatnonzero((ia > 0) & (to_world(a)[:, 0] < 8))[:5]          # a tiny segment of scan 0 where scan 1
-                                                                          # has no labels of its own ...
-    ia[tip] = ia.max() + 1
-    a = Sample(a.points, ia, np.concatenate([a.tokens, a.tokens[-1:]]), a.scan_id, a.partial, a.pose, a.sequence)
-    ib = b.instance.copy()
-    ib[np.flatnonzero(ib == 0)[:3]] = ib.max() + 1                        # ... and one of scan 1 (3 points)
-    b = Sample(b.points, ib, np.concatenate([b.tokens, b.tokens[-1:]]), b.scan_id, b.partial, b.pose, b.sequence)
-    keep, drop = (propagate_sequence([a, b], window=1, radius=0.3, min_fragment=k) for k in (0, 50))
-    small = lambda s: sorted(np.bincount(s.instance)[1:][np.bincount(s.instance)[1:] < 50].tolist())  # noqa: E731
-    assert small(drop[1]) == [3]                                          # scan 1's own 3-point segment stays
-    assert len(small(keep[1])) > len(small(drop[1]))                      # carried-over pieces were there
-    assert (drop[1].instance[b.instance > 0] > 0).all()                   # own labels untouched
-    assert drop[1].tokens.shape[0] == drop[1].instance.max()

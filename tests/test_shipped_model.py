@@ -47,3 +47,15 @@ def test_shipped_pq_matches_recorded_json(val_frame, stem):
 def test_shipped_checkpoints_are_small():
     for stem in table1.SHIPPED.values():
         assert (ASSETS / f"{stem}.pt").stat().st_size < 5e6
+
+
+@pytest.mark.parametrize("stem", sorted(table1.SHIPPED.values()))
+def test_shipped_checkpoints_load_though_they_store_removed_options(stem):
+    """Written before the options off in both presets were removed (git tag pre-cleanup), the shipped
+    files still store some of them — at their "off" values, which load as without them."""
+    from sal_lite.model.infer import load_checkpoint
+    from sal_lite.model.presets import CLASSROOM, REMOVED_TRAIN, removed_settings
+    stored = load_checkpoint(ASSETS / f"{stem}.pt")["preset"]
+    assert set(stored["train"]) & set(REMOVED_TRAIN) and not removed_settings(stored)
+    model, preset = load_model(ASSETS / f"{stem}.pt")
+    assert preset.model == CLASSROOM.model and preset.train.seq_labels == 0

@@ -101,62 +101,18 @@ def test_max_targets_keeps_the_largest_segments():
     assert scan_loss(out, inst, None, w, 600, torch.Generator().manual_seed(0))[1]["dice"] > 0.2
 
 
-def test_small_segments_merge_into_one_rest_segment():
-    from sal_lite.model.augment import merge_small_segments
-    inst = np.array([1] * 100 + [2] * 10 + [3] * 20 + [0] * 7 + [4] * 5)
-    tok = np.eye(4, 3, dtype=np.float32)[[0, 1, 2, 1]]                    # rows of segments 1..4
-    s = Sample(np.zeros((len(inst), 4), np.float32), inst, tok, "x", True)
-    m = merge_small_segments(s, 50)
-    assert sorted(np.bincount(m.instance)[1:]) == [35, 100] and (m.instance == 0).sum() == 7
-    rest = m.tokens[m.instance[100] - 1]                                  # segments 2, 3, 4: tokens e1, e2, e1
-    assert np.allclose(rest, np.array([0, 2, 1]) / np.sqrt(5)) and np.allclose(m.tokens[m.instance[0] - 1], [1, 0, 0])
-    assert merge_small_segments(Sample(s.points, np.array([1] * 100 + [2] * 10), tok[:2], "x", True), 50).instance.max() == 2
-
-
-def test_experiment_flags():
+def test_target_and_width_flags():
     from sal_lite.model import train
     p = argparse.ArgumentParser()
     train.add_arguments(p)
     base = ["--data", "d", "--out", "o.pt"]
-    t = train.preset_for_args(p.parse_args(base + ["--ignore-non-targets"])).train
-    assert t.ignore_non_targets and not t.drop_non_targets
+    assert train.preset_for_args(p.parse_args(base + ["--min-target-points", "20"])).train.min_target_points == 20
     t = train.preset_for_args(p.parse_args(base)).train
-    assert t.drop_non_targets and not t.ignore_non_targets
-    with pytest.raises(ValueError, match="contradict"):
-        train.preset_for_args(p.parse_args(base + ["--ignore-non-targets", "--keep-non-targets"]))
-    assert train.preset_for_args(p.parse_args(base + ["--small-as-one"])).train.small_as_one
-    assert not train.preset_for_args(p.parse_args(base)).train.small_as_one
-    t = train.preset_for_args(p.parse_args(base + ["--franken-inward", "0.5", "--franken-slide", "1"])).train
-    assert (t.franken_inward, t.franken_slide) == (0.5, 1.0)
-    t = train.preset_for_args(p.parse_args(base)).train
-    assert (t.franken_inward, t.franken_slide) == (0.0, 0.0)                 # off in the presets
-    with pytest.raises(ValueError, match="franken-slide"):
-        train.preset_for_args(p.parse_args(base + ["--franken", "off", "--franken-slide", "1"]))
-    t = train.preset_for_args(p.parse_args(base + ["--min-target-points", "20", "--token-temperature", "0.1"])).train
-    assert (t.min_target_points, t.token_temperature) == (20, 0.1)
-    t = train.preset_for_args(p.parse_args(base)).train
-    assert (t.min_target_points, t.token_temperature) == (10, 0.0)          # the classroom defaults
+    assert (t.min_target_points, t.drop_non_targets) == (10, True)          # the classroom defaults
     m = train.preset_for_args(p.parse_args(base + ["--d-model", "128"])).model
     assert (m.d_model, m.ffn_dim, m.heads) == (128, 256, 4)
     with pytest.raises(ValueError, match="multiple of"):
         train.preset_for_args(p.parse_args(base + ["--d-model", "66"]))
-
-
-def test_ignored_non_targets_are_neither_targets_nor_negatives():
-    """ignore_non_targets (experiment): a query whose mask covers a target and the small segment
-    beside it scores a perfect Dice when the small segment is ignored, not when it is a negative."""
-    from sal_lite.model.losses import scan_loss
-    inst = torch.tensor([1] * 300 + [2] * 200 + [3] * 30)                   # segment 3: < 50 points
-    V, Q = len(inst), 3
-    m = torch.full((Q, V), -20.0)
-    m[0, :300], m[0, 500:], m[1, 300:500] = 20.0, 20.0, 20.0                # query 0 = segments 1 and 3
-    out = {"preds": [{"obj": torch.zeros(Q), "masks": m, "tokens": torch.zeros(Q, 0)}],
-           "point2voxel": torch.arange(V), "aux_tokens": None}
-    w = (2.0, 5.0, 5.0, 0.0, 0.0)
-
-    def dice(**kw):
-        return scan_loss(out, inst, None, w, 600, torch.Generator().manual_seed(0), min_points=50, **kw)[1]["dice"]
-    assert dice(ignore_non_targets=True) < 1e-3 < 0.01 < dice()
 
 
 def test_non_targets_leave_the_cloud_when_asked():
@@ -254,22 +210,6 @@ def test_thing_spans_find_a_segment_that_merges_cars_around_the_sensor():
     assert m["segments"] == 1 and m["median_width_deg"] == pytest.approx(185.0, abs=0.5) and m["merged"] == 1.0
     assert m["instances_per_segment"] == 2.0 and m["wider_than_30_deg"] == 1.0
     assert thing_spans([merged], [frame], min_points=300)["segments"] == 0   # the road is stuff, the cars too small
-
-
-def test_frankenfrustum_join_keeps_a_wide_segment_one_instance_around_the_cloud():
-    from sal_lite.model.augment import frankenfrustum, wide_segments
-    az = np.radians(np.concatenate([np.linspace(-40, 40, 300), np.linspace(-5, 5, 100)]))   # a road across the
-    pts = np.stack([10 * np.cos(az), 10 * np.sin(az), np.zeros_like(az), np.zeros_like(az)], 1).astype(np.float32)
-    s = Sample(pts, np.array([1] * 300 + [2] * 100, np.int32), None, "x", True)               # frustum, a car in it
-    assert wide_segments(s, 0.5) == {1}
-    apart = frankenfrustum(s, np.random.default_rng(0))
-    joined = frankenfrustum(s, np.random.default_rng(0), join_wide=0.5)
-    assert np.array_equal(apart.points, joined.points)                 # the same cloud, only the ids differ
-    copies = len(np.unique(apart.instance)) // 2
-    assert copies >= 4                                                  # 80 deg frusta: four full copies + a cropped one
-    apart_sizes, sizes = np.bincount(apart.instance)[1:], np.bincount(joined.instance)[1:]   # apart: road, car, road, ...
-    assert len(sizes) == copies + 1                                     # one road, every car apart
-    assert sizes.max() == apart_sizes[::2].sum() and sorted(sizes[sizes != sizes.max()]) == sorted(apart_sizes[1::2])
 
 
 def test_stuff_purity_tells_a_clean_road_from_one_that_takes_in_the_sidewalk():
@@ -374,10 +314,9 @@ def test_street_frames_name_the_scans_of_pooled_streets_and_find_their_label_fil
     assert frames[n].labels is not None and np.array_equal(frames[n].points, one[0].points)
 
 
-@pytest.mark.parametrize("flags", [("--franken-p", "1.5"), ("--franken-slide", "2"), ("--queries", "0"),
-                                   ("--loss-weights", "1", "1", "nan", "1", "1"), ("--lr", "-1"), ("--ema", "1"),
-                                   ("--seed", "-1"), ("--threads", "-2"), ("--seq-radius", "0"), ("--seq-p", "1.5"),
-                                   ("--seq-labels", "-1"), ("--seq-min-fragment", "-3"), ("--d-model", "0")])
+@pytest.mark.parametrize("flags", [("--franken-p", "1.5"), ("--queries", "0"),
+                                   ("--loss-weights", "1", "1", "nan", "1", "1"), ("--lr", "-1"),
+                                   ("--seed", "-1"), ("--threads", "-2"), ("--d-model", "0")])
 def test_numeric_flags_checked_at_parse_time(flags, capsys):
     """A value out of range or not finite is an argparse error naming the flag, before anything runs."""
     with pytest.raises(SystemExit):
@@ -389,11 +328,8 @@ def test_numeric_flags_checked_at_parse_time(flags, capsys):
     (("--resume", "--overwrite"), "not allowed with argument"),
     (("--force",), "--force only applies with --resume"),
     (("--labels", "gt", "--labels-root", "x"), "--labels-root"),
-    (("--seq-radius", "0.4"), "--seq-radius only applies with --seq-labels"),
-    (("--franken", "off", "--franken-inward", "0.5"), "--franken-inward only applies with FrankenFrustum"),
     (("--loss-weights", "0", "0", "0", "0", "0"), "at least one weight"),
     (("--labels", "gt", "--no-frustum-filter"), "--no-frustum-filter: acts on partially labelled scans only"),
-    (("--labels", "gt", "--seq-labels", "2"), "--seq-labels: acts on partially labelled scans only"),
 ])
 def test_unused_or_contradictory_flags_are_refused(flags, words, capsys):
     try:
@@ -404,3 +340,13 @@ def test_unused_or_contradictory_flags_are_refused(flags, words, capsys):
         assert words in capsys.readouterr().err
     else:
         raise AssertionError(f"{flags} accepted")
+
+
+@pytest.mark.parametrize("flag", ["--ema", "--token-temperature", "--ignore-non-targets", "--small-as-one",
+                                  "--franken-inward", "--franken-slide", "--seq-labels", "--seq-radius", "--seq-p",
+                                  "--seq-best-view", "--seq-min-fragment"])
+def test_options_removed_after_pre_cleanup_are_no_train_flags(flag, capsys):
+    """Off in both presets, measured and not adopted (docs/research_log.md, git tag pre-cleanup)."""
+    with pytest.raises(SystemExit):
+        _args(flag, "1")
+    assert f"unrecognized arguments: {flag}" in capsys.readouterr().err

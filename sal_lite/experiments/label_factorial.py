@@ -9,7 +9,7 @@ property of the pseudo-labels towards the GT, using the GT (an oracle: for diagn
 drops the segments below the recipe's ``min_target_points`` (a target only from that size; without
 this step their points could still spread to neighbouring scans as sequence labels):
 
-* ``none`` — LiteSAM's segments as they are (= ``train --seq-labels 6 --loss-weights 2 5 5 0 0``);
+* ``none`` — LiteSAM's segments as they are (:data:`RECIPE` on the teacher's labels);
 * ``gt_pure`` — each segment split by GT class: LiteSAM's grouping with the GT's class purity;
 * ``stuff_gt`` — the segments whose GT-majority class (the evaluator's semantic oracle) is stuff
   merged into one segment per class per scan, as the GT's stuff is (things unchanged);

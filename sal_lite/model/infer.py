@@ -30,19 +30,22 @@ from ..utils import (DeferredSignals, OutputLock, claim_out_dir, ensure_writable
                      nonneg_int, point_columns_int, positive_int, probability)
 from ..utils import load_checkpoint as _load
 from .network import SALModel
-from .presets import InferConfig, Preset, preset_from_dict
+from .presets import InferConfig, Preset, check_removed, preset_from_dict, removed_settings
 
 
 def load_checkpoint(path: str | Path, preset: str | None = None, token_dim: int | None = None,
                     map_location: str = "cpu") -> dict:
     """Load a SAL model checkpoint dict (``weights_only``: :func:`sal_lite.utils.load_checkpoint`);
-    raise ValueError naming the file if it is not one, or naming both sides if ``preset`` /
+    raise ValueError naming the file if it is not one or was trained with a removed option
+    (:func:`~sal_lite.model.presets.check_removed`), or naming both sides if ``preset`` /
     ``token_dim`` (when given) differ from the checkpoint's."""
     path = Path(path)
     ck = _load(path, "SAL model checkpoint", map_location)
     if "model" not in ck or "preset" not in ck or "token_dim" not in ck:
         raise ValueError(f"{path}: expected a SAL model checkpoint (keys model, preset, token_dim), "
                          f"got keys {sorted(ck)[:6]}")
+    from_settings(lambda: removed_settings(ck["preset"]), path, "SAL model checkpoint")
+    check_removed(ck["preset"], str(path))          # trained with a removed option: one line naming it
     from_settings(lambda: preset_from_dict(ck["preset"]), path, "SAL model checkpoint")
     have_p, have_d = from_settings(lambda: (ck["preset"]["name"], int(ck["token_dim"])), path,
                                    "SAL model checkpoint")

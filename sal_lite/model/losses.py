@@ -22,14 +22,13 @@ NAMES = ("obj", "mask", "dice", "token", "token_aux")
 
 
 def sample_points(instance: torch.Tensor, n: int, gen: torch.Generator | None,
-                  background: bool = False, eligible: torch.Tensor | None = None) -> torch.Tensor:
+                  background: bool = False) -> torch.Tensor:
     """Indices (≤ n,) of labelled points (instance > 0) for the mask losses: half uniformly at
     random (as MaskPLS), half stratified — up to n / (2K) per segment — so that small segments
     get gradient early (a CPU-budget deviation from MaskPLS's uniform sampling).
     ``background``: the uniform half is drawn from all points, so unlabelled points (id 0)
-    enter the mask losses as negatives (the "naive" training of paper Table 1). ``eligible`` (N,)
-    bool: only those labelled points are drawn (the others are ignored by the mask losses)."""
-    labelled = torch.nonzero((instance > 0) if eligible is None else (instance > 0) & eligible).flatten()
+    enter the mask losses as negatives (the "naive" training of paper Table 1)."""
+    labelled = torch.nonzero(instance > 0).flatten()
     pool = torch.arange(len(instance), device=instance.device) if background else labelled
     if len(pool) <= n:
         return pool
@@ -66,25 +65,12 @@ def one_hot_targets(instance: torch.Tensor, k: int) -> torch.Tensor:
     return (instance[None, :] == torch.arange(1, k + 1, device=instance.device)[:, None]).float()
 
 
-def token_relation_loss(pred_tokens: torch.Tensor, tokens: torch.Tensor, cols: torch.Tensor,
-                        temperature: float) -> torch.Tensor:
-    """How each matched query's token relates to every target token of the cloud, against how its
-    own target token does (an experiment, ``TrainConfig.token_temperature``; not in the paper): the
-    mean over matched queries of KL(softmax(f_c · F / t) ‖ softmax(f̂ · F / t)), F the (T, D) target
-    tokens, f_c the query's target, f̂ its unit prediction. 1 − cos alone is met on average by the
-    mean token; this term is not, unless the teacher's tokens are all alike."""
-    teacher = torch.log_softmax(tokens[cols] @ tokens.T / temperature, dim=1)
-    student = torch.log_softmax(pred_tokens @ tokens.T / temperature, dim=1)
-    return F.kl_div(student, teacher, log_target=True, reduction="batchmean")
-
-
 def layer_loss(pred: dict, targets: torch.Tensor, pts_vox: torch.Tensor, tokens: torch.Tensor | None,
-               weights: tuple, token_temperature: float = 0.0) -> dict:
+               weights: tuple) -> dict:
     """Unweighted loss terms of one prediction layer.
 
     pred: obj (Q,), masks (Q, V) (or, lazy: mask_embed / mask_feats), tokens (Q, D). targets: (T, P)
     one-hot at sampled points whose voxels are ``pts_vox`` (P,). tokens: (T, D) unit target tokens or None.
-    ``token_temperature`` > 0 adds :func:`token_relation_loss` to the token term.
     """
     logits = mask_logits(pred, pts_vox)                                    # (Q, P)
     with torch.no_grad():                                                  # the matching is not differentiated
@@ -100,15 +86,12 @@ def layer_loss(pred: dict, targets: torch.Tensor, pts_vox: torch.Tensor, tokens:
         out["mask"] = out["dice"] = zero
     use_tok = tokens is not None and pred["tokens"].shape[1] and len(r)
     out["token"] = (1 - (pred["tokens"][r] * tokens[c]).sum(1)).mean() if use_tok else zero
-    if use_tok and token_temperature > 0:
-        out["token"] = out["token"] + token_relation_loss(pred["tokens"][r], tokens, c, token_temperature)
     return out
 
 
 def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, weights: tuple,
               n_points: int, gen: torch.Generator | None = None, min_points: int = 0,
-              background: bool = False, max_targets: int = 0, ignore_non_targets: bool = False,
-              token_temperature: float = 0.0, token_deep: bool = True) -> tuple[torch.Tensor, dict]:
+              background: bool = False, max_targets: int = 0, token_deep: bool = True) -> tuple[torch.Tensor, dict]:
     """Weighted loss of one scan summed over all decoder layers (``token_deep`` False: L_token on the
     final layer only, :attr:`~sal_lite.model.presets.TrainConfig.token_deep_supervision`).
 
@@ -117,17 +100,11 @@ def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, we
     points are not targets (their points stay, as background); ``max_targets`` > 0 keeps only
     the largest that many segments (paper Table 1: 100 instances with FrankenFrustum). Returns
     (total, final-layer terms as floats). ``background``: unlabelled points are negatives of every mask
-    (see :func:`sample_points`). ``ignore_non_targets`` (an experiment): the points of segments that
-    are no target stay in the cloud but are not sampled for the mask losses (neither a target nor a
-    negative of any mask). ``token_temperature``: see :func:`layer_loss`.
+    (see :func:`sample_points`).
     """
     k = int(instance.max()) if len(instance) else 0
     size = torch.bincount(instance, minlength=k + 1)[1:]                    # (K,) points per segment
-    eligible = None
-    if ignore_non_targets and k:
-        is_target = target_segments(size, min_points, max_targets)
-        eligible = torch.cat([is_target.new_zeros(1), is_target])[instance]
-    sel = sample_points(instance, n_points, gen, background, eligible)
+    sel = sample_points(instance, n_points, gen, background)
     targets = one_hot_targets(instance[sel], k)                            # (K, P)
     keep = target_segments(size, min_points, max_targets, eligible=targets.sum(1) > 0)   # targets of this scan
     targets = targets[keep]
@@ -136,7 +113,7 @@ def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, we
     total, last = 0.0, {}
     for i, pred in enumerate(out["preds"]):
         final = i == len(out["preds"]) - 1
-        terms = layer_loss(pred, targets, pts_vox, tok if token_deep or final else None, weights, token_temperature)
+        terms = layer_loss(pred, targets, pts_vox, tok if token_deep or final else None, weights)
         total = total + sum(w * terms[n] for w, n in zip(weights[:4], NAMES[:4]))
         last = terms
     aux = out.get("aux_tokens")

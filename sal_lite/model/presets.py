@@ -41,33 +41,13 @@ class TrainConfig:
                                  # "# Queries / # Inst. 300 / 100" for the FrankenFrustum rows; which 100 is assumed
     drop_non_targets: bool = False  # segments that are not targets (min_target_points, max_targets) leave the
                                     # cloud with the unlabelled points; False: they stay, negatives of every mask
-    ignore_non_targets: bool = False  # experiment (off in both presets; with drop_non_targets False): segments that are
-                                      # not targets stay in the cloud, but the mask losses ignore their points
-    small_as_one: bool = False  # experiment (off in both presets): in partially labelled scans the segments below
-                                # min_target_points become one segment per scan (augment.merge_small_segments)
     frustum_filter: bool = True  # remove unlabelled points before training (paper §3.4); False = "naive" (kept as background)
-    franken_p: float = 0.5   # probability of FrankenFrustum on a partially labelled scan (both presets: 1.0; 0.5 is
-                             # what checkpoints written before 2026-12-15 trained with)
+    franken_p: float = 0.5   # probability of FrankenFrustum on a partially labelled scan (both presets: 1.0)
     franken_mix_p: float = 0.5  # probability that copies come from other scans ("mix")
-    franken_join: float = 0.0   # experiment (off in both presets): same-scan copies share the id of every segment at
-                                # least this share of the frustum wide (augment.frankenfrustum join_wide)
-    franken_inward: float = 0.0  # experiment (off in both presets): probability that a stitched copy slides toward the
-                                 # sensor so the cloud is labelled down to it (augment.shift_inward)
-    franken_slide: float = 0.0   # experiment (off in both presets): probability that a FrankenFrustum step slides two frusta
-                                 # past the sensor instead of rotating copies about it (augment.frankenslide)
-    seq_labels: int = 0          # our addition (off in both presets): > 0 labels each partially labelled scan's
-                                 # unlabelled points from the frustum labels of the scans up to this many before / after
-                                 # it, moved by the poses (model.propagate; 0 = off)
+    seq_labels: int = 0          # our addition (off in both presets; the label factorial's recipe): > 0 labels each
+                                 # partially labelled scan's unlabelled points from the frustum labels of the scans up
+                                 # to this many before / after it, moved by the poses (model.propagate; 0 = off)
     seq_radius: float = 0.5      # metres: a carried-over label reaches points this close to a labelled one
-    seq_p: float = 1.0           # with seq_labels: probability that a step trains on a scan's sequence labels (else on
-                                 # its frustum labels, FrankenFrustum as without seq_labels)
-    seq_best_view: bool = False  # with seq_labels: every point (own frustum labels too) takes the label of the scan that
-                                 # saw it nearest its sensor (propagate.propagate_sequence best_view)
-    seq_min_fragment: int = 0    # with seq_labels: carried-over segments of fewer points in a scan are dropped there
-    token_temperature: float = 0.0  # experiment (off in both presets): > 0 adds to L_token the KL between the teacher's
-                                    # and the prediction's softmax similarities to the cloud's target tokens at this
-                                    # temperature (losses.token_relation_loss; not in the paper; measured at 0.1 with
-                                    # the mix recipe: predicted tokens more alike, 0.74 vs 0.58 mean pairwise cosine)
     token_deep_supervision: bool = True  # L_token on every decoder layer's prediction, as the other terms (paper, App.
                                          # A.2); False (ours): on the final layer only — the first layer's queries are
                                          # the same for every scan, so there L_token can only pull the shared token head
@@ -79,8 +59,6 @@ class TrainConfig:
     weight_decay: float = 1e-4   # AdamW decay (assumed; not in Table A.1)
     grad_clip: float = 1.0       # max gradient norm (assumed; not in Table A.1)
     seed: int = 0                # model init, augmentation and sampling seed
-    ema: float = 0.0             # decay of an exponential moving average of the weights, which the checkpoint's
-                                 # "model" holds (Polyak averaging; 0 = off, the last weights; not in the paper)
 
 
 @dataclass(frozen=True)
@@ -136,31 +114,28 @@ CLASSROOM = Preset(
         blocks=1,                   # one residual block per level
         d_model=64,                 # small decoder width
         heads=4,                    # 16 dims per head
-        num_queries=300,            # as the paper (Table A.1): FrankenFrustum clouds hold 100-130 targets; measured: 100
-                                    # queries gave +mix PQ 6.1, 300 gave 8.5 (960 steps; sal_lite/assets/README.md)
+        num_queries=300,            # as the paper (Table A.1): FrankenFrustum clouds hold 100-130 targets
         num_layers=2,               # two decoder layers (+ the initial prediction)
         ffn_dim=128,                # 2 x d_model
-        pos_freqs=10,               # Fourier positions (10 wavelengths, 100 m .. 1 m): measured on the frustum-filter
-        pos_min_wavelength=1.0,     # variant, 960 steps, 12 scans: val frustum PQ 11.3 -> 19.5 (sal_lite/assets/README.md)
+        pos_freqs=10,               # our assumption: Fourier positions, 10 wavelengths from 100 m down to
+        pos_min_wavelength=1.0,     # 1 m (docs/research_log.md)
     ),
     train=TrainConfig(
-        lr=3e-3,                    # 10x the paper's 3e-4: few steps, small batch (measured: 1e-3 for 240 steps
-                                    # gave GT-trained PQ 14.2, 3e-3 for 960 steps 49.5; sal_lite/assets/README.md)
+        lr=3e-3,                    # our assumption: 10x the paper's 3e-4 for few steps and a small batch
+                                    # (docs/research_log.md)
         epochs=160,                 # 12 scans x 160 epochs / batch 2 = 960 steps, ~10-12 min on one core
         lr_drop=120,                # drop at 3/4 of training (paper drops at 1/2)
         batch_size=2,               # CPU memory / speed
         loss_weights=(2.0, 5.0, 5.0, 5.0, 2.0),  # same as the paper (Table A.1)
-        loss_points=16384,          # our assumption, 4x the 4096 of the recipe until 2026-12-21: with min_target_points 10
-                                    # (Table 2 rows mix_sparse -> mix) +mix full-cloud PQ, seeds 0 / 1 / 2, 24.9 +- 2.6 ->
-                                    # 32.4 +- 2.2; either change alone gave no gain (rows mix_pts, mix_small; assets README)
+        loss_points=16384,          # our assumption, together with min_target_points 10 (docs/research_log.md)
         min_target_points=10,       # our assumption: targets from 10 points (the evaluator counts segments from 50): below
                                     # 50 sit 60 % of the pseudo-labelled vegetation and 84 % of the poles, below 10 4 % /
-                                    # 12 % (the sample's 12 training scans; notebook 06, section 7)
+                                    # 12 % (the sample's 12 training scans; notebook 06, appendix)
         drop_non_targets=True,      # our assumption (the paper is silent): segments that are not targets (below
                                     # min_target_points, beyond max_targets) leave the cloud instead of being negatives
-                                    # of every mask; measured, +mix seeds 0 / 1: full-cloud PQ 20.9 / 10.1 -> 20.7 / 22.4
+                                    # of every mask (docs/research_log.md)
         franken_p=1.0,              # our assumption (the paper is silent on how often): FrankenFrustum on every partially
-                                    # labelled step; measured, +mix seeds 0 / 1 / 2: 20.6 +- 1.8 at 0.5, 24.9 +- 2.7 at 1.0
+                                    # labelled step (docs/research_log.md)
     ),
     infer=InferConfig(
         obj_threshold=0.5,          # same cut as the paper preset
@@ -178,12 +153,39 @@ def get_preset(name: str) -> Preset:
     return PRESETS[name]
 
 
-def preset_from_dict(d: dict) -> Preset:
-    """Inverse of :meth:`Preset.to_dict` (tuples restored)."""
+#: training options that were removed (off in both presets; the measurements: docs/research_log.md),
+#: each with the value that turned it off; the git tag :data:`REMOVED_AT` is the last commit that has them
+REMOVED_TRAIN = {"ignore_non_targets": False, "small_as_one": False, "franken_join": 0.0, "franken_inward": 0.0,
+                 "franken_slide": 0.0, "token_temperature": 0.0, "seq_p": 1.0, "seq_best_view": False,
+                 "seq_min_fragment": 0, "ema": 0.0}
+REMOVED_AT = "pre-cleanup"
+
+
+def removed_settings(d: dict) -> list[str]:
+    """``"train.NAME = VALUE"`` for each removed training option (:data:`REMOVED_TRAIN`) that a stored
+    preset dict ``d`` (a checkpoint's ``preset``) has switched on; an option at its "off" value is not listed."""
+    return [f"train.{k} = {d['train'][k]!r}" for k, off in REMOVED_TRAIN.items()
+            if k in d["train"] and d["train"][k] != off]
+
+
+def check_removed(d: dict, source: str = "preset") -> None:
+    """ValueError naming ``source``, the option and the git tag that still has it if the stored preset
+    dict ``d`` switches on a removed training option (:func:`removed_settings`)."""
+    on = removed_settings(d)
+    if on:
+        raise ValueError(f"{source}: trained with {on[0]}, an option removed from sal_lite after git tag "
+                         f"{REMOVED_AT} (git checkout {REMOVED_AT} to use this checkpoint)")
+
+
+def preset_from_dict(d: dict, source: str = "preset") -> Preset:
+    """Inverse of :meth:`Preset.to_dict` (tuples restored). Removed training options
+    (:data:`REMOVED_TRAIN`) at their "off" value are dropped; one switched on: :func:`check_removed`."""
+    check_removed(d, source)
     m = dict(d["model"], channels=tuple(d["model"]["channels"]))
-    t = dict(d["train"], loss_weights=tuple(d["train"]["loss_weights"]), scale=tuple(d["train"]["scale"]))
+    t = {k: v for k, v in d["train"].items() if k not in REMOVED_TRAIN}
+    t.update(loss_weights=tuple(t["loss_weights"]), scale=tuple(t["scale"]))
     return Preset(d["name"], ModelConfig(**m), TrainConfig(**t), InferConfig(**d["infer"]))
 
 
 __all__ = ["ModelConfig", "TrainConfig", "InferConfig", "Preset", "PAPER", "CLASSROOM",
-           "PRESETS", "get_preset", "preset_from_dict", "replace"]
+           "PRESETS", "REMOVED_TRAIN", "REMOVED_AT", "check_removed", "get_preset", "preset_from_dict", "removed_settings", "replace"]

@@ -1,25 +1,20 @@
 """Sequence labels: pseudo-labels of neighbouring scans, moved by the poses, label the rest of a scan
 (our addition; not in the paper, whose partial labels cover the camera frustum and which fills the
-rest of the 360° cloud with FrankenFrustum, App. A.4).
+rest of the 360° cloud with FrankenFrustum, App. A.4). The label factorial trains with them
+(:data:`sal_lite.experiments.label_factorial.RECIPE`, ``TrainConfig.seq_labels``).
 
 The camera looks ahead, so the ground beside and behind the sensor at scan t was in the camera's view
 a few scans earlier. With the scans' poses (``poses.txt``, lidar -> world) the frustum labels of scans
 t ± k (k ≤ ``window``) are moved into scan t's frame and each of scan t's unlabelled points takes the
 label of its nearest labelled neighbour within ``radius`` metres, nearest scan in time first. A street's
 strips then run beside the sensor in the training cloud as they do at test time, which rotated frustum
-copies cannot show (notebook 05 §7).
+copies cannot show.
 
 Instance ids must agree across scans (one road, not one road per scan): :func:`link_segments` links
 segment a of scan i and segment b of scan j when, on the points of j labelled by both, each is the
 other's most frequent partner (mutual best, at least ``min_link`` points); the links are merged
 largest first, never joining two segments of one scan (the teacher's own split stays). A merged
 segment's token is the normalised mean of its members'. Scans without a pose are left unchanged.
-
-``best_view``: every point of scan t (its own labelled points too) takes the label of the scan t + k
-(|k| ≤ ``window``, k = 0 included) whose labelled neighbour within ``radius`` was nearest to *that*
-scan's sensor. The teacher labels best near the sensor (its pseudo-labels' PQ falls from 78.5 at
-0–8 m to 47.9 beyond 20 m on the sample's training scans), and a street point far ahead at scan t is
-seen from close by a few scans later.
 """
 from __future__ import annotations
 
@@ -92,15 +87,11 @@ class _Groups:
 
 
 def propagate_sequence(samples: list[Sample], window: int = 6, radius: float = 0.5,
-                       min_link: int = 20, best_view: bool = False, min_fragment: int = 0) -> list[Sample]:
+                       min_link: int = 20) -> list[Sample]:
     """Sequence labels for the scans of one sequence, in time order, each with a ``pose`` (see the
     module docstring). Returns new Samples: own labels kept, unlabelled points labelled from scans
     t ± 1 .. t ± ``window`` (nearest in time first; points no labelled neighbour is within ``radius``
-    metres of stay unlabelled), ids global over the sequence and compacted per scan, tokens merged.
-    ``best_view``: each point's label from the scan that saw it nearest its sensor (module docstring).
-    ``min_fragment`` > 0: a carried-over segment with fewer points than that in scan t is dropped there
-    (its points unlabelled; the scan's own segments always stay): the pieces of neighbours' segments
-    that no link joined to one of scan t's."""
+    metres of stay unlabelled), ids global over the sequence and compacted per scan, tokens merged."""
     if any(s.pose is None for s in samples) or len(samples) < 2:
         return list(samples)
     world = [to_world(s) for s in samples]
@@ -129,53 +120,22 @@ def propagate_sequence(samples: list[Sample], window: int = 6, radius: float = 0
         tokens = (acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-12))[1:].astype(np.float32)
     out = []
     lab_ids = [g[li] for g, li in zip(glob, lab)]                      # per scan: its labelled points' global ids
-    if best_view:
-        ranges = [np.linalg.norm(s.points[li, :3], axis=1) for s, li in zip(samples, lab)]
     for t, s in enumerate(samples):
-        if best_view:
-            inst = _best_view(t, world, trees, lab_ids, ranges, window, radius)
-        else:
-            inst = glob[t].copy()
-            for k in sorted((k for k in range(-window, window + 1) if k and 0 <= t + k < len(samples)),
-                            key=lambda k: (abs(k), k)):
-                todo = np.flatnonzero(inst == 0)
-                if not len(todo):
-                    break
-                src = t + k
-                inst[todo] = transfer(trees[src], lab_ids[src], world[t][todo], radius)
-        new, tok = compact_ids(_drop_fragments(inst, glob[t], min_fragment), tokens)
+        inst = glob[t].copy()
+        for k in sorted((k for k in range(-window, window + 1) if k and 0 <= t + k < len(samples)),
+                        key=lambda k: (abs(k), k)):
+            todo = np.flatnonzero(inst == 0)
+            if not len(todo):
+                break
+            src = t + k
+            inst[todo] = transfer(trees[src], lab_ids[src], world[t][todo], radius)
+        new, tok = compact_ids(inst, tokens)
         out.append(Sample(s.points, new, tok, s.scan_id, s.partial, s.pose, s.sequence))
     return out
 
 
-def _drop_fragments(inst: np.ndarray, own: np.ndarray, min_points: int) -> np.ndarray:
-    """``inst`` with every id of fewer than ``min_points`` points set to 0, except the ids in ``own``."""
-    if min_points <= 0 or not len(inst):
-        return inst
-    small = np.bincount(inst) < min_points
-    small[0] = False
-    small[np.unique(own)] = False
-    return np.where(small[inst], 0, inst)
-
-
-def _best_view(t: int, world, trees, ids, ranges, window: int, radius: float) -> np.ndarray:
-    """Scan t's ids from the scan (t + k, |k| ≤ window) whose labelled neighbour within ``radius`` of
-    each point lies nearest to its own sensor; ``ids`` / ``ranges``: per scan, of its labelled points."""
-    n = len(world[t])
-    best, inst = np.full(n, np.inf), np.zeros(n, np.int64)
-    for src in range(max(0, t - window), min(len(world), t + window + 1)):
-        if not len(ids[src]):
-            continue
-        d, j = trees[src].query(world[t], distance_upper_bound=radius)
-        hit = np.flatnonzero(np.isfinite(d))
-        better = hit[ranges[src][j[hit]] < best[hit]]
-        best[better] = ranges[src][j[better]]
-        inst[better] = ids[src][j[better]]
-    return inst
-
-
-def propagate_samples(samples: list[Sample], window: int = 6, radius: float = 0.5, min_link: int = 20,
-                      best_view: bool = False, min_fragment: int = 0) -> list[Sample]:
+def propagate_samples(samples: list[Sample], window: int = 6, radius: float = 0.5,
+                      min_link: int = 20) -> list[Sample]:
     """:func:`propagate_sequence` on each run of consecutive samples of one sequence (``Sample.sequence``)
     that carry partial labels and poses; other samples unchanged (a warning names each sequence whose
     partially labelled scans have no pose: no ``poses.txt``, nothing to carry). Order kept. A
@@ -191,7 +151,7 @@ def propagate_samples(samples: list[Sample], window: int = 6, radius: float = 0.
     out, run = [], []
 
     def flush():
-        out.extend(propagate_sequence(run, window, radius, min_link, best_view, min_fragment))
+        out.extend(propagate_sequence(run, window, radius, min_link))
         run.clear()
     for s in samples:
         if s.partial and s.pose is not None and s.sequence:

@@ -26,10 +26,9 @@ import numpy as np
 import torch
 
 from ..errors import UserError
-from ..utils import (atomic_write, ensure_writable_file, fraction_below_1, load_state, nonneg_float, nonneg_int,
-                     positive_float, positive_int, probability, seed_everything, seed_int, torch_device)
-from .augment import (frankenfrustum, frankenslide, merge_small_segments, remove_unlabelled, standard_augment,
-                      unlabel_non_targets)
+from ..utils import (atomic_write, ensure_writable_file, load_state, nonneg_float, nonneg_int, positive_float,
+                     positive_int, probability, seed_everything, seed_int, torch_device)
+from .augment import frankenfrustum, remove_unlabelled, standard_augment, unlabel_non_targets
 from .data import LABELS, Sample, load_samples, load_street
 from .infer import load_checkpoint
 from .losses import NAMES, scan_loss
@@ -48,11 +47,7 @@ def prepare(s: Sample, rng: np.random.Generator, pool: list[Sample], t: TrainCon
         return standard_augment(s, rng, t.rot, t.flip, t.scale, t.translate)
     s = remove_unlabelled(s)
     if s.partial and rng.random() < t.franken_p:
-        if t.franken_slide > 0 and rng.random() < t.franken_slide:
-            s = frankenslide(s, rng, pool, mix=rng.random() < t.franken_mix_p)
-        else:
-            s = frankenfrustum(s, rng, pool, mix=rng.random() < t.franken_mix_p, join_wide=t.franken_join,
-                               inward=t.franken_inward)
+        s = frankenfrustum(s, rng, pool, mix=rng.random() < t.franken_mix_p)
     if t.drop_non_targets:
         s = remove_unlabelled(unlabel_non_targets(s, t.min_target_points, t.max_targets))
     return standard_augment(s, rng, t.rot, t.flip, t.scale, t.translate)
@@ -77,8 +72,7 @@ def train_step(model, opt, batch: list[Sample], t: TrainConfig, gen: torch.Gener
         tok = torch.from_numpy(s.tokens).to(device) if s.tokens is not None else None
         loss, terms = scan_loss(o, torch.from_numpy(s.instance).to(device), tok, t.loss_weights, t.loss_points,
                                 gen, t.min_target_points, background=not t.frustum_filter,
-                                max_targets=t.max_targets, ignore_non_targets=t.ignore_non_targets,
-                                token_temperature=t.token_temperature, token_deep=t.token_deep_supervision)
+                                max_targets=t.max_targets, token_deep=t.token_deep_supervision)
         total = total + loss / len(batch)
         for n in NAMES:
             logs[n] += terms[n] / len(batch)
@@ -106,36 +100,10 @@ def _core(model):
     return model.module if hasattr(model, "module") else model
 
 
-class WeightAverage:
-    """Exponential moving average of a model's weights and buffers (Polyak & Juditsky 1992;
-    decay ramped as min(decay, (1 + n) / (10 + n)) after n updates, so early weights fade fast).
-    Integer buffers (BatchNorm's step counter) are copied."""
-
-    def __init__(self, model, decay: float, state: dict | None = None, updates: int = 0):
-        self.decay, self.updates = decay, updates
-        src = state if state is not None else _core(model).state_dict()
-        self.state = {k: v.detach().clone() for k, v in src.items()}
-
-    @torch.no_grad()
-    def update(self, model) -> None:
-        self.updates += 1
-        d = min(self.decay, (1 + self.updates) / (10 + self.updates))
-        for k, v in _core(model).state_dict().items():
-            if v.dtype.is_floating_point:
-                self.state[k].mul_(d).add_(v.detach(), alpha=1 - d)
-            else:
-                self.state[k].copy_(v)
-
-
-def _save(out: Path, model, opt, sched, preset: Preset, token_dim: int, epoch: int, rows: list[dict],
-          ema: WeightAverage | None = None) -> None:
-    """Checkpoint: ``model`` = the weights inference uses (the average when ``ema``), with
-    ``model_last`` = the last weights (what ``--resume`` continues) and ``ema_updates``."""
-    core = _core(model)
-    ck = {"model": core.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+def _save(out: Path, model, opt, sched, preset: Preset, token_dim: int, epoch: int, rows: list[dict]) -> None:
+    """Checkpoint (``model``, ``optimizer``, ``scheduler``, ``preset``, ``token_dim``, ``epoch``) and the logs."""
+    ck = {"model": _core(model).state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
           "preset": preset.to_dict(), "token_dim": token_dim, "epoch": epoch}
-    if ema is not None:
-        ck.update(model=ema.state, model_last=core.state_dict(), ema_updates=ema.updates)
     atomic_write(out, lambda tmp: torch.save(ck, tmp))
     csv_path, json_path = log_paths(out)
     atomic_write(json_path, json.dumps(rows, indent=0).encode())
@@ -223,6 +191,8 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
 
     resume: continue from the checkpoint at ``out`` if there is one; its hyper-parameters must
     equal ``preset``'s except the epochs (:func:`check_resume`; ``force``: any may differ).
+    With ``preset.train.seq_labels`` > 0 the partially labelled scans train on their sequence
+    labels (:func:`sal_lite.model.propagate.propagate_samples`; the label factorial's recipe).
 
     Returns the per-step log rows (also in ``<out>.log.json`` / ``.csv``). Deterministic on
     CPU for a fixed ``preset.train.seed`` (augmentations and sampling seeded per epoch).
@@ -231,14 +201,9 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
     out, t = Path(out), preset.train
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     rank, world = _dist()
-    if t.small_as_one:
-        samples = [merge_small_segments(s, t.min_target_points) if s.partial else s for s in samples]
-    seq = (propagate_samples(samples, t.seq_labels, t.seq_radius, best_view=t.seq_best_view,
-                             min_fragment=t.seq_min_fragment) if t.seq_labels > 0 else None)
-    if seq is not None and t.seq_p >= 1:
-        samples, seq = seq, None                     # every step on sequence labels
+    if t.seq_labels > 0:                             # every step on sequence labels
+        samples = propagate_samples(samples, t.seq_labels, t.seq_radius)
     local = samples[rank::world]
-    local_seq = seq[rank::world] if seq is not None else None
     if not local:
         raise ValueError(f"no training scans for rank {rank} of {world} ({len(samples)} scans in total)")
     per_rank = -(-len(samples) // world)             # same step count on every rank (DDP)
@@ -249,16 +214,12 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
     if resume and out.is_file():
         check_resume(out, preset, force)
         ck = load_checkpoint(out, preset.name, token_dim)
-        load_state(model, ck.get("model_last", ck["model"]), out, "SAL model checkpoint")
+        load_state(model, ck["model"], out, "SAL model checkpoint")
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])
         apply_train_config(opt, sched, t, ck["preset"]["train"], spe)
         start = int(ck["epoch"])
         rows = json.loads(log_paths(out)[1].read_text()) if log_paths(out)[1].is_file() else []
-    ema = None
-    if t.ema > 0:
-        saved = ck if resume and out.is_file() and "model_last" in ck else None
-        ema = WeightAverage(model, t.ema, saved["model"] if saved else None, int(saved["ema_updates"]) if saved else 0)
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(model)
     model.train()
@@ -270,21 +231,15 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
         for i in range(spe):
             t0 = time.perf_counter()
             picks = [order[j % len(local)] for j in range(i * t.batch_size, min((i + 1) * t.batch_size, per_rank))]
-            if local_seq is None:
-                batch = [prepare(local[j], rng, samples, t) for j in picks]
-            else:                                    # sequence labels (their pool) with probability seq_p
-                batch = [prepare(local_seq[j], rng, seq, t) if rng.random() < t.seq_p else
-                         prepare(local[j], rng, samples, t) for j in picks]
+            batch = [prepare(local[j], rng, samples, t) for j in picks]
             logs = train_step(model, opt, batch, t, gen, device)
             sched.step()
-            if ema is not None:
-                ema.update(model)
             rows.append({"epoch": epoch, "step": len(rows), "lr": opt.param_groups[0]["lr"],
                          **{k: round(v, 6) for k, v in logs.items()}, "seconds": round(time.perf_counter() - t0, 4)})
             bar.update(1)
             bar.set_postfix(loss=f"{logs.get('loss', float('nan')):.3f}")
         if rank == 0:
-            _save(out, model, opt, sched, preset, token_dim, epoch + 1, rows, ema)
+            _save(out, model, opt, sched, preset, token_dim, epoch + 1, rows)
     bar.close()
     return rows
 
@@ -320,26 +275,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="keep unlabelled points as background (paper Table 1 'naive')")
     p.add_argument("--loss-points", type=positive_int, default=None,
                    help="override the preset's points sampled per cloud for the mask losses (classroom: 16384)")
-    p.add_argument("--ema", type=fraction_below_1, default=None,
-                   help="override the preset's weight-average decay (e.g. 0.995; 0 = off, keep the last weights)")
     p.add_argument("--max-targets", type=nonneg_int, default=None,
                    help="at most this many (largest) targets per cloud, 0 = all (the classroom rows; paper: 100 with "
                         "FrankenFrustum)")
     p.add_argument("--min-target-points", type=nonneg_int, default=None, metavar="N",
                    help="segments with fewer points are no targets (and, unless --keep-non-targets, leave the cloud); "
                         "default: the preset's (classroom 10, paper preset 50)")
-    p.add_argument("--token-temperature", type=nonneg_float, default=None, metavar="T",
-                   help="experiment: add to L_token the KL between the teacher's and the prediction's softmax "
-                        "similarities to the cloud's target tokens at temperature T (default 0 = off)")
     p.add_argument("--keep-non-targets", action="store_true",
                    help="keep the points of segments that are not targets (< --min-target-points, beyond --max-targets) "
-                        "in the cloud, as negatives of every mask (before 2026-12-15; the presets now remove them)")
-    p.add_argument("--ignore-non-targets", action="store_true",
-                   help="experiment: keep the points of non-target segments in the cloud but leave them out of the "
-                        "mask losses (neither target nor negative); measured worse than the presets' removal")
-    p.add_argument("--small-as-one", action="store_true",
-                   help="experiment: in partially labelled scans the segments below the target minimum (50 points) "
-                        "become one 'rest' segment per scan (a target); measured within the seed spread")
+                        "in the cloud, as negatives of every mask (the presets remove them)")
     p.add_argument("--streets", nargs="+", default=(), metavar="DIR",
                    help="also train on every scan of these rendered streets (folders with data/sequences/00 and "
                         "pseudo/, built by sal_lite.experiments.streets; table1 builds them under out/streets)")
@@ -349,30 +293,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--franken-p", type=probability, default=None, metavar="P",
                    help="probability of FrankenFrustum on a partially labelled step (with --franken same|mix or the "
                         "preset's; presets: 1.0)")
-    p.add_argument("--franken-inward", type=probability, default=None, metavar="P",
-                   help="experiment: probability that a stitched copy slides toward the sensor along its bisector so the "
-                        "cloud is labelled down to the sensor (augment.shift_inward; default 0 = off; needs FrankenFrustum)")
-    p.add_argument("--franken-slide", type=probability, default=None, metavar="P",
-                   help="experiment: probability that a FrankenFrustum step slides two frusta past the sensor (the back "
-                        "one mirrored) instead of rotating copies about it (augment.frankenslide; default 0 = off; "
-                        "needs FrankenFrustum)")
-    p.add_argument("--seq-labels", type=nonneg_int, default=None, metavar="K",
-                   help="our addition (not in the paper): label each partially labelled scan's unlabelled points (beside "
-                        "and behind the sensor) from the frustum labels of the K scans before and after it, moved by the "
-                        "sequence's poses.txt (model.propagate; default 0 = off; FrankenFrustum then only fills scans "
-                        "still under 270 deg)")
-    p.add_argument("--seq-radius", type=positive_float, default=None, metavar="M",
-                   help="with --seq-labels: a carried-over label reaches points within M metres of a labelled one "
-                        "(default 0.5)")
-    p.add_argument("--seq-p", type=probability, default=None, metavar="P",
-                   help="with --seq-labels: probability that a step trains on a scan's sequence labels, else on its "
-                        "frustum labels with FrankenFrustum (default 1.0)")
-    p.add_argument("--seq-best-view", action="store_true", default=None,
-                   help="with --seq-labels: every point, the scan's own frustum labels too, takes the label of the "
-                        "scan (within K) that saw it nearest its sensor (the teacher labels best near the sensor)")
-    p.add_argument("--seq-min-fragment", type=nonneg_int, default=None, metavar="N",
-                   help="with --seq-labels: a segment carried over from a neighbouring scan that covers fewer than N "
-                        "points of a scan is dropped there (its points unlabelled; default 0 = keep all)")
 
 
 FRANKEN = {"off": {"franken_p": 0.0}, "same": {"franken_p": 1.0, "franken_mix_p": 0.0},
@@ -388,35 +308,21 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
                                             ("lr", getattr(args, "lr", None)),
                                             ("max_targets", getattr(args, "max_targets", None)),
                                             ("min_target_points", getattr(args, "min_target_points", None)),
-                                            ("token_temperature", getattr(args, "token_temperature", None)),
-                                            ("loss_points", getattr(args, "loss_points", None)),
-                                            ("ema", getattr(args, "ema", None))) if v is not None}
+                                            ("loss_points", getattr(args, "loss_points", None))) if v is not None}
     if getattr(args, "loss_weights", None):
         if not any(args.loss_weights):
             raise ValueError(f"--loss-weights: expected at least one weight > 0, got {args.loss_weights}")
         over["loss_weights"] = tuple(args.loss_weights)
     if getattr(args, "no_frustum_filter", False):
         over["frustum_filter"] = False
-    if getattr(args, "keep_non_targets", False) and getattr(args, "ignore_non_targets", False):
-        raise ValueError("--keep-non-targets (negatives of every mask) and --ignore-non-targets (left out of the "
-                         "mask losses) contradict each other")
     if getattr(args, "keep_non_targets", False):
         over["drop_non_targets"] = False
-    if getattr(args, "ignore_non_targets", False):
-        over["drop_non_targets"], over["ignore_non_targets"] = False, True
-    if getattr(args, "small_as_one", False):
-        over["small_as_one"] = True
     over.update(FRANKEN.get(getattr(args, "franken", None) or "", {}))
     if getattr(args, "franken_p", None) is not None:
         if getattr(args, "franken", None) == "off" and args.franken_p > 0:
             raise ValueError("--franken off and --franken-p > 0 contradict each other")
         over["franken_p"] = args.franken_p
-    for flag in ("franken_inward", "franken_slide", "seq_labels", "seq_p", "seq_min_fragment", "seq_radius"):
-        if getattr(args, flag, None) is not None:
-            over[flag] = getattr(args, flag)
-    if getattr(args, "seq_best_view", None):
-        over["seq_best_view"] = True
-    _check_used(args, replace(preset.train, **over))
+    _check_used(args)
     if getattr(args, "queries", None):
         preset = replace(preset, model=replace(preset.model, num_queries=args.queries))
     if getattr(args, "pos_freqs", None) is not None:
@@ -428,9 +334,8 @@ def preset_for_args(args: argparse.Namespace) -> Preset:
     return replace(preset, train=replace(preset.train, **over)) if over else preset
 
 
-def _check_used(args: argparse.Namespace, t) -> None:
-    """Refuse a flag that the other flags (or the preset, ``t`` its training settings with the
-    overrides) would leave unused: ValueError naming both."""
+def _check_used(args: argparse.Namespace) -> None:
+    """Refuse a flag that the other flags would leave unused: ValueError naming both."""
     if getattr(args, "force", False) and not getattr(args, "resume", False):
         raise ValueError("--force only applies with --resume (it continues despite changed hyper-parameters)")
     if getattr(args, "labels_root", None) is not None and getattr(args, "labels", "pseudo") != "pseudo":
@@ -438,21 +343,11 @@ def _check_used(args: argparse.Namespace, t) -> None:
     if getattr(args, "labels", None) == "gt":                   # every scan fully labelled
         partial_only = [flag for flag, on in (
             ("--no-frustum-filter", getattr(args, "no_frustum_filter", False)),
-            ("--small-as-one", getattr(args, "small_as_one", False)),
             (f"--franken {getattr(args, 'franken', None)}", getattr(args, "franken", None) in ("same", "mix")),
-            ("--franken-p", bool(getattr(args, "franken_p", None))),
-            ("--seq-labels", bool(getattr(args, "seq_labels", None)))) if on]
+            ("--franken-p", bool(getattr(args, "franken_p", None)))) if on]
         if partial_only:
             raise ValueError(f"{partial_only[0]}: acts on partially labelled scans only; --labels gt labels every "
                              f"point (use --labels pseudo or gt-frustum)")
-    given = [f for f in ("seq_radius", "seq_p", "seq_min_fragment", "seq_best_view") if getattr(args, f, None) is not None]
-    if given and not t.seq_labels:
-        raise ValueError(f"--{given[0].replace('_', '-')} only applies with --seq-labels K > 0 "
-                         f"(the preset's is {t.seq_labels})")
-    for flag in ("franken_inward", "franken_slide"):
-        if getattr(args, flag, None) and not t.franken_p:
-            raise ValueError(f"--{flag.replace('_', '-')} only applies with FrankenFrustum "
-                             f"(--franken same | mix, --franken-p > 0)")
 
 
 def run(args: argparse.Namespace) -> int:
