@@ -9,7 +9,9 @@ and every loader of the pseudo-label engine, ``predict`` and ``train`` calls the
   convention; raw 0-255 intensities change the model's input and the ground filter
   silently, so they are refused with a hint to rescale the files);
 * calibration: ``P`` a projection (its left 3x3 block invertible, not all zeros), each
-  lidar->camera transform and pose rigid (a rotation and a translation, finite);
+  lidar->camera transform and pose rigid (a rotation and a translation, finite) —
+  :func:`~sal_lite.data.frame.check_projection`, :func:`~sal_lite.data.frame.check_rigid`, which
+  the readers apply (re-exported here);
 * camera geometry: the principal point near the image centre (images at another size
   than the one ``P`` was made for, e.g. 80 % or half size: ``cx``, ``cy`` move off centre
   together);
@@ -28,13 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .frame import Camera, Frame, project_points
+from .frame import RIGID_TOL, Camera, Frame, check_projection, check_rigid, project_points  # noqa: F401 (re-exported)
 
 MAX_RANGE_M = 1000.0       # metres; no automotive lidar measures beyond ~300 m
 REMISSION_RANGE = (0.0, 1.0)  # KITTI / SemanticKITTI remission convention
 PRINCIPAL_TOL = 0.2        # |cx / W - 0.5| and |cy / H - 0.5| allowed (KITTI P2: 0.01, 0.04; nuScenes <= 0.06)
 SCALE_TOL = 0.1            # |sqrt(2cx / W · 2cy / H) - 1| allowed (KITTI 0.05, nuScenes <= 0.07; 80 % images: 0.19)
-RIGID_TOL = 1e-3           # |R^T R - I| and |det R - 1| allowed in a rigid transform (KITTI Tr: 1e-7)
 NEAR_M = 80.0              # points nearer than this decide the transform check
 MIN_POINTS = 100           # fewer points: the transform check is skipped
 
@@ -59,34 +60,6 @@ def check_points(points: np.ndarray, where: str) -> None:
                 if rmax > hi else "")
         raise ValueError(f"{where}: expected remission (column 4) in [{lo:g}, {hi:g}] (KITTI), "
                          f"got {float(pts[:, 3].min()):.3g} .. {rmax:.3g}{hint}")
-
-
-def check_projection(P: np.ndarray, where: str) -> None:
-    """Raise ValueError naming ``where`` unless ``P`` (3, 4) is finite with an invertible left
-    3x3 block (``K · R``: an all-zero or rank-deficient ``P`` projects nothing)."""
-    P = np.asarray(P, np.float64)
-    if not np.isfinite(P).all():
-        raise ValueError(f"{where}: expected a finite 3x4 projection matrix, got NaN or inf")
-    det = float(np.linalg.det(P[:, :3]))
-    if not abs(det) > 1e-9 * max(1.0, float(np.abs(P[:, :3]).max()) ** 3):
-        raise ValueError(f"{where}: expected a projection matrix K·[R|t] (invertible left 3x3 block), got a "
-                         f"singular one (det {det:.3g}" + (", all zeros)" if not P.any() else ")"))
-
-
-def check_rigid(T: np.ndarray, where: str) -> None:
-    """Raise ValueError naming ``where`` unless ``T`` (4, 4) (or its top 3x4) is a finite rigid
-    transform: a rotation (orthonormal, det +1) and a translation."""
-    T = np.asarray(T, np.float64)
-    if not np.isfinite(T).all():
-        raise ValueError(f"{where}: expected a finite rigid transform, got NaN or inf")
-    R = T[:3, :3]
-    err = max(float(np.abs(R.T @ R - np.eye(3)).max()), abs(float(np.linalg.det(R)) - 1.0))
-    if err > RIGID_TOL:
-        kind = "all zeros" if not R.any() else f"rotation error {err:.3g}"
-        raise ValueError(f"{where}: expected a rigid transform (a rotation and a translation), got "
-                         f"a 3x3 block that is not a rotation ({kind})")
-    if T.shape[0] == 4 and not np.allclose(T[3], [0, 0, 0, 1]):
-        raise ValueError(f"{where}: expected a rigid transform, got a last row {T[3].tolist()} (expected [0, 0, 0, 1])")
 
 
 def check_camera_geometry(camera: Camera, where: str) -> None:

@@ -7,7 +7,9 @@ known calibration). Every later stage projects points through
     pixel ~ P · T_cam_lidar · [x y z 1]^T
 
 (SemanticKITTI: ``P = P2``, ``T_cam_lidar = Tr``; KITTI object benchmark:
-``T_cam_lidar = R0_rect · Tr_velo_to_cam``).
+``T_cam_lidar = R0_rect · Tr_velo_to_cam``). :func:`check_projection` and :func:`check_rigid`
+are the checks every calibration and pose reader applies to these matrices (the plausibility
+checks built on them are in :mod:`sal_lite.data.checks`).
 """
 from __future__ import annotations
 
@@ -15,6 +17,37 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+
+RIGID_TOL = 1e-3           # |R^T R - I| and |det R - 1| allowed in a rigid transform (KITTI Tr: 1e-7)
+
+
+def check_projection(P: np.ndarray, where: str) -> None:
+    """Raise ValueError naming ``where`` unless ``P`` (3, 4) is finite with an invertible left
+    3x3 block (``K · R``: an all-zero or rank-deficient ``P`` projects nothing)."""
+    P = np.asarray(P, np.float64)
+    if not np.isfinite(P).all():
+        raise ValueError(f"{where}: expected a finite 3x4 projection matrix, got NaN or inf")
+    det = float(np.linalg.det(P[:, :3]))
+    if not abs(det) > 1e-9 * max(1.0, float(np.abs(P[:, :3]).max()) ** 3):
+        raise ValueError(f"{where}: expected a projection matrix K·[R|t] (invertible left 3x3 block), got a "
+                         f"singular one (det {det:.3g}" + (", all zeros)" if not P.any() else ")"))
+
+
+def check_rigid(T: np.ndarray, where: str) -> None:
+    """Raise ValueError naming ``where`` unless ``T`` (4, 4) (or its top 3x4) is a finite rigid
+    transform: a rotation (orthonormal, det +1) and a translation."""
+    T = np.asarray(T, np.float64)
+    if not np.isfinite(T).all():
+        raise ValueError(f"{where}: expected a finite rigid transform, got NaN or inf")
+    R = T[:3, :3]
+    err = max(float(np.abs(R.T @ R - np.eye(3)).max()), abs(float(np.linalg.det(R)) - 1.0))
+    if err > RIGID_TOL:
+        kind = "all zeros" if not R.any() else f"rotation error {err:.3g}"
+        raise ValueError(f"{where}: expected a rigid transform (a rotation and a translation), got "
+                         f"a 3x3 block that is not a rotation ({kind})")
+    if T.shape[0] == 4 and not np.allclose(T[3], [0, 0, 0, 1]):
+        raise ValueError(f"{where}: expected a rigid transform, got a last row {T[3].tolist()} (expected [0, 0, 0, 1])")
 
 
 @dataclass

@@ -32,8 +32,7 @@ import numpy as np
 
 from ..errors import ScanIndexError
 from ..utils import atomic_write, read_text
-from .checks import check_projection, check_rigid
-from .frame import Camera, Frame
+from .frame import Camera, Frame, check_projection, check_rigid
 from .rig import LAYOUT_FILE, POINT_COLUMNS, read_cameras_json, read_layout, write_layout  # noqa: F401 (re-exported)
 
 KITTI_CAMERA = "image_2"

@@ -13,8 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..utils import atomic_write, read_text, relative_name
-from .checks import check_projection, check_rigid
-from .frame import Camera
+from .frame import Camera, check_projection, check_rigid
 
 POINT_COLUMNS = 4                          # SemanticKITTI: x y z remission
 LAYOUT_FILE = "layout.json"
