@@ -247,6 +247,66 @@ def _need(d: dict, key: str, where: str):
     return d[key]
 
 
+def _input_file(path: Path, what: str) -> Path:
+    """``path`` exists as a non-empty file, or FileNotFoundError / ValueError naming it."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: {what} not found")
+    if path.stat().st_size == 0:
+        raise ValueError(f"{path}: empty {what} file (0 bytes)")
+    return path
+
+
+def check_item(item: dict, folder: Path, where: str) -> None:
+    """Every input check of one ``data_list`` entry that :func:`toolbox_frame` would make,
+    run before ``--out`` is claimed (so that a bad entry writes nothing): the keys, the
+    matrices by shape and finiteness (``cam2img`` 3x3, ``lidar2cam`` / ``lidar2ego`` /
+    ``ego2global`` 4x4), the scan read in full (size, columns, finite values), each image a
+    non-empty file in a format OpenCV reads, and the boxes' fields. Raises naming ``where``."""
+    lp = _need(item, "lidar_points", where)
+    wl = f"{where}['lidar_points']"
+    if not isinstance(lp, dict):
+        raise ValueError(f"{wl}: expected a dict, got {type(lp).__name__}")
+    cols = lp.get("num_pts_feats", 5)
+    if isinstance(cols, bool) or not isinstance(cols, (int, np.integer)) or cols < 4:
+        raise ValueError(f"{wl}['num_pts_feats']: is {cols!r}, expected an integer >= 4 (x y z intensity ...)")
+    read_bin(folder / str(_need(lp, "lidar_path", wl)), int(cols))
+    _json_matrix(_need(lp, "lidar2ego", wl), (4, 4), f"{wl}['lidar2ego']")
+    if "ego2global" in item:
+        _json_matrix(item["ego2global"], (4, 4), f"{where}['ego2global']")
+    images = _need(item, "images", where)
+    if not isinstance(images, dict) or not images:
+        got = "an empty dict" if isinstance(images, dict) else f"a {type(images).__name__}"
+        raise ValueError(f"{where}['images']: expected a dict of at least one camera, got {got}")
+    import cv2
+    for name, im in images.items():
+        w = f"{where}['images'][{name!r}]"
+        if not isinstance(im, dict):
+            raise ValueError(f"{w}: expected a dict, got {type(im).__name__}")
+        _json_matrix(_need(im, "cam2img", w), (3, 3), f"{w}['cam2img']")
+        _json_matrix(_need(im, "lidar2cam", w), (4, 4), f"{w}['lidar2cam']")
+        img = _input_file(folder / str(_need(im, "img_path", w)), "image")
+        if not cv2.haveImageReader(str(img)):
+            raise ValueError(f"{img}: not a readable image ({img.stat().st_size} bytes; expected PNG or JPEG)")
+    boxes = item.get("instances", [])
+    if not isinstance(boxes, list):
+        raise ValueError(f"{where}['instances']: expected a list of boxes, got {type(boxes).__name__}")
+    for j, b in enumerate(boxes):
+        wb = f"{where}['instances'][{j}]"
+        if not isinstance(b, dict):
+            raise ValueError(f"{wb}: expected a dict, got {type(b).__name__}")
+        if not b.get("bbox_3d_isvalid", True):
+            continue
+        try:
+            box = np.asarray(_need(b, "bbox_3d", wb), np.float64).ravel()
+            int(_need(b, "bbox_label_3d", wb))
+        except (TypeError, ValueError) as e:
+            if "is missing" in str(e):
+                raise
+            raise ValueError(f"{wb}: bbox_3d / bbox_label_3d not numeric") from None
+        if len(box) < 7 or not np.isfinite(box[:7]).all():
+            raise ValueError(f"{wb}['bbox_3d']: expected 7 finite numbers (x y z l w h yaw), got {len(box)}")
+
+
 def toolbox_frame(item: dict, folder: Path, categories: list[str], where: str,
                   image_scale: float = 1.0) -> tuple[Frame, np.ndarray]:
     """One ``data_list`` entry -> (Frame in the project's frame, (4, 4) lidar -> global pose)."""
@@ -280,12 +340,15 @@ def convert_toolbox_info(info: str | Path, out: str | Path, sequence: str = "00"
 
     image_scale: resize factor of the images (calibration scaled to match), 1 = as recorded.
     ``out`` is claimed (:func:`~sal_lite.utils.claim_out_dir`) once the file has been read
-    and checked: new, empty, or this very conversion's, unless ``overwrite``.
+    and every entry checked (:func:`check_item`: a bad matrix, a missing scan or image writes
+    nothing): new, empty, or this very conversion's, unless ``overwrite``.
     """
     info = Path(info)
     spec = read_toolbox_info(info)
     cat_map = spec.get("metainfo", {}).get("categories", {})
     categories = [n for n, _ in sorted(cat_map.items(), key=lambda kv: kv[1])]
+    for i, item in enumerate(spec["data_list"]):                  # every input check before --out is claimed
+        check_item(item, info.parent, f"{info}: data_list[{i}]")
     claim_out_dir(out, "convert", overwrite, settings={"source": "toolbox-info", "info": str(info.resolve()),
                                                        "sequence": sequence, "image_scale": image_scale})
     root = Path(out) / "sequences" / sequence
@@ -364,6 +427,14 @@ def convert_nuscenes(dataroot: str | Path, version: str, out: str | Path,
     if missing:
         raise ValueError(f"{dataroot / version}/scene.json: no scene {missing} (has "
                          f"{[s['name'] for s in nusc.scene][:10]}...)")
+    for scene in chosen:                                           # every file present before --out is claimed
+        token = scene["first_sample_token"]
+        while token:
+            sample = nusc.get("sample", token)
+            for ch, t in sample["data"].items():
+                if nusc.get("sample_data", t)["sensor_modality"] in ("lidar", "camera"):
+                    _input_file(Path(nusc.get_sample_data_path(t)), f"{scene['name']} {ch} file")
+            token = sample["next"]
     claim_out_dir(out, "convert", overwrite, settings={"source": "nuscenes", "dataroot": str(dataroot.resolve()),
                                                        "version": version, "scenes": scenes, "image_scale": image_scale})
     index, roots = {}, []
