@@ -21,14 +21,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "model (≈ 1 min) instead of reading sal_lite/assets/claims_classroom.json")
     p.add_argument("--ship", action="store_true", help="with --measure: write them to sal_lite/assets/claims_classroom.json")
     p.add_argument("--out", type=Path, default=None, help="with --measure: also write them to this JSON file")
+    p.add_argument("--overwrite", action="store_true", help="with --out: replace an existing file there")
 
 
 def run(args: argparse.Namespace) -> int:
     from ..data import samples
     from ..experiments import report
     from ..experiments.results import write_results
+    from ..utils import ensure_writable_file
     if (args.ship or args.out) and not args.measure:
         raise SystemExit("--ship / --out: only with --measure (they write the recomputed tables)")
+    if args.overwrite and not args.out:
+        raise SystemExit("--overwrite: only with --out (the file it would replace)")
+    if args.out:                                           # before the minute of measuring
+        ensure_writable_file(args.out, "--out")
+        if args.out.exists() and not args.overwrite:
+            raise FileExistsError(f"--out {args.out}: expected a new file path, got an existing file; "
+                                  f"--overwrite replaces it")
+    if args.ship:
+        ensure_writable_file(samples.asset(report.CLAIMS_FILE, must_exist=False), "--ship")
     ours = report.shipped_results()
     if args.measure:
         live = report.measure_claims()
