@@ -174,7 +174,15 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
+    if out.exists() and Path(args.ckpt).exists() and out.resolve() == Path(args.ckpt).resolve() and not args.overwrite:
+        raise FileExistsError(f"--out {out}: is the --ckpt being refitted; use a new path, or --overwrite "
+                              f"replaces the checkpoint with the refitted one")
     check_out(out, False, args.overwrite)
+    ck = load_checkpoint(args.ckpt)                       # a foreign or token-less checkpoint: before the data
+    if int(ck["token_dim"]) == 0:
+        raise ValueError(f"{args.ckpt}: the checkpoint has no token head (token_dim 0, e.g. GT-trained); "
+                         f"expected a model trained on pseudo-labels with tokens")
+    load_model(args.ckpt)                                 # its tensors fit its settings
     samples = load_samples(args.data, "pseudo", args.labels_root, args.limit)
     for st in args.streets:
         samples += load_street(st, "pseudo")
