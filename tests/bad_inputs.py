@@ -260,6 +260,13 @@ def make_env_part_b(tmp: Path, e: dict[str, Path]) -> None:
     e["info_3x3"].write_bytes(pickle.dumps({"metainfo": {"version": "1.1"}, "data_list": [
         {"lidar_points": {"lidar_path": "lidar.bin", "num_pts_feats": 5, "lidar2ego": np.eye(4).tolist()},
          "images": {"CAM_FRONT": cam}, "sample_idx": 0}]}))
+    info2 = tmp / "info2"                                      # convert: bad inputs found only past the first read
+    info2.mkdir()
+    e["info_no_image"] = _tiny_info(info2, "no_image.pkl", [_info_item() | {"images": {"CAM_FRONT": {
+        "img_path": "missing.jpg", "cam2img": np.eye(3), "lidar2cam": np.eye(4)}}}])
+    e["info_second_k"] = _tiny_info(info2, "second_k.pkl", [_info_item(0), _info_item(1) | {"images": {"CAM_FRONT": {
+        "img_path": "front.jpg", "cam2img": np.eye(2), "lidar2cam": np.eye(4)}}}])
+    e["gt_ckpt"] = ASSETS / "sal_classroom_gt.pt"
     e["ckpt_dmodel"] = _edited_ckpt(CKPT, tmp / "d_model_128.pt", lambda ck: ck["preset"]["model"].update(
         d_model=128, ffn_dim=256))
     e["ckpt_token_dim"] = _edited_ckpt(CKPT, tmp / "token_dim_64.pt", lambda ck: ck.update(token_dim=64))
@@ -667,7 +674,7 @@ CASES: tuple[Case, ...] = (
          ("empty_info.pkl", "data_list", "empty")),
     Case("convert_lidar2cam_3x3",
          "convert toolbox-info: a camera's lidar2cam 3x3 (was: 'matmul: Input operand 1 has a mismatch')",
-         ("convert", "toolbox-info", "--info", "{info_3x3}", "--out", "{outdir}"), ("info.pkl", "lidar2cam", "(4, 4)")),
+         ("convert", "toolbox-info", "--info", "{info_3x3}", "--out", "{conv_out}"), ("info.pkl", "lidar2cam", "(4, 4)")),
     Case("prompt_out_bin", "prompt --out a .bin (was refused only after the work)",
          (*QUERY, "--out", "{outdir}/q.bin"), ("--out", "q.bin", ".png")),
     Case("sam_not_installed", "--backend sam without segment_anything (was: a traceback, then the hint)",
@@ -680,6 +687,30 @@ CASES: tuple[Case, ...] = (
          ("--balance", ">= 0", "'-1'")),
     Case("bench_tokens_street_neg", "bench tokens --streets -5 (a street seed)", ("bench", "tokens", "--streets", "-5"),
          ("--streets", "seed", "'-5'")),
+    Case("convert_second_cam2img", "convert toolbox-info: the second sample's cam2img 2x2 (was: checked after --out "
+         "was claimed, leaving it empty with a marker)",
+         ("convert", "toolbox-info", "--info", "{info_second_k}", "--out", "{conv_out}"),
+         ("second_k.pkl", "data_list[1]", "cam2img", "(3, 3)")),
+    Case("convert_missing_image", "convert toolbox-info: an image the .pkl names is missing (was: after --out was claimed)",
+         ("convert", "toolbox-info", "--info", "{info_no_image}", "--out", "{conv_out}"), ("missing.jpg", "not found")),
+    Case("report_out_existing", "report --measure --out an existing file (was: replaced after the minute of measuring)",
+         ("report", "--measure", "--out", "{afile}"), ("--out", "afile.txt", "existing file", "--overwrite")),
+    Case("report_out_folder", "report --measure --out a folder (was: found only after measuring)",
+         ("report", "--measure", "--out", "{tmp}"), ("--out", "expected a file path", "folder")),
+    Case("report_overwrite_alone", "report --overwrite without --out", ("report", "--overwrite"),
+         ("--overwrite", "--out")),
+    Case("refit_out_is_ckpt", "refit-tokens --out the --ckpt itself (would replace the model refitted)",
+         ("refit-tokens", "--ckpt", "{resume}", "--data", "{seq}", "--out", "{resume}"),
+         ("--out", "resume.pt", "--ckpt", "--overwrite")),
+    Case("refit_foreign_ckpt", "refit-tokens --ckpt a LiteCLIP checkpoint (checked before the scans are read)",
+         ("refit-tokens", "--ckpt", "{liteclip}", "--data", "{seq}", "--out", "{outdir}/r.pt"),
+         ("liteclip.pt", "SAL model checkpoint")),
+    Case("refit_no_token_head", "refit-tokens --ckpt a GT-trained model (no token head)",
+         ("refit-tokens", "--ckpt", "{gt_ckpt}", "--data", "{seq}", "--out", "{outdir}/r.pt"),
+         ("sal_classroom_gt.pt", "no token head")),
+    Case("refit_ckpt_shape", "refit-tokens --ckpt whose tensors do not fit its settings (before the scans are read)",
+         ("refit-tokens", "--ckpt", "{ckpt_dmodel}", "--data", "{seq}", "--out", "{outdir}/r.pt"),
+         ("d_model_128.pt", "tensor", "the model wants")),
 )
 
 

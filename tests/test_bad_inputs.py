@@ -136,3 +136,11 @@ def test_interruptions_print_one_line_and_exit_128_plus_the_signal(monkeypatch, 
         monkeypatch.setattr(infer, "run", stop)
         assert cli.main(argv) == code
         assert capsys.readouterr().err.splitlines() == [line]
+
+
+def test_refit_refusals_leave_the_checkpoint_untouched(env):
+    """refit-tokens --out == --ckpt (no --overwrite) is refused and the checkpoint keeps its bytes."""
+    before = env["resume"].read_bytes()
+    code, err = B.run_case(next(c for c in B.CASES if c.name == "refit_out_is_ckpt"), env)
+    assert code == 2 and "is the --ckpt being refitted" in err
+    assert env["resume"].read_bytes() == before

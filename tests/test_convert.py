@@ -345,3 +345,27 @@ def test_cameras_json_image_dir_outside_the_sequence_is_refused(tmp_path):
     with pytest.raises(ValueError, match=r"cameras\.json: camera 0 \('CAM_FRONT'\): key 'image_dir' .*'\.\./\.\./\.\.' "
                                          r"is not a relative path inside the folder"):
         load_sequence(root)
+
+
+def _cam(**kw) -> dict:
+    return {"CAM_FRONT": {"img_path": "front.jpg", "cam2img": np.eye(3), "lidar2cam": np.eye(4)} | kw}
+
+
+@pytest.mark.parametrize("second, pattern", [
+    ({"images": _cam(cam2img=np.eye(2))}, r"data_list\[1\]\['images'\]\['CAM_FRONT'\]\['cam2img'\]: has shape \(2, 2\)"),
+    ({"images": _cam(lidar2cam=np.eye(3))}, r"\['lidar2cam'\]: has shape \(3, 3\), expected \(4, 4\)"),
+    ({"images": _cam(lidar2cam=np.full((4, 4), np.nan))}, r"\['lidar2cam'\]: contains NaN"),
+    ({"images": _cam(img_path="missing.jpg")}, r"missing\.jpg: image not found"),
+    ({"images": _cam(img_path="scan.pcd.bin")}, r"scan\.pcd\.bin: not a readable image"),
+    ({"images": {}}, r"data_list\[1\]\['images'\]: expected a dict of at least one camera"),
+    ({"ego2global": np.eye(3)}, r"data_list\[1\]\['ego2global'\]: has shape \(3, 3\)"),
+    ({"instances": [{"bbox_3d": [0, 0, 0], "bbox_label_3d": 0}]}, r"\['instances'\]\[0\]\['bbox_3d'\]: expected 7"),
+], ids=["cam2img-2x2", "lidar2cam-3x3", "lidar2cam-nan", "image-missing", "image-unreadable", "no-cameras",
+        "ego2global-3x3", "box-short"])
+def test_a_bad_later_sample_is_refused_before_out_is_claimed(tmp_path, second, pattern):
+    """Matrices, files and boxes of every sample are checked before --out exists: a bad
+    second sample leaves no --out (no empty folder with a marker, no first scan)."""
+    info = _tiny_info(tmp_path, [_item(0), _item(1) | second])
+    with pytest.raises((ValueError, FileNotFoundError), match=pattern):
+        convert_toolbox_info(info, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
