@@ -258,3 +258,46 @@ def test_lazy_training_masks_give_the_full_mask_loss_and_gradients():
         assert (a is None) == (b is None)
         if a is not None:
             assert float((a - b).norm()) <= 1e-4 * float(b.norm()) + 1e-7
+
+
+def test_ctrl_c_during_a_save_leaves_the_checkpoint_and_its_logs_together(tmp_path, monkeypatch):
+    """A SIGINT that arrives while epoch 2's checkpoint is written is held until its logs are
+    written too, then stops the run (KeyboardInterrupt): checkpoint epoch 2, logs of 2 epochs,
+    no temp files; the CLI reports it as one 'interrupted:' line naming the epoch, exit 130."""
+    import json
+    import os
+    import signal
+
+    from sal_lite.utils import atomic_write
+    calls = []
+
+    def write_and_interrupt(path, write):
+        calls.append(path)
+        if len(calls) == 4:                          # epoch 2's checkpoint (ckpt, json, csv per save)
+            os.kill(os.getpid(), signal.SIGINT)
+        return atomic_write(path, write)
+    monkeypatch.setattr(train, "atomic_write", write_and_interrupt)
+    out = tmp_path / "ck.pt"
+    p3 = replace(TINY, train=replace(TINY.train, epochs=3))
+    with pytest.raises(KeyboardInterrupt):
+        train.train(p3, [_sample(1)], out, progress=False)
+    assert len(calls) == 6 and load_checkpoint(out)["epoch"] == 2
+    csv_path, json_path = train.log_paths(out)
+    assert {r["epoch"] for r in json.loads(json_path.read_text())} == {0, 1}
+    assert csv_path.read_text().splitlines()[-1].startswith("1,")
+    assert not [f for f in tmp_path.iterdir() if ".tmp" in f.name]
+    assert train.interrupted_note(out) == f"{out} holds epoch 2 (the last finished one); rerun with --resume to continue"
+    assert train.interrupted_note(tmp_path / "none.pt").startswith("no checkpoint written yet")
+
+
+def test_train_command_reports_ctrl_c_in_one_line(tmp_path, monkeypatch, capsys):
+    from sal_lite import cli
+
+    def stop(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(train, "train", stop)
+    monkeypatch.setattr(train, "load_samples", lambda *a, **k: [_sample(1)])
+    code = cli.main(["train", "--data", str(tmp_path), "--labels", "gt", "--out", str(tmp_path / "t.pt")])
+    assert code == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"interrupted: no checkpoint written yet ({tmp_path / 't.pt'}); rerun the same command to start again")

@@ -16,16 +16,18 @@ per step: epoch, step, lr, loss terms, seconds); ``--resume`` continues from ``r
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import os
+import signal
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from ..errors import UserError
+from ..errors import Interrupted, UserError
 from ..utils import (atomic_write, ensure_writable_file, fraction_below_1, load_state, nonneg_float, nonneg_int,
                      positive_float, positive_int, probability, seed_everything, seed_int, torch_device)
 from .augment import (frankenfrustum, frankenslide, merge_small_segments, remove_unlabelled, standard_augment,
@@ -136,15 +138,34 @@ def _save(out: Path, model, opt, sched, preset: Preset, token_dim: int, epoch: i
           "preset": preset.to_dict(), "token_dim": token_dim, "epoch": epoch}
     if ema is not None:
         ck.update(model=ema.state, model_last=core.state_dict(), ema_updates=ema.updates)
-    atomic_write(out, lambda tmp: torch.save(ck, tmp))
     csv_path, json_path = log_paths(out)
-    atomic_write(json_path, json.dumps(rows, indent=0).encode())
     def _csv(tmp):
         with open(tmp, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["step"])
             w.writeheader()
             w.writerows(rows)
-    atomic_write(csv_path, _csv)
+    with _ctrl_c_held():                         # checkpoint and its logs: all three or none replaced
+        atomic_write(out, lambda tmp: torch.save(ck, tmp))
+        atomic_write(json_path, json.dumps(rows, indent=0).encode())
+        atomic_write(csv_path, _csv)
+
+
+@contextlib.contextmanager
+def _ctrl_c_held():
+    """Hold a Ctrl-C (SIGINT) that arrives inside the block and raise it as KeyboardInterrupt
+    after the block (main thread only; elsewhere the block runs as is)."""
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    old = signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if got:
+        raise KeyboardInterrupt
 
 
 #: hyper-parameters a resumed run may change (continuing for more epochs is what resume is for)
@@ -455,6 +476,18 @@ def _check_used(args: argparse.Namespace, t) -> None:
                              f"(--franken same | mix, --franken-p > 0)")
 
 
+def interrupted_note(out: Path) -> str:
+    """What a Ctrl-C during training leaves at ``out`` (the last finished epoch's checkpoint,
+    or none) and how to go on."""
+    if not out.is_file():
+        return f"no checkpoint written yet ({out}); rerun the same command to start again"
+    try:
+        epoch = int(torch.load(out, map_location="cpu", weights_only=True)["epoch"])
+    except Exception:  # noqa: BLE001 - only for the message
+        return f"{out} is the last finished epoch's checkpoint; rerun with --resume to continue"
+    return f"{out} holds epoch {epoch} (the last finished one); rerun with --resume to continue"
+
+
 def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -467,7 +500,10 @@ def run(args: argparse.Namespace) -> int:
     for st in getattr(args, "streets", ()) or ():
         samples += load_street(st, args.labels)
     print(f"{len(samples)} scans, labels={args.labels}, token_dim={token_dim_of(samples)}, preset={preset.name}")
-    rows = train(preset, samples, out, args.resume, args.device, force=args.force)
+    try:
+        rows = train(preset, samples, out, args.resume, args.device, force=args.force)
+    except KeyboardInterrupt:                                    # Ctrl-C: checkpoints are written atomically
+        raise Interrupted(signal.SIGINT, interrupted_note(out)) from None
     if rows:
         print(f"final loss {rows[-1].get('loss', float('nan')):.4f} after {len(rows)} steps; checkpoint {args.out}")
     return 0
