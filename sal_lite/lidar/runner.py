@@ -261,7 +261,8 @@ def _results(todo: list[Task], out: str, factory: Callable, config: EngineConfig
 
     A scan that raises (e.g. a missing image) yields ``{"scan", "error"}``; the others go on
     (a broken pool, e.g. a killed worker: every scan left yields its error). Once ``signals`` has a signal no scan is started: in-process the current one finishes;
-    in the pool the queued ones are cancelled and the running ones finish (and are yielded).
+    in the pool at most ``workers`` scans are in flight (one per worker, none queued behind them),
+    and those finish (and are yielded).
     """
     if workers <= 1:
         _init(factory, config, None)
@@ -278,7 +279,7 @@ def _results(todo: list[Task], out: str, factory: Callable, config: EngineConfig
     queue, running = list(reversed(todo)), {}
     try:
         while queue or running:
-            while queue and len(running) < 2 * workers and signals.signum is None:
+            while queue and len(running) < workers and signals.signum is None:   # no backlog: a signal stops at once
                 t = queue.pop()
                 try:
                     running[pool.submit(process_scan, t, out)] = t
