@@ -291,13 +291,29 @@ def test_ctrl_c_during_a_save_leaves_the_checkpoint_and_its_logs_together(tmp_pa
 
 
 def test_train_command_reports_ctrl_c_in_one_line(tmp_path, monkeypatch, capsys):
+    import os
+    import signal
+    import time
+
     from sal_lite import cli
+    before = signal.getsignal(signal.SIGTERM)
 
     def stop(*a, **k):
         raise KeyboardInterrupt
     monkeypatch.setattr(train, "train", stop)
     monkeypatch.setattr(train, "load_samples", lambda *a, **k: [_sample(1)])
-    code = cli.main(["train", "--data", str(tmp_path), "--labels", "gt", "--out", str(tmp_path / "t.pt")])
-    assert code == 130
+    argv = ["train", "--data", str(tmp_path), "--labels", "gt", "--out", str(tmp_path / "t.pt")]
+    assert cli.main(argv) == 130
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
         f"interrupted: no checkpoint written yet ({tmp_path / 't.pt'}); rerun the same command to start again")
+
+    def term(*a, **k):                               # SIGTERM: 143, and --overwrite's old file is named as such
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)
+    monkeypatch.setattr(train, "train", term)
+    (tmp_path / "t.pt").write_bytes(b"an older checkpoint")
+    assert cli.main([*argv, "--overwrite"]) == 143
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"interrupted: no checkpoint of this run written yet ({tmp_path / 't.pt'} is still the one --overwrite "
+        f"replaces); rerun the same command to start again")
+    assert signal.getsignal(signal.SIGTERM) is before and (tmp_path / "t.pt").read_bytes() == b"an older checkpoint"

@@ -21,6 +21,7 @@ import csv
 import json
 import os
 import signal
+import threading
 import time
 from pathlib import Path
 
@@ -152,20 +153,25 @@ def _save(out: Path, model, opt, sched, preset: Preset, token_dim: int, epoch: i
 
 @contextlib.contextmanager
 def _ctrl_c_held():
-    """Hold a Ctrl-C (SIGINT) that arrives inside the block and raise it as KeyboardInterrupt
-    after the block (main thread only; elsewhere the block runs as is)."""
-    import threading
+    """Hold a SIGINT / SIGTERM that arrives inside the block and deliver it again once the
+    block is done, to the handlers in force before (SIGINT: KeyboardInterrupt); main thread
+    only, elsewhere the block runs as is."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     got: list[int] = []
-    old = signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))
+    old = {s: signal.signal(s, lambda signum, frame: got.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        for s, h in old.items():
+            signal.signal(s, h)
     if got:
-        raise KeyboardInterrupt
+        signal.raise_signal(got[0])
+
+
+class _Terminated(BaseException):
+    """SIGTERM during ``train`` (raised by run()'s handler, like KeyboardInterrupt for SIGINT)."""
 
 
 #: hyper-parameters a resumed run may change (continuing for more epochs is what resume is for)
@@ -476,11 +482,15 @@ def _check_used(args: argparse.Namespace, t) -> None:
                              f"(--franken same | mix, --franken-p > 0)")
 
 
-def interrupted_note(out: Path) -> str:
+def interrupted_note(out: Path, replacing: bool = False) -> str:
     """What a Ctrl-C during training leaves at ``out`` (the last finished epoch's checkpoint,
-    or none) and how to go on."""
+    or none) and how to go on; ``replacing``: ``out`` is still the file that ``--overwrite``
+    was to replace (no epoch of this run finished)."""
     if not out.is_file():
         return f"no checkpoint written yet ({out}); rerun the same command to start again"
+    if replacing:
+        return (f"no checkpoint of this run written yet ({out} is still the one --overwrite replaces); "
+                f"rerun the same command to start again")
     try:
         epoch = int(torch.load(out, map_location="cpu", weights_only=True)["epoch"])
     except Exception:  # noqa: BLE001 - only for the message
@@ -500,10 +510,22 @@ def run(args: argparse.Namespace) -> int:
     for st in getattr(args, "streets", ()) or ():
         samples += load_street(st, args.labels)
     print(f"{len(samples)} scans, labels={args.labels}, token_dim={token_dim_of(samples)}, preset={preset.name}")
+    def terminate(signum, frame):
+        raise _Terminated
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, terminate) if main else None
+    stamp = out.stat().st_mtime_ns if args.overwrite and out.is_file() else None
+    def note():
+        return interrupted_note(out, stamp is not None and out.is_file() and out.stat().st_mtime_ns == stamp)
     try:
         rows = train(preset, samples, out, args.resume, args.device, force=args.force)
     except KeyboardInterrupt:                                    # Ctrl-C: checkpoints are written atomically
-        raise Interrupted(signal.SIGINT, interrupted_note(out)) from None
+        raise Interrupted(signal.SIGINT, note()) from None
+    except _Terminated:
+        raise Interrupted(signal.SIGTERM, note()) from None
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, old)
     if rows:
         print(f"final loss {rows[-1].get('loss', float('nan')):.4f} after {len(rows)} steps; checkpoint {args.out}")
     return 0
