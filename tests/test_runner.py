@@ -418,6 +418,36 @@ def test_ctrl_c_to_the_group_stops_cleanly_and_the_rerun_completes(three_scans, 
     assert _npz_bytes(out) == _npz_bytes(clean)
 
 
+@pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="needs POSIX signal masks")
+def test_sigint_to_the_main_process_alone_starts_no_further_scan(samples_dir, tmp_path):
+    """SIGINT to the parent of ``pseudo-label --workers 2`` only (not its workers) once the first of
+    6 scans is written: only the scans already in the workers finish (at most one per worker, no
+    backlog queued behind them; both workers may have finished their first scan by then): at most
+    4 of 6 written (with the old backlog of 2 per worker, 6), exit 130, one line, no temp files."""
+    import re
+    data = _copy_sample_scans(samples_dir, tmp_path, 6)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "sal_lite", "pseudo-label", "--data", str(data), "--out", str(out),
+                             "--workers", "2", "--no-progress"], cwd=Path(__file__).resolve().parents[1],
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env=os.environ | {"OMP_NUM_THREADS": "1"})
+    try:
+        deadline = time.time() + 300
+        while not list(out.rglob("0*.npz")) and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before it could be interrupted"
+        os.kill(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=300)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    lines = [ln for ln in err.splitlines() if "interrupted" in ln]
+    assert len(lines) == 1 and re.fullmatch(r"interrupted: [1-4] of 6 scans written; rerun the same command to resume",
+                                            lines[0]), err
+    assert len(list(out.rglob("0*.npz"))) <= 4 and not list(out.rglob(".*.tmp*"))
+
+
 def test_a_second_run_into_the_same_out_is_refused_until_the_first_is_gone(tmp_path, capsys):
     """The lock file names the live holder; a dead holder's lock is taken over with a note."""
     import json
