@@ -27,7 +27,7 @@ App. B, Table B.5 caption: "we can pseudo-label datasets in 1-3 days using a com
   lock file ``OUT/.sal_lite.lock.shardKofN`` (pid, host, command) makes a second run of the
   same shard refuse while the first is alive (a dead run's lock is taken over);
 * SIGINT / SIGTERM (Ctrl-C, also to the whole process group) stop the dispatching: scans
-  being labelled finish and are written, the others are left for the rerun, which
+  being labelled (at most one per worker) finish and are written, the others are left for the rerun, which
   resumes; one line ``interrupted: N of M scans written; ...`` and exit 130 / 143.
 """
 from __future__ import annotations

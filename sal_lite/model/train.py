@@ -12,6 +12,8 @@ CUDA) and rank 0 writes the checkpoint and the logs.
 On a shared 2-core machine ``--threads 1`` is faster than torch's default (oversubscription).
 Writes ``runs/sal.pt`` (each epoch), ``runs/sal.log.csv`` and ``runs/sal.log.json`` (one row
 per step: epoch, step, lr, loss terms, seconds); ``--resume`` continues from ``runs/sal.pt``.
+SIGINT / SIGTERM stop the run with one line naming the last finished epoch kept at ``--out``
+(exit 130 / 143); a signal during a save waits until the checkpoint and both logs are written.
 """
 from __future__ import annotations
 
