@@ -12,20 +12,25 @@ CUDA) and rank 0 writes the checkpoint and the logs.
 On a shared 2-core machine ``--threads 1`` is faster than torch's default (oversubscription).
 Writes ``runs/sal.pt`` (each epoch), ``runs/sal.log.csv`` and ``runs/sal.log.json`` (one row
 per step: epoch, step, lr, loss terms, seconds); ``--resume`` continues from ``runs/sal.pt``.
+SIGINT / SIGTERM stop the run with one line naming the last finished epoch kept at ``--out``
+(exit 130 / 143); a signal during a save waits until the checkpoint and both logs are written.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import os
+import signal
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from ..errors import UserError
+from ..errors import Interrupted, UserError
 from ..utils import (atomic_write, ensure_writable_file, load_state, nonneg_float, nonneg_int, positive_float,
                      positive_int, probability, seed_everything, seed_int, torch_device)
 from .augment import frankenfrustum, remove_unlabelled, standard_augment, unlabel_non_targets
@@ -104,15 +109,39 @@ def _save(out: Path, model, opt, sched, preset: Preset, token_dim: int, epoch: i
     """Checkpoint (``model``, ``optimizer``, ``scheduler``, ``preset``, ``token_dim``, ``epoch``) and the logs."""
     ck = {"model": _core(model).state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
           "preset": preset.to_dict(), "token_dim": token_dim, "epoch": epoch}
-    atomic_write(out, lambda tmp: torch.save(ck, tmp))
     csv_path, json_path = log_paths(out)
-    atomic_write(json_path, json.dumps(rows, indent=0).encode())
     def _csv(tmp):
         with open(tmp, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["step"])
             w.writeheader()
             w.writerows(rows)
-    atomic_write(csv_path, _csv)
+    with _ctrl_c_held():                         # checkpoint and its logs: all three or none replaced
+        atomic_write(out, lambda tmp: torch.save(ck, tmp))
+        atomic_write(json_path, json.dumps(rows, indent=0).encode())
+        atomic_write(csv_path, _csv)
+
+
+@contextlib.contextmanager
+def _ctrl_c_held():
+    """Hold a SIGINT / SIGTERM that arrives inside the block and deliver it again once the
+    block is done, to the handlers in force before (SIGINT: KeyboardInterrupt); main thread
+    only, elsewhere the block runs as is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    old = {s: signal.signal(s, lambda signum, frame: got.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if got:
+        signal.raise_signal(got[0])
+
+
+class _Terminated(BaseException):
+    """SIGTERM during ``train`` (raised by run()'s handler, like KeyboardInterrupt for SIGINT)."""
 
 
 #: hyper-parameters a resumed run may change (continuing for more epochs is what resume is for)
@@ -350,6 +379,22 @@ def _check_used(args: argparse.Namespace) -> None:
                              f"point (use --labels pseudo or gt-frustum)")
 
 
+def interrupted_note(out: Path, replacing: bool = False) -> str:
+    """What a Ctrl-C during training leaves at ``out`` (the last finished epoch's checkpoint,
+    or none) and how to go on; ``replacing``: ``out`` is still the file that ``--overwrite``
+    was to replace (no epoch of this run finished)."""
+    if not out.is_file():
+        return f"no checkpoint written yet ({out}); rerun the same command to start again"
+    if replacing:
+        return (f"no checkpoint of this run written yet ({out} is still the one --overwrite replaces); "
+                f"rerun the same command to start again")
+    try:
+        epoch = int(torch.load(out, map_location="cpu", weights_only=True)["epoch"])
+    except Exception:  # noqa: BLE001 - only for the message
+        return f"{out} is the last finished epoch's checkpoint; rerun with --resume to continue"
+    return f"{out} holds epoch {epoch} (the last finished one); rerun with --resume to continue"
+
+
 def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -362,7 +407,22 @@ def run(args: argparse.Namespace) -> int:
     for st in getattr(args, "streets", ()) or ():
         samples += load_street(st, args.labels)
     print(f"{len(samples)} scans, labels={args.labels}, token_dim={token_dim_of(samples)}, preset={preset.name}")
-    rows = train(preset, samples, out, args.resume, args.device, force=args.force)
+    def terminate(signum, frame):
+        raise _Terminated
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, terminate) if main else None
+    stamp = out.stat().st_mtime_ns if args.overwrite and out.is_file() else None
+    def note():
+        return interrupted_note(out, stamp is not None and out.is_file() and out.stat().st_mtime_ns == stamp)
+    try:
+        rows = train(preset, samples, out, args.resume, args.device, force=args.force)
+    except KeyboardInterrupt:                                    # Ctrl-C: checkpoints are written atomically
+        raise Interrupted(signal.SIGINT, note()) from None
+    except _Terminated:
+        raise Interrupted(signal.SIGTERM, note()) from None
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, old)
     if rows:
         print(f"final loss {rows[-1].get('loss', float('nan')):.4f} after {len(rows)} steps; checkpoint {args.out}")
     return 0
