@@ -91,9 +91,8 @@ def layer_loss(pred: dict, targets: torch.Tensor, pts_vox: torch.Tensor, tokens:
 
 def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, weights: tuple,
               n_points: int, gen: torch.Generator | None = None, min_points: int = 0,
-              background: bool = False, max_targets: int = 0, token_deep: bool = True) -> tuple[torch.Tensor, dict]:
-    """Weighted loss of one scan summed over all decoder layers (``token_deep`` False: L_token on the
-    final layer only, :attr:`~sal_lite.model.presets.TrainConfig.token_deep_supervision`).
+              background: bool = False, max_targets: int = 0) -> tuple[torch.Tensor, dict]:
+    """Weighted loss of one scan summed over all decoder layers.
 
     out: a :class:`SALModel` output of the scan. instance: (N,) int64 ids (0 = unlabelled,
     1..K). tokens: (K, D) float32 unit tokens or None. Segments with fewer than ``min_points``
@@ -111,9 +110,8 @@ def scan_loss(out: dict, instance: torch.Tensor, tokens: torch.Tensor | None, we
     tok = tokens[keep] if tokens is not None and len(tokens) else None
     pts_vox = out["point2voxel"][sel]
     total, last = 0.0, {}
-    for i, pred in enumerate(out["preds"]):
-        final = i == len(out["preds"]) - 1
-        terms = layer_loss(pred, targets, pts_vox, tok if token_deep or final else None, weights)
+    for pred in out["preds"]:
+        terms = layer_loss(pred, targets, pts_vox, tok, weights)
         total = total + sum(w * terms[n] for w, n in zip(weights[:4], NAMES[:4]))
         last = terms
     aux = out.get("aux_tokens")

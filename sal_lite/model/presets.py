@@ -48,10 +48,6 @@ class TrainConfig:
                                  # partially labelled scan's unlabelled points from the frustum labels of the scans up
                                  # to this many before / after it, moved by the poses (model.propagate; 0 = off)
     seq_radius: float = 0.5      # metres: a carried-over label reaches points this close to a labelled one
-    token_deep_supervision: bool = True  # L_token on every decoder layer's prediction, as the other terms (paper, App.
-                                         # A.2); False (ours): on the final layer only — the first layer's queries are
-                                         # the same for every scan, so there L_token can only pull the shared token head
-                                         # toward the mean token
     rot: bool = True         # random rotation about z
     flip: bool = True        # random x / y flips
     scale: tuple = (0.95, 1.05)   # uniform scale range
@@ -157,7 +153,8 @@ def get_preset(name: str) -> Preset:
 #: each with the value that turned it off; the git tag :data:`REMOVED_AT` is the last commit that has them
 REMOVED_TRAIN = {"ignore_non_targets": False, "small_as_one": False, "franken_join": 0.0, "franken_inward": 0.0,
                  "franken_slide": 0.0, "token_temperature": 0.0, "seq_p": 1.0, "seq_best_view": False,
-                 "seq_min_fragment": 0, "ema": 0.0}
+                 "seq_min_fragment": 0, "ema": 0.0,
+                 "token_deep_supervision": True}
 REMOVED_AT = "pre-cleanup"
 
 

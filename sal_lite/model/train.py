@@ -77,7 +77,7 @@ def train_step(model, opt, batch: list[Sample], t: TrainConfig, gen: torch.Gener
         tok = torch.from_numpy(s.tokens).to(device) if s.tokens is not None else None
         loss, terms = scan_loss(o, torch.from_numpy(s.instance).to(device), tok, t.loss_weights, t.loss_points,
                                 gen, t.min_target_points, background=not t.frustum_filter,
-                                max_targets=t.max_targets, token_deep=t.token_deep_supervision)
+                                max_targets=t.max_targets)
         total = total + loss / len(batch)
         for n in NAMES:
             logs[n] += terms[n] / len(batch)
