@@ -6,7 +6,7 @@ Why. The decoder's heads are shared by every layer and trained with deep supervi
 learned vectors for every scan. For them the best token under ``1 − cos`` is the mean of all
 the tokens that query slot was matched to, and the shared token head learns to map every query
 near that mean: in the shipped classroom model a kept query's first-layer token has cosine
-0.90 with its final token, whatever the scan (``runs`` command in ``docs/research_log.md``).
+0.90 with its final token on a scan of a fresh street (docs/research_log.md, the naming entry).
 The final queries do carry what the object is — a head fitted to them alone names the matched
 segments of fresh streets about twice as well — but the jointly trained head reads them through
 the shared offset, so every predicted token leans toward the same direction (the collapse that
