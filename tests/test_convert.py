@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import cv2
@@ -14,6 +15,9 @@ from sal_lite.data import frustum_mask, load_sequence, project_points, write_fra
 from sal_lite.data.convert import (R_XFWD_NUSC, convert_nuscenes, convert_toolbox_info, points_in_boxes,
                                    read_toolbox_info, semkitti_id)
 from sal_lite.data.kitti import read_bin
+
+sys.path.insert(0, str(Path(__file__).parent))
+import bad_inputs as B  # noqa: E402
 
 PKL = "n015-2018-07-24-11-22-45+0800.pkl"
 
@@ -275,11 +279,7 @@ class _Payload:
 
 def _tiny_info(tmp: Path, items: list[dict], metainfo: dict | None = None, name: str = "info.pkl") -> Path:
     """An info .pkl beside a 2-point scan and an 8x8 image (every item uses them)."""
-    import pickle
-    np.zeros(10, np.float32).tofile(tmp / "scan.pcd.bin")
-    cv2.imwrite(str(tmp / "front.jpg"), np.zeros((8, 8, 3), np.uint8))
-    (tmp / name).write_bytes(pickle.dumps({"metainfo": metainfo or {"info_version": "1.1"}, "data_list": items}))
-    return tmp / name
+    return B._tiny_info(tmp, name, items, metainfo)
 
 
 def _item(idx=0, cam="CAM_FRONT") -> dict:

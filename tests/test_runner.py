@@ -385,14 +385,9 @@ def test_two_clean_runs_give_byte_identical_files(three_scans, tmp_path, one_tor
     assert set(read_timings(clean)) == {"00/000000", "00/000001", "00/000002"}
 
 
-@pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="needs POSIX signal masks")
-def test_ctrl_c_to_the_group_stops_cleanly_and_the_rerun_completes(three_scans, tmp_path, one_torch_thread):
-    """SIGINT to the whole process group of ``pseudo-label --workers 2``: exit 130, one
-    'interrupted:' line, no traceback (workers ignore it), no temp files; the rerun resumes
-    and gives the clean run's bytes."""
-    import re
-    data, clean = three_scans
-    out = tmp_path / "out"
+def _interrupt_pseudo_label(data: Path, out: Path, to_group: bool) -> tuple[int, str]:
+    """Run ``pseudo-label --workers 2`` in a subprocess and send SIGINT once its first file is written,
+    to the whole process group or to the main process only; -> (exit code, stderr)."""
     proc = subprocess.Popen([sys.executable, "-m", "sal_lite", "pseudo-label", "--data", str(data), "--out", str(out),
                              "--workers", "2", "--no-progress"], cwd=Path(__file__).resolve().parents[1],
                             start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
@@ -402,12 +397,23 @@ def test_ctrl_c_to_the_group_stops_cleanly_and_the_rerun_completes(three_scans, 
         while not list(out.rglob("0*.npz")) and time.time() < deadline and proc.poll() is None:
             time.sleep(0.05)
         assert proc.poll() is None, "the run ended before it could be interrupted"
-        os.killpg(proc.pid, signal.SIGINT)
+        (os.killpg if to_group else os.kill)(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=300)
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 130, err
+    return proc.returncode, err
+
+@pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="needs POSIX signal masks")
+def test_ctrl_c_to_the_group_stops_cleanly_and_the_rerun_completes(three_scans, tmp_path, one_torch_thread):
+    """SIGINT to the whole process group of ``pseudo-label --workers 2``: exit 130, one
+    'interrupted:' line, no traceback (workers ignore it), no temp files; the rerun resumes
+    and gives the clean run's bytes."""
+    import re
+    data, clean = three_scans
+    out = tmp_path / "out"
+    returncode, err = _interrupt_pseudo_label(data, out, to_group=True)
+    assert returncode == 130, err
     assert "Traceback" not in err and "error" not in err.lower(), err
     lines = [ln for ln in err.splitlines() if "interrupted" in ln]
     assert len(lines) == 1 and re.fullmatch(
@@ -427,21 +433,8 @@ def test_sigint_to_the_main_process_alone_starts_no_further_scan(samples_dir, tm
     import re
     data = _copy_sample_scans(samples_dir, tmp_path, 6)
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "sal_lite", "pseudo-label", "--data", str(data), "--out", str(out),
-                             "--workers", "2", "--no-progress"], cwd=Path(__file__).resolve().parents[1],
-                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            env=os.environ | {"OMP_NUM_THREADS": "1"})
-    try:
-        deadline = time.time() + 300
-        while not list(out.rglob("0*.npz")) and time.time() < deadline and proc.poll() is None:
-            time.sleep(0.05)
-        assert proc.poll() is None, "the run ended before it could be interrupted"
-        os.kill(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=300)
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 130 and "Traceback" not in err, err
+    returncode, err = _interrupt_pseudo_label(data, out, to_group=False)
+    assert returncode == 130 and "Traceback" not in err, err
     lines = [ln for ln in err.splitlines() if "interrupted" in ln]
     assert len(lines) == 1 and re.fullmatch(r"interrupted: [1-4] of 6 scans written; rerun the same command to resume",
                                             lines[0]), err
