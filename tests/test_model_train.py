@@ -288,8 +288,15 @@ def test_ctrl_c_during_a_save_leaves_the_checkpoint_and_its_logs_together(tmp_pa
     monkeypatch.setattr(train, "atomic_write", write_and_interrupt)
     out = tmp_path / "ck.pt"
     p3 = replace(TINY, train=replace(TINY.train, epochs=3))
-    with pytest.raises(KeyboardInterrupt):
-        train.train(p3, [_sample(1)], out, progress=False)
+    # Python's own SIGINT handling, whatever an earlier test of the session left (seen once in the full suite)
+    old_handler = signal.signal(signal.SIGINT, signal.default_int_handler)
+    old_mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            train.train(p3, [_sample(1)], out, progress=False)
+    finally:
+        signal.signal(signal.SIGINT, old_handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
     assert len(calls) == 6 and load_checkpoint(out)["epoch"] == 2
     csv_path, json_path = train.log_paths(out)
     assert {r["epoch"] for r in json.loads(json_path.read_text())} == {0, 1}
