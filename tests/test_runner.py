@@ -504,9 +504,11 @@ except Interrupted as e:
 
 
 def test_sigterm_finishes_the_current_scan_and_stops(tmp_path):
-    """SIGTERM during scan 2 of 4 (in-process): scan 2 is finished and written, 3 and 4 are
-    not started; Interrupted(SIGTERM) says 2 of 4 (the CLI exits 143); the summary is written."""
+    """SIGTERM once scan 1 of 4 is written (in-process): the scan in progress, if scan 2 had
+    started, is finished and written, no further one is started; Interrupted(SIGTERM) says N of 4
+    with N the files written, 1 or 2 by when the signal lands (the CLI exits 143); the summary is written."""
     import json
+    import re
     data = make_dataset(tmp_path / "data", 4)
     out = tmp_path / "out"
     script = TERM_SCRIPT.format(tests=str(Path(__file__).parent), data=str(data), out=str(out))
@@ -518,10 +520,12 @@ def test_sigterm_finishes_the_current_scan_and_stops(tmp_path):
     os.kill(proc.pid, signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143, err
-    assert "Traceback" not in err and "interrupted: 2 of 4 scans written; rerun the same command to resume" in err
-    assert sorted(p.name for p in out.rglob("*.npz")) == ["000000.npz", "000001.npz"]
+    m = re.search(r"interrupted: ([12]) of 4 scans written; rerun the same command to resume", err)
+    assert "Traceback" not in err and m, err
+    n = int(m.group(1))
+    assert sorted(p.name for p in out.rglob("*.npz")) == ["000000.npz", "000001.npz"][:n]
     summary = json.loads((out / "logs" / "pseudo_label_shard0of1.json").read_text())
-    assert summary["interrupted"] == signal.SIGTERM and summary["processed"] == 2
+    assert summary["interrupted"] == signal.SIGTERM and summary["processed"] == n
 
 
 def test_out_may_be_the_data_root(tmp_path):
