@@ -26,7 +26,7 @@ import json
 import shutil
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 import torch
@@ -695,4 +695,63 @@ def evaluate_on_street(seed: int | Sequence[int], root: str | Path = "out/fresh"
     labels = [read_pseudo(p, len(f.points))[0] for p, f in zip(label_files, frames)]
     fr = pq_dict(labels, frames, masks)
     out["pseudo-labels"] = {"frustum": fr["pq_all"], "frustum_present": fr["pq_present"]}
+    return out
+
+
+#: the any-text queries of the naming check (the synthetic world's out-of-vocabulary objects)
+QUERY_NAMES = ("trash bin", "traffic cone", "bench", "fire hydrant", "mailbox", "tram")
+
+
+def zero_shot_on_streets(seeds: Sequence[int], ckpts: Mapping[str, str], root: str = "out/streets",
+                         query_min_points: int = 20) -> dict[str, dict]:
+    """Naming on every scan of freshly rendered streets, pooled (scans named ``<seed>_<scan>``;
+    built on first use, :func:`sal_lite.experiments.partial_labels.street_frames`): for each SAL
+    checkpoint of ``ckpts`` {name: path} and the lifted baseline (``lifted``, the streets'
+    pseudo-labels with their image tokens), class-agnostic PQ (``agnostic/<full|frustum>``), zero-shot
+    PQ and thing PQ (``<semantic_kitti|super>/<full|frustum>[/things]``), all ×100 over the classes
+    present, the naming efficiency ``efficiency/<full|frustum>`` (zero-shot ÷ class-agnostic PQ of the
+    same segments) and any-text queries against "other" on the full cloud (``queries``: pooled
+    precision / recall over :data:`QUERY_NAMES`, hit = IoU > 0.5, both ≥ ``query_min_points``)::
+
+        python -c "from sal_lite.experiments.partial_labels import zero_shot_on_streets as z; print(z([66101, 66102],
+        {'SAL': 'sal_lite/assets/sal_classroom_pseudo.pt'}))"
+    """
+    from ..data import frustum_mask
+    from ..lidar.pseudo_io import read_pseudo
+    from ..model.sources import checkpoint_source
+    from ..prompt.lps import evaluate_segmenter
+    from ..prompt.query import QueryPR, instance_pr, named_instances, query
+    from ..prompt.zeroshot import zero_shot_segment
+    from ..tokens import get_encoder
+    enc = get_encoder()
+    frames, files = street_frames(list(seeds), root, with_label_files=True)
+    masks = [frustum_mask(f) for f in frames]
+    sources = {"lifted": [read_pseudo(p, len(f.points))[:2] for p, f in zip(files, frames)]}
+    for name, ck in ckpts.items():
+        src = checkpoint_source(ck, enc)
+        sources[name] = [src(f) for f in frames]
+    out = {}
+    for name, preds in sources.items():
+        by_scan = {f.scan_id: p for f, p in zip(frames, preds)}
+        inst = [p[0] for p in preds]
+        r = {"agnostic/full": pq_dict(inst, frames)["pq_present"],
+             "agnostic/frustum": pq_dict(inst, frames, masks)["pq_present"]}
+        for vocab in ("semantic_kitti", "super"):
+            for where in ("full", "frustum"):
+                res = evaluate_segmenter(frames, lambda f: zero_shot_segment(*by_scan[f.scan_id], enc, vocab),
+                                         vocab, where == "frustum")
+                r[f"{vocab}/{where}"] = 100 * res.pq_present
+                r[f"{vocab}/{where}/things"] = 100 * res.pq_things_present
+        for where in ("full", "frustum"):
+            r[f"efficiency/{where}"] = r[f"semantic_kitti/{where}"] / r[f"agnostic/{where}"]
+        pooled, per = QueryPR("pooled"), {}
+        for n in QUERY_NAMES:
+            q = QueryPR(n)
+            for f, (i, t) in zip(frames, preds):
+                hit = query(t, [n], enc) == 0 if len(t) else np.zeros(0, bool)
+                q.add(instance_pr(i, hit, f.inst, named_instances(f.meta, n), n, query_min_points))
+            per[n] = {"tp": q.tp, "fp": q.fp, "fn": q.fn}
+            pooled.add(q)
+        r["queries"] = {"precision": pooled.precision, "recall": pooled.recall, "per_name": per}
+        out[name] = r
     return out
