@@ -667,9 +667,9 @@ CASES: tuple[Case, ...] = (
          absent="segment_anything"),
     Case("openclip_not_installed", "prompt --clip openclip without open_clip (was: a traceback, then the hint)",
          (*QUERY, "--clip", "openclip"), ("open_clip", "pip install"), absent="open_clip"),
-    Case("refit_balance_neg", "refit-tokens --balance -1",
-         ("refit-tokens", "--ckpt", "{ckpt}", "--data", "{seq}", "--out", "{outdir}/r.pt", "--balance", "-1"),
-         ("--balance", ">= 0", "'-1'")),
+    Case("refit_rotations_zero", "refit-tokens --rotations 0",
+         ("refit-tokens", "--ckpt", "{ckpt}", "--data", "{seq}", "--out", "{outdir}/r.pt", "--rotations", "0"),
+         ("--rotations", "positive integer", "0")),
     Case("bench_tokens_street_neg", "bench tokens --streets -5 (a street seed)", ("bench", "tokens", "--streets", "-5"),
          ("--streets", "seed", "'-5'")),
     Case("convert_second_cam2img", "convert toolbox-info: the second sample's cam2img 2x2 (was: checked after --out "

@@ -19,10 +19,8 @@ segment whose labelled part matches a pseudo-label segment (IoU > 0.5 over the l
 ≥ ``min_points`` points) gives one
 pair (its final query embedding, the teacher token of that segment). A fresh token head of the
 same architecture (3-layer MLP) is fitted to these pairs with the paper's loss ``1 − cos``
-(AdamW, mini-batches); optionally ``balance`` > 0 draws pairs with probability ∝ n_c^−balance, n_c
-the number of pairs whose teacher token falls in the same of ``groups`` k-means clusters of the
-teacher tokens (no GT, no text). The checkpoint keeps every other weight and records the refit
-under ``"token_refit"``.
+(AdamW, mini-batches of pairs drawn uniformly). The checkpoint keeps every other weight and
+records the refit under ``"token_refit"``.
 
     python -m sal_lite refit-tokens --ckpt runs/sal.pt --data data_samples/kitti/sequences/00 \\
         --labels-root data_samples/pseudo/kitti --limit 12 --streets out/streets/street60000 ... --out runs/sal_refit.pt
@@ -38,7 +36,7 @@ import torch
 import torch.nn.functional as F
 
 from ..evaluate.tokens import match_segments
-from ..utils import atomic_write, nonneg_float, nonneg_int, positive_int, seed_int
+from ..utils import atomic_write, nonneg_int, positive_int, seed_int
 from .augment import TWO_PI, rotate_z
 from .data import Sample
 from .decoder import mlp
@@ -76,28 +74,8 @@ def collect_pairs(model, samples: list[Sample], min_points: int = 50, rotations:
     return np.stack(emb).astype(np.float32), np.stack(tok).astype(np.float32)
 
 
-def balance_weights(tokens: np.ndarray, groups: int, power: float, seed: int = 0) -> np.ndarray:
-    """(M,) sampling weights ∝ n_c^−power, n_c the size of the k-means cluster (``groups``
-    clusters of the unit tokens, cosine k-means, fixed iterations, seeded) each token is in."""
-    if power <= 0 or groups <= 1:
-        return np.ones(len(tokens))
-    rng = np.random.default_rng(seed)
-    x = tokens / np.maximum(np.linalg.norm(tokens, axis=1, keepdims=True), 1e-12)
-    c = x[rng.choice(len(x), min(groups, len(x)), replace=False)]
-    for _ in range(25):
-        lab = (x @ c.T).argmax(1)
-        for k in range(len(c)):
-            if (lab == k).any():
-                m = x[lab == k].mean(0)
-                c[k] = m / max(np.linalg.norm(m), 1e-12)
-    lab = (x @ c.T).argmax(1)
-    n = np.bincount(lab, minlength=len(c)).astype(np.float64)
-    return 1.0 / n[lab] ** power
-
-
 def fit_head(embeds: np.ndarray, tokens: np.ndarray, hidden: int, steps: int = 3000, lr: float = 3e-3,
-             batch: int = 256, weight_decay: float = 1e-4, seed: int = 0,
-             weights: np.ndarray | None = None) -> torch.nn.Sequential:
+             batch: int = 256, weight_decay: float = 1e-4, seed: int = 0) -> torch.nn.Sequential:
     """A fresh 3-layer token head (``mlp(d, hidden, D)``, the decoder's) fitted to unit ``tokens``
     from ``embeds`` with ``1 − cos``; deterministic for a fixed ``seed`` on CPU."""
     g = torch.Generator().manual_seed(seed)
@@ -106,7 +84,7 @@ def fit_head(embeds: np.ndarray, tokens: np.ndarray, hidden: int, steps: int = 3
     t = F.normalize(torch.from_numpy(np.ascontiguousarray(tokens, np.float32)), dim=1)
     head = mlp(x.shape[1], hidden, t.shape[1], 3)
     opt = torch.optim.AdamW(head.parameters(), lr=lr, weight_decay=weight_decay)
-    w = torch.ones(len(x)) if weights is None else torch.as_tensor(weights, dtype=torch.float64)
+    w = torch.ones(len(x), dtype=torch.float64)                         # uniform draws (with replacement)
     for _ in range(steps):
         idx = torch.multinomial(w, batch, replacement=True, generator=g)
         loss = (1 - (F.normalize(head(x[idx]), dim=1) * t[idx]).sum(1)).mean()
@@ -117,7 +95,7 @@ def fit_head(embeds: np.ndarray, tokens: np.ndarray, hidden: int, steps: int = 3
 
 
 def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, steps: int = 3000,
-                     lr: float = 3e-3, batch: int = 256, seed: int = 0, balance: float = 0.0, groups: int = 19,
+                     lr: float = 3e-3, batch: int = 256, seed: int = 0,
                      min_points: int = 50, rotations: int = 4, progress: bool = True) -> dict:
     """Refit the token head of checkpoint ``ckpt`` on ``samples`` (module docstring) and write the
     checkpoint to ``out`` (atomically); returns the settings and counts stored under
@@ -134,14 +112,13 @@ def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, s
                          f"{model.token_dim}")
     torch.manual_seed(seed)
     emb, tok = collect_pairs(model, samples, min_points, rotations, seed, progress)
-    weights = balance_weights(tok, groups, balance, seed)
     old = model.decoder.heads.token
-    head = fit_head(emb, tok, old[0].out_features, steps, lr, batch, seed=seed, weights=weights)
+    head = fit_head(emb, tok, old[0].out_features, steps, lr, batch, seed=seed)
     state = dict(ck["model"])
     for k, v in head.state_dict().items():
         state[f"decoder.heads.token.{k}"] = v.detach().clone()
     info = {"pairs": int(len(emb)), "scans": len(samples), "steps": steps, "lr": lr, "batch": batch, "seed": seed,
-            "balance": balance, "groups": groups, "min_points": min_points, "rotations": rotations, "source": str(ckpt),
+            "min_points": min_points, "rotations": rotations, "source": str(ckpt),
             "loss": "1 - cos (paper L_token)"}
     ck = {k: ck[k] for k in ("preset", "token_dim", "epoch") if k in ck} | {"model": state, "token_refit": info}
     out = Path(out)
@@ -161,8 +138,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing checkpoint at --out")
     p.add_argument("--steps", type=positive_int, default=3000, help="optimiser steps of the head fit")
     p.add_argument("--seed", type=seed_int, default=0, help="seed of the head's init and batches")
-    p.add_argument("--balance", type=nonneg_float, default=0.0,
-                   help="draw pairs with probability ∝ (pairs in the same teacher-token cluster)^-BALANCE (0 = uniform)")
     p.add_argument("--rotations", type=positive_int, default=4,
                    help="predict each training scan this many times, rotated about z over the circle")
     p.add_argument("--threads", type=nonneg_int, default=0, help="torch CPU threads (0 = torch default)")
@@ -186,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
     samples = load_samples(args.data, "pseudo", args.labels_root, args.limit)
     for st in args.streets:
         samples += load_street(st, "pseudo")
-    info = refit_token_head(args.ckpt, samples, out, steps=args.steps, seed=args.seed, balance=args.balance,
+    info = refit_token_head(args.ckpt, samples, out, steps=args.steps, seed=args.seed,
                             rotations=args.rotations)
     print(f"refit the token head on {info['pairs']} matched segments of {info['scans']} scans "
           f"in {info['wall_s']} s; checkpoint {out}")
