@@ -393,7 +393,7 @@ class DeferredSignals:
     blocked in this thread, so that child processes started inside the block begin with
     them blocked (see :func:`ignore_signals_in_worker`), and :meth:`pending` collects them.
     At exit the handlers and the mask are restored; signals still pending are consumed
-    (they were the same request).
+    (they were the same request; the first is kept in :attr:`signum`).
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -427,8 +427,8 @@ class DeferredSignals:
 
     def __exit__(self, *exc) -> None:
         if self.mask:
-            while signal.sigtimedwait(self.SIGNALS, 0) is not None:
-                pass
+            while (got := signal.sigtimedwait(self.SIGNALS, 0)) is not None:
+                self._record(got.si_signo)
             signal.pthread_sigmask(signal.SIG_SETMASK, self._old_mask)
         if self.handlers:
             for s, h in self._old_handlers.items():

@@ -18,7 +18,6 @@ SIGINT / SIGTERM stop the run with one line naming the last finished epoch kept 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
 import json
 import os
@@ -31,8 +30,8 @@ import numpy as np
 import torch
 
 from ..errors import Interrupted, UserError
-from ..utils import (atomic_write, ensure_writable_file, load_state, nonneg_float, nonneg_int, positive_float,
-                     positive_int, probability, seed_everything, seed_int, torch_device)
+from ..utils import (DeferredSignals, atomic_write, ensure_writable_file, load_state, nonneg_float, nonneg_int,
+                     positive_float, positive_int, probability, seed_everything, seed_int, torch_device)
 from .augment import frankenfrustum, remove_unlabelled, standard_augment, unlabel_non_targets
 from .data import LABELS, Sample, load_samples, load_street
 from .infer import load_checkpoint
@@ -115,29 +114,12 @@ def _save(out: Path, model, opt, sched, preset: Preset, token_dim: int, epoch: i
             w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["step"])
             w.writeheader()
             w.writerows(rows)
-    with _ctrl_c_held():                         # checkpoint and its logs: all three or none replaced
+    with DeferredSignals() as held:              # checkpoint and its logs: all three or none replaced
         atomic_write(out, lambda tmp: torch.save(ck, tmp))
         atomic_write(json_path, json.dumps(rows, indent=0).encode())
         atomic_write(csv_path, _csv)
-
-
-@contextlib.contextmanager
-def _ctrl_c_held():
-    """Hold a SIGINT / SIGTERM that arrives inside the block and deliver it again once the
-    block is done, to the handlers in force before (SIGINT: KeyboardInterrupt); main thread
-    only, elsewhere the block runs as is."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    got: list[int] = []
-    old = {s: signal.signal(s, lambda signum, frame: got.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-    if got:
-        signal.raise_signal(got[0])
+    if held.signum is not None:                  # delivered now, to the handlers in force (SIGINT: KeyboardInterrupt)
+        signal.raise_signal(held.signum)
 
 
 class _Terminated(BaseException):
