@@ -108,7 +108,65 @@ def test_refit_fits_the_head_to_queries_and_keeps_the_rest(tmp_path, one_torch_t
     assert info["pairs"] == len(emb)
     new = torch.load(tmp_path / "r.pt", weights_only=True)
     old = model.state_dict()
-    changed = {k for k in old if not torch.equal(old[k], new["model"][k])}
-    assert changed and all(k.startswith("decoder.heads.token.") for k in changed)
+    assert all(torch.equal(old[k], new["model"][k]) for k in old)        # the paper's shared head too
+    added = set(new["model"]) - set(old)
+    assert added and all(k.startswith("decoder.final_token.") for k in added)
+    assert new["preset"]["model"]["final_token_head"] and not preset.model.final_token_head
     m2, _ = load_model(tmp_path / "r.pt")
-    assert np.array_equal(predict_points(m2, pts)[0], inst)
+    inst2, tok2 = predict_points(m2, pts)
+    assert np.array_equal(inst2, inst) and not np.allclose(tok2, predict_points(m, pts)[1])
+    paper, _ = load_model(tmp_path / "r.pt", token_head="shared")         # the paper's tokens again
+    assert np.array_equal(predict_points(paper, pts)[1], predict_points(m, pts)[1])
+    with pytest.raises(ValueError, match="token_head"):
+        load_model(tmp_path / "r.pt", token_head="aux")
+
+
+def test_final_token_head_gives_the_last_layers_tokens_only(tmp_path, one_torch_thread):
+    from sal_lite.model.infer import load_model, predict_segments
+    from sal_lite.model.network import SALModel
+    from sal_lite.model.presets import CLASSROOM, replace
+    from sal_lite.model.token_refit import refit_token_head
+    from sal_lite.model.data import Sample
+    cfg = replace(CLASSROOM.model, num_queries=8, final_token_head=True)
+    torch.manual_seed(0)
+    model = SALModel(cfg, 8)
+    rng = np.random.default_rng(1)
+    pts = np.c_[rng.uniform(-20, 20, (3000, 3)), rng.uniform(0, 1, 3000)].astype(np.float32)
+    model.train()
+    preds = model([torch.from_numpy(pts)])[0]["preds"]
+    shared = lambda p: torch.nn.functional.normalize(model.decoder.heads.token(p["embed"]), dim=-1)
+    own = lambda p: torch.nn.functional.normalize(model.decoder.final_token(p["embed"]), dim=-1)
+    assert all(torch.allclose(p["tokens"], shared(p)) for p in preds[:-1])      # deep supervision: shared head
+    assert torch.allclose(preds[-1]["tokens"], own(preds[-1]))
+    assert not torch.allclose(preds[-1]["tokens"], shared(preds[-1]), atol=1e-3)
+    # inference (final_only) reads the same head as the eval path's last layer
+    model.eval()
+    with torch.no_grad():
+        full = model([torch.from_numpy(pts)])[0]["preds"][-1]["tokens"]
+        fast = model([torch.from_numpy(pts)], final_only=True)[0]["preds"][-1]["tokens"]
+    assert torch.allclose(full, fast, atol=1e-5)
+    # the refit replaces the final head, nothing else
+    preset = replace(CLASSROOM, model=cfg)
+    ckpt = tmp_path / "m.pt"
+    torch.save({"model": model.state_dict(), "preset": preset.to_dict(), "token_dim": 8, "epoch": 1}, ckpt)
+    m, _ = load_model(ckpt)
+    inst, _, _ = predict_segments(m, pts)
+    assert inst.max() >= 1
+    s = Sample(pts, inst.astype(np.int64), np.eye(int(inst.max()), 8, dtype=np.float32))
+    refit_token_head(ckpt, [s], tmp_path / "r.pt", steps=20, min_points=1, rotations=1, progress=False)
+    new, old = torch.load(tmp_path / "r.pt", weights_only=True)["model"], model.state_dict()
+    changed = {k for k in old if not torch.equal(old[k], new[k])}
+    assert changed and all(k.startswith("decoder.final_token.") for k in changed) and set(new) == set(old)
+
+
+def test_majority_pairs_give_each_fragment_the_segment_holding_most_of_it():
+    from sal_lite.model.token_refit import majority_pairs
+    from sal_lite.evaluate.tokens import match_segments
+    # teacher: one wall (id 1, 8 points) and a car (id 2, 4 points); the prediction splits the wall in two
+    # halves (ids 1, 2), takes the car whole (id 3) and one segment straddles wall and car 2 : 2 (id 4)
+    teacher = np.array([1] * 8 + [2] * 4 + [1, 1, 2, 2])
+    pred = np.array([1] * 4 + [2] * 4 + [3] * 4 + [4] * 4)
+    assert majority_pairs(pred, teacher, min_points=3) == [(1, 1), (2, 1), (3, 2)]
+    assert majority_pairs(pred, teacher, min_points=5) == []                 # fragments below the size cut
+    assert match_segments(pred, teacher, min_points=3) == [(3, 2)]           # IoU > 0.5: the halves are no match
+    assert majority_pairs(np.zeros(4, int), np.ones(4, int)) == []

@@ -307,12 +307,22 @@ def sparse_cross_attention(mha: nn.MultiheadAttention, query: torch.Tensor, key:
 class QueryDecoder(nn.Module):
     """Q queries, L layers, heads after the initial queries and after each layer."""
 
-    def __init__(self, d: int, heads: int, num_queries: int, num_layers: int, ffn: int, token_dim: int):
+    def __init__(self, d: int, heads: int, num_queries: int, num_layers: int, ffn: int, token_dim: int,
+                 final_token_head: bool = False):
         super().__init__()
         self.query = nn.Embedding(num_queries, d)
         self.query_pos = nn.Embedding(num_queries, d)
         self.layers = nn.ModuleList(DecoderLayer(d, heads, ffn) for _ in range(num_layers))
         self.heads = Heads(d, token_dim)
+        # ours: the last layer's token from a head of its own (ModelConfig.final_token_head); the shared
+        # head, deep-supervised on the scan-independent initial queries too, leans every token to their mean
+        self.final_token = mlp(d, d, token_dim, 3) if final_token_head and token_dim > 0 else None
+
+    def _last(self, pred: dict) -> dict:
+        """The last layer's prediction with its token from :attr:`final_token` (if there is one)."""
+        if self.final_token is not None:
+            pred["tokens"] = F.normalize(self.final_token(pred["embed"]), dim=-1)
+        return pred
 
     def forward(self, mem: torch.Tensor, mpos: torch.Tensor, mask_feats: torch.Tensor,
                 final_only: bool = False) -> list[dict]:
@@ -336,4 +346,7 @@ class QueryDecoder(nn.Module):
             q = layer(q, qpos, mem[None], mpos[None], blocked, key)
             if not final_only:
                 preds.append(self.heads(q[0], mask_feats, lazy=lazy))
-        return [self.heads(q[0], mask_feats, lazy=True)] if final_only else preds    # masks: for kept queries
+        if final_only:
+            return [self._last(self.heads(q[0], mask_feats, lazy=True))]      # masks: for kept queries
+        preds[-1] = self._last(preds[-1])
+        return preds

@@ -56,13 +56,24 @@ def load_checkpoint(path: str | Path, preset: str | None = None, token_dim: int 
     return ck
 
 
+#: which head gives the final layer's CLIP tokens: ``final`` — the checkpoint's final-layer head where it
+#: has one (``ModelConfig.final_token_head``, written by ``train`` with it or by ``refit-tokens``; ours), else
+#: the shared one; ``shared`` — the head shared by every decoder layer, trained with the paper's L_token
+TOKEN_HEADS = ("final", "shared")
+
+
 def load_model(path: str | Path, preset: str | None = None, token_dim: int | None = None,
-               device: str = "cpu") -> tuple[SALModel, Preset]:
-    """Model (eval mode) and its preset from a checkpoint written by ``train``."""
+               device: str = "cpu", token_head: str = "final") -> tuple[SALModel, Preset]:
+    """Model (eval mode) and its preset from a checkpoint written by ``train`` (or ``refit-tokens``);
+    ``token_head``: see :data:`TOKEN_HEADS` (``shared``: the paper's tokens of a refitted checkpoint)."""
+    if token_head not in TOKEN_HEADS:
+        raise ValueError(f"token_head {token_head!r}: expected one of {TOKEN_HEADS}")
     ck = load_checkpoint(path, preset, token_dim)
     p = preset_from_dict(ck["preset"])
     model = SALModel(p.model, int(ck["token_dim"]))
     load_state(model, ck["model"], path, "SAL model checkpoint")
+    if token_head == "shared":
+        model.decoder.final_token = None
     model.infer_cfg = p.infer            # predict_points / predict_segments default to the checkpoint's own settings
     return model.to(device).eval(), p
 

@@ -25,6 +25,10 @@ class ModelConfig:
     pos_freqs: int = 0       # 0: positions enter the MLP encodings as xyz; F > 0: as F Fourier frequencies per axis
                              # (sin, cos; wavelengths from 2·coord_scale down to pos_min_wavelength, geometric)
     pos_min_wavelength: float = 2.0  # metres, shortest Fourier wavelength (used when pos_freqs > 0)
+    final_token_head: bool = False  # ours (not in the paper): the last decoder layer's CLIP token comes from a head
+                                    # of its own; the shared head (deep supervision) still serves the earlier layers
+    coarse_memory: bool = False     # ours (not in the paper): the decoder memory also reads the U-Net's coarsest
+                                    # features (its bottleneck) of each voxel's ancestor, not only the stride-1 output
 
 
 @dataclass(frozen=True)

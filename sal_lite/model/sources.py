@@ -32,18 +32,18 @@ def cached(fn: LabelFn) -> LabelFn:
     return source
 
 
-def checkpoint_source(ckpt: str | Path, encoder=None) -> LabelFn:
+def checkpoint_source(ckpt: str | Path, encoder=None, token_head: str = "final") -> LabelFn:
     """Cached label source of a SAL checkpoint. With ``encoder`` its token size must be the
     encoder's (ValueError naming both); without, tokens are unchecked (a GT-trained model has
-    token size 0: class-agnostic evaluation only)."""
+    token size 0: class-agnostic evaluation only). ``token_head``: :data:`~sal_lite.model.infer.TOKEN_HEADS`."""
     from .infer import load_model, predict_points
     if not Path(ckpt).is_file():
         raise FileNotFoundError(f"checkpoint {ckpt}: not found")
     if encoder is None:
-        model, _ = load_model(ckpt)
+        model, _ = load_model(ckpt, token_head=token_head)
     else:
         try:
-            model, _ = load_model(ckpt, token_dim=encoder.dim)
+            model, _ = load_model(ckpt, token_dim=encoder.dim, token_head=token_head)
         except ValueError as e:
             if "token_dim" not in str(e):                  # not a token-size mismatch
                 raise
