@@ -112,20 +112,3 @@ def test_submanifold_conv_gradients_equal_dense_conv3d_gradients():
     assert torch.allclose(feats.grad, _at(d.grad, x.coords), atol=1e-5)
     for k, (dx, dy, dz) in enumerate(OFFSETS_3.tolist()):
         assert torch.allclose(conv.weight.grad[k], w.grad[:, :, dx + 1, dy + 1, dz + 1].T, atol=1e-4)
-
-
-def test_unet_coarse_output_is_the_bottleneck_of_each_voxels_ancestor():
-    """``coarse=True`` (the decoder memory's ``coarse_memory``, ours): every stride-1 voxel gets the
-    bottleneck features of the stride-4 cell that holds it, and the stride-1 output is unchanged."""
-    torch.manual_seed(4)
-    x, _ = _grid(seed=4, density=0.4)
-    net = SparseUNet(CIN, (4, 8, 6)).eval()
-    captured = {}
-    net.enc[-1].register_forward_hook(lambda m, i, o: captured.update(b=o))
-    out, bottleneck = net(x, coarse=True)
-    assert torch.equal(out.feats, net(x).feats)
-    b = captured["b"]
-    assert b.stride == 4 and bottleneck.shape == (len(x.coords), 6)
-    cell = {tuple(c.tolist()): i for i, c in enumerate(b.coords)}
-    want = torch.stack([b.feats[cell[(0, *(c[1:] // 4).tolist())]] for c in x.coords])
-    assert torch.equal(bottleneck, want)

@@ -158,15 +158,3 @@ def test_final_token_head_gives_the_last_layers_tokens_only(tmp_path, one_torch_
     changed = {k for k in old if not torch.equal(old[k], new[k])}
     assert changed and all(k.startswith("decoder.final_token.") for k in changed) and set(new) == set(old)
 
-
-def test_majority_pairs_give_each_fragment_the_segment_holding_most_of_it():
-    from sal_lite.model.token_refit import majority_pairs
-    from sal_lite.evaluate.tokens import match_segments
-    # teacher: one wall (id 1, 8 points) and a car (id 2, 4 points); the prediction splits the wall in two
-    # halves (ids 1, 2), takes the car whole (id 3) and one segment straddles wall and car 2 : 2 (id 4)
-    teacher = np.array([1] * 8 + [2] * 4 + [1, 1, 2, 2])
-    pred = np.array([1] * 4 + [2] * 4 + [3] * 4 + [4] * 4)
-    assert majority_pairs(pred, teacher, min_points=3) == [(1, 1), (2, 1), (3, 2)]
-    assert majority_pairs(pred, teacher, min_points=5) == []                 # fragments below the size cut
-    assert match_segments(pred, teacher, min_points=3) == [(3, 2)]           # IoU > 0.5: the halves are no match
-    assert majority_pairs(np.zeros(4, int), np.ones(4, int)) == []

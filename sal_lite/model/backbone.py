@@ -66,22 +66,15 @@ class SparseUNet(nn.Module):
         self.dec = nn.ModuleList(_blocks(c[i], blocks) for i in range(len(c) - 1))
         self.out_channels = c[0]
 
-    def forward(self, x: SparseTensor, coarse: bool = False):
-        """(V, c0) output features at stride 1; ``coarse``: also (V, cL), the coarsest level's
-        features (the U-Net bottleneck) of each stride-1 voxel's ancestor."""
+    def forward(self, x: SparseTensor) -> SparseTensor:
         x = self.stem(x)
         skips = []
         for down, act, enc in zip(self.down, self.down_act, self.enc):
             skips.append(x)
             x = enc(act(down(x)))
-        if coarse:
-            up = torch.arange(len(skips[0].coords), device=x.feats.device) if skips else None
-            for s in skips:                                                  # fine voxel -> its ancestor
-                up = s.cache[("down", s.stride)][1][up]
-            bottleneck = x.feats if up is None else x.feats.index_select(0, up)
         for i in reversed(range(len(skips))):
             skip = skips[i]
             x = self.up_act[i](self.up[i](x, skip))                      # back to skip's voxels
             x = x.replace(torch.cat([x.feats, skip.feats], 1))            # (V_i, 2 c_i)
             x = self.dec[i](self.fuse_act[i](self.fuse[i](x)))
-        return (x, bottleneck) if coarse else x
+        return x

@@ -49,8 +49,7 @@ class SALModel(nn.Module):
         self.cfg, self.token_dim = cfg, int(token_dim)
         self.backbone = SparseUNet(IN_CHANNELS, tuple(cfg.channels), cfg.blocks)
         c0, d = self.backbone.out_channels, cfg.d_model
-        cm = cfg.channels[-1] if cfg.coarse_memory and len(cfg.channels) > 1 else 0
-        self.mem_proj = nn.Linear(c0 + cm, d)     # ours, with coarse_memory: [stride-1 features, bottleneck]
+        self.mem_proj = nn.Linear(c0, d)
         self.mask_proj = nn.Linear(c0, d)
         self.fourier = FourierFeatures(cfg) if cfg.pos_freqs > 0 else None
         din = self.fourier.dim if self.fourier is not None else 3
@@ -81,15 +80,10 @@ class SALModel(nn.Module):
         obj (Q,), masks (Q, V_i), tokens (Q, D); with ``final_only``, inference, only the last
         layer's), ``point2voxel`` (N_i,) and ``aux_tokens`` (V_i, D) in training mode (else None)."""
         x, p2v, starts = self.voxel_input(points)
-        coarse = self.mem_proj.in_features > self.backbone.out_channels
-        if coarse:
-            out, bottleneck = self.backbone(x, coarse=True)
-            f = out.feats                                                    # (V_total, c0)
-        else:
-            f = self.backbone(x).feats                                       # (V_total, c0)
+        f = self.backbone(x).feats                                           # (V_total, c0)
         centres = (x.coords[:, 1:].to(f.dtype) + 0.5) * self.cfg.voxel_size / self.cfg.coord_scale
         enc = self.fourier(centres) if self.fourier is not None else centres
-        mem, mpos = self.mem_proj(torch.cat([f, bottleneck], 1) if coarse else f), self.pos(enc)
+        mem, mpos = self.mem_proj(f), self.pos(enc)
         mfeat = self.mask_proj(f) + self.mask_pos(enc)                       # (V_total, d)
         outs = []
         for i in range(len(points)):

@@ -27,8 +27,6 @@ class ModelConfig:
     pos_min_wavelength: float = 2.0  # metres, shortest Fourier wavelength (used when pos_freqs > 0)
     final_token_head: bool = False  # ours (not in the paper): the last decoder layer's CLIP token comes from a head
                                     # of its own; the shared head (deep supervision) still serves the earlier layers
-    coarse_memory: bool = False     # ours (not in the paper): the decoder memory also reads the U-Net's coarsest
-                                    # features (its bottleneck) of each voxel's ancestor, not only the stride-1 output
 
 
 @dataclass(frozen=True)

@@ -45,26 +45,8 @@ from .decoder import mlp
 from .infer import load_checkpoint, load_model, predict_segments
 
 
-def majority_pairs(inside: np.ndarray, teacher: np.ndarray, min_points: int = 50) -> list[tuple[int, int]]:
-    """(predicted id, teacher id) for each predicted segment whose labelled part (``inside`` > 0, ids of the
-    prediction on the labelled points) has ≥ ``min_points`` points, more than half of them in one teacher
-    segment (``teacher`` ids, 0 = unlabelled): that segment. Fragments of one surface each get its token."""
-    lab = (inside > 0) & (teacher > 0)
-    if not lab.any():
-        return []
-    p, t = inside[lab].astype(np.int64), teacher[lab].astype(np.int64)
-    size = np.bincount(inside[inside > 0])
-    key, n = np.unique(p * (int(t.max()) + 1) + t, return_counts=True)
-    kp, kt = key // (int(t.max()) + 1), key % (int(t.max()) + 1)
-    order = np.lexsort((-n, kp))                                          # by segment, largest overlap first
-    kp, kt, n = kp[order], kt[order], n[order]
-    first = np.r_[True, kp[1:] != kp[:-1]]
-    return [(int(a), int(b)) for a, b, c in zip(kp[first], kt[first], n[first])
-            if size[a] >= min_points and 2 * c > size[a]]
-
-
 def collect_pairs(model, samples: list[Sample], min_points: int = 50, rotations: int = 1, seed: int = 0,
-                  progress: bool = False, match: str = "iou") -> tuple[np.ndarray, np.ndarray]:
+                  progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(embeds (M, d) float32, teacher tokens (M, D) float32) of every predicted segment of
     ``samples`` whose labelled part matches one of the scan's labelled segments (IoU > 0.5 over the
     labelled points, the camera frustum of a pseudo-labelled scan; both ≥ ``min_points`` points).
@@ -84,9 +66,7 @@ def collect_pairs(model, samples: list[Sample], min_points: int = 50, rotations:
         e = final["embed"][kept].numpy()
         inside = np.where(s.instance > 0, inst, 0)                        # the labelled part of each segment
         sizes = np.bincount(inside, minlength=len(kept) + 1)
-        found = (match_segments(inside, s.instance, min_points) if match == "iou"
-                 else majority_pairs(inside, s.instance, min_points))
-        for p, t in found:
+        for p, t in match_segments(inside, s.instance, min_points):
             if sizes[p] >= min_points:
                 emb.append(e[p - 1])
                 tok.append(s.tokens[t - 1])
@@ -118,7 +98,7 @@ def fit_head(embeds: np.ndarray, tokens: np.ndarray, hidden: int, steps: int = 3
 
 def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, steps: int = 3000,
                      lr: float = 3e-3, batch: int = 256, seed: int = 0,
-                     min_points: int = 50, rotations: int = 4, progress: bool = True, match: str = "iou") -> dict:
+                     min_points: int = 50, rotations: int = 4, progress: bool = True) -> dict:
     """Refit the token head of checkpoint ``ckpt`` on ``samples`` (module docstring) and write the
     checkpoint to ``out`` (atomically); returns the settings and counts stored under
     ``"token_refit"``."""
@@ -133,7 +113,7 @@ def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, s
         raise ValueError(f"refit: training tokens have sizes {sorted(dims)}, the checkpoint's token head "
                          f"{model.token_dim}")
     torch.manual_seed(seed)
-    emb, tok = collect_pairs(model, samples, min_points, rotations, seed, progress, match)
+    emb, tok = collect_pairs(model, samples, min_points, rotations, seed, progress)
     shared = model.decoder.heads.token                    # the paper's head: kept (``load_model(token_head="shared")``)
     head = fit_head(emb, tok, shared[0].out_features, steps, lr, batch, seed=seed)
     state = {k: v for k, v in ck["model"].items() if not k.startswith("decoder.final_token.")}
@@ -141,7 +121,7 @@ def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, s
         state[f"decoder.final_token.{k}"] = v.detach().clone()
     preset = {**ck["preset"], "model": {**ck["preset"]["model"], "final_token_head": True}}
     info = {"pairs": int(len(emb)), "scans": len(samples), "steps": steps, "lr": lr, "batch": batch, "seed": seed,
-            "min_points": min_points, "rotations": rotations, "match": match, "source": str(ckpt),
+            "min_points": min_points, "rotations": rotations, "source": str(ckpt),
             "loss": "1 - cos (paper L_token)"}
     ck = {k: ck[k] for k in ("token_dim", "epoch") if k in ck} | {"preset": preset, "model": state, "token_refit": info}
     out = Path(out)
@@ -163,9 +143,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=seed_int, default=0, help="seed of the head's init and batches")
     p.add_argument("--rotations", type=positive_int, default=4,
                    help="predict each training scan this many times, rotated about z over the circle")
-    p.add_argument("--match", choices=("iou", "majority"), default="iou",
-                   help="pairs: predicted segments matching a teacher segment (IoU > 0.5), or every predicted "
-                        "segment with more than half of its labelled points in one teacher segment")
     p.add_argument("--threads", type=nonneg_int, default=0, help="torch CPU threads (0 = torch default)")
 
 
@@ -188,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
     for st in args.streets:
         samples += load_street(st, "pseudo")
     info = refit_token_head(args.ckpt, samples, out, steps=args.steps, seed=args.seed,
-                            rotations=args.rotations, match=args.match)
+                            rotations=args.rotations)
     print(f"refit the token head on {info['pairs']} matched segments of {info['scans']} scans "
           f"in {info['wall_s']} s; checkpoint {out}")
     return 0
