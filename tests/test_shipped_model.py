@@ -1,6 +1,8 @@
 """The shipped SAL checkpoints (sal_lite/assets, paper §3.4) are the artefacts the Table-1 JSON describes."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -58,4 +60,24 @@ def test_shipped_checkpoints_load_though_they_store_removed_options(stem):
     stored = load_checkpoint(ASSETS / f"{stem}.pt")["preset"]
     assert set(stored["train"]) & set(REMOVED_TRAIN) and not removed_settings(stored)
     model, preset = load_model(ASSETS / f"{stem}.pt")
-    assert preset.model == CLASSROOM.model and preset.train.seq_labels == 0
+    refit = stem == table1.SHIPPED["mix"]                 # its final-layer token head is the refit (ours)
+    assert preset.model == replace(CLASSROOM.model, final_token_head=refit) and preset.train.seq_labels == 0
+    assert (model.decoder.final_token is not None) == refit
+
+
+def test_both_token_heads_of_the_shipped_student_agree_across_the_result_files():
+    """The claims file (notebook 08's live tables) and the Table-1 seeds table measure the shipped
+    seed-0 student's zero-shot PQ on the same four val scans, with the refitted head (ours, "SAL") and
+    with the paper's shared head ("SAL paper loss"): the numbers must be the same, and the refit must
+    not be the paper's head under another name."""
+    from sal_lite.experiments.partial_labels import PAPER_LOSS
+    from sal_lite.experiments.report import CLAIMS_FILE
+    from sal_lite.experiments.results import read_results
+    claims, t1 = read_results(ASSETS / CLAIMS_FILE), read_results(ASSETS / samples.TABLE1_FILE)
+    seeds = {r.variant: r for r in t1.tables["seeds"].rows}
+    for method in ("SAL", PAPER_LOSS):
+        for where in ("frustum", "full"):
+            seed0 = seeds[f"zero_shot:{method}/{where}"].info["per_seed"]["semantic_kitti/pq"][0]
+            assert round(claims.tables["zero_shot"].value(f"{method}/{where}", "semantic_kitti/pq"), 2) == seed0
+    assert claims.tables["zero_shot"].value("SAL/full", "semantic_kitti/pq") != claims.tables["zero_shot"].value(
+        f"{PAPER_LOSS}/full", "semantic_kitti/pq")

@@ -30,7 +30,7 @@ from ..utils import claim_out_dir
 
 VAL_SCANS = samples.VAL_SCANS
 CKPT: Path | None = None                                 # None = the shipped checkpoint (samples.checkpoint())
-QUERIES = ("trash bin", "bench", "tram")   # outside SemanticKITTI's vocabulary; each occurs in the 4 val scans
+QUERIES = ("trash bin", "traffic cone", "bench")   # outside SemanticKITTI's vocabulary; each has objects of >= 50 points in the 4 val scans
 
 
 def resolve_scans(seq, text: str | None) -> list[str]:

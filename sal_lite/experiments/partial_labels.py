@@ -68,6 +68,10 @@ VARIANTS = {
 CONTROLS = ("gtf_filter", "gtf_mix")                                 # the GT-frustum controls of notebook 05
 TABLE1_ROWS = ("naive", "filter", "franken", "mix", "gt")          # the variants of paper Table 1
 SHIPPED = {"mix": "sal_classroom_pseudo", "gt": "sal_classroom_gt"}   # variant -> shipped file stem
+#: ours (not in the paper): variants whose final-layer token head is refitted to their own queries after
+#: training (``refit-tokens``, :mod:`sal_lite.model.token_refit`); segments and the paper's head are kept
+REFIT = ("mix",)
+PAPER_LOSS = "SAL paper loss"                       # the zero-shot rows of the paper's token head (L_token, shared head)
 METRIC = ("class-agnostic PQ x100, semantic oracle, stuff merged, min 50 points; "
           "pq_all = mean over 19 classes, pq_present = mean over classes present in GT")
 _EVAL_KEYS = ("full", "frustum", "per_scan_full", "class_full", "outside", "class_outside", "thing_spans", "sample")
@@ -149,8 +153,21 @@ def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None
         data += load_street(st, labels)
     t0 = time.perf_counter()
     rows = train(variant_preset(name, preset, epochs, seed, queries, extra), data, out, progress=progress)
-    return {"wall_s": round(time.perf_counter() - t0, 1), "steps": len(rows), "scans": len(data),
-            "final_loss": rows[-1].get("loss")}
+    res = {"wall_s": round(time.perf_counter() - t0, 1), "steps": len(rows), "scans": len(data),
+           "final_loss": rows[-1].get("loss")}
+    if name in REFIT:                                      # ours: the token-head refit, in place
+        from ..model.token_refit import refit_token_head
+        res["refit_s"] = refit_token_head(out, data, out, progress=progress)["wall_s"]
+    return res
+
+
+def refit_cli_command(out: str | Path, data: str | Path = "data_samples/kitti/sequences/00",
+                      labels_root: str | Path = "data_samples/pseudo/kitti", streets: tuple = ()) -> list[str]:
+    """The ``python -m sal_lite refit-tokens`` arguments that :func:`train_variant` runs after training a
+    :data:`REFIT` variant into ``out`` (in place; its defaults: 4 rotations, 3000 steps, seed 0)."""
+    return ["refit-tokens", "--ckpt", str(out), "--data", str(data), "--labels-root", str(labels_root),
+            "--limit", str(TRAIN_IDS), *(["--streets", *map(str, streets)] if streets else []),
+            "--threads", "1", "--out", str(out), "--overwrite"]
 
 
 def _worker(job: dict) -> tuple[str, dict]:
@@ -469,7 +486,7 @@ def ship(out_dir: Path) -> dict:
     sizes, assets = {}, samples.assets_dir()
     for name, stem in SHIPPED.items():
         ck = load_checkpoint(out_dir / f"{name}.pt", "SAL training checkpoint")
-        small = {k: ck[k] for k in ("model", "preset", "token_dim", "epoch")}
+        small = {k: ck[k] for k in ("model", "preset", "token_dim", "epoch", "token_refit") if k in ck}
         atomic_write(assets / f"{stem}.pt", lambda tmp: torch.save(small, tmp))
         shutil.copyfile(out_dir / f"{name}.log.json", assets / f"{stem}.log.json")
         sizes[stem] = {"variant": name, "mb": round((assets / f"{stem}.pt").stat().st_size / 1e6, 2)}
@@ -510,6 +527,7 @@ def seed_rows(out_dir: str | Path, seeds: Sequence[int], frames, sample_val, str
             continue
         commands[f"partial_labels:{name}"] = [
             "python -m sal_lite " + " ".join(cli_command(name, c, streets=streets, epochs=epochs, seed=k))
+            + ("; python -m sal_lite " + " ".join(refit_cli_command(c, streets=streets)) if name in REFIT else "")
             for c, k in zip(ckpts, seeds)]
         fit[f"partial_labels:{name}"] = [last_dice(c) for c in ckpts]
         vals = per_seed.setdefault(f"partial_labels:{name}", {})
@@ -519,14 +537,19 @@ def seed_rows(out_dir: str | Path, seeds: Sequence[int], frames, sample_val, str
                 for m in ("pq_all", "pq_present"):
                     vals.setdefault(f"{where}/{m}", []).append(ev[where][m])
         if name == "mix":
+            from ..model.sources import checkpoint_source
             enc = get_encoder()
-            for c in ckpts:
-                zs, _ = zero_shot.zero_shot(samples.kitti_sequence(), {"SAL": str(c)}, enc, [f.scan_id for f in sample_val])
-                for where in ("frustum", "full"):
-                    key = f"zero_shot:SAL/{where}"
-                    commands[key] = commands[f"partial_labels:{name}"]
-                    for m in ("semantic_kitti/pq", "super/pq"):
-                        per_seed.setdefault(key, {}).setdefault(m, []).append(round(zs.value(f"SAL/{where}", m), 2))
+            for c in ckpts:                                # SAL: the shipped tokens (refitted, ours); paper loss: the
+                srcs = {"SAL": checkpoint_source(c, enc),  # shared head the paper's L_token trained
+                        PAPER_LOSS: checkpoint_source(c, enc, token_head="shared")}
+                zs, _ = zero_shot.zero_shot(samples.kitti_sequence(), srcs, enc, [f.scan_id for f in sample_val])
+                for method in srcs:
+                    for where in ("frustum", "full"):
+                        key = f"zero_shot:{method}/{where}"
+                        commands[key] = commands[f"partial_labels:{name}"]
+                        for m in ("semantic_kitti/pq", "super/pq"):
+                            per_seed.setdefault(key, {}).setdefault(m, []).append(
+                                round(zs.value(f"{method}/{where}", m), 2))
     for key, vals in per_seed.items():
         values = {}
         for m, xs in vals.items():
@@ -579,6 +602,8 @@ def run_table1(out_dir: Path, names=tuple(VARIANTS), jobs: int = 2, evaluate_onl
         if (out_dir / f"{name}.pt").is_file():
             cmd = "python -m sal_lite " + " ".join(cli_command(name, out_dir / f"{name}.pt", streets=st_cmd,
                                                                epochs=epochs))
+            if name in REFIT:
+                cmd += "; python -m sal_lite " + " ".join(refit_cli_command(out_dir / f"{name}.pt", streets=st_cmd))
             preds = predict_frames(out_dir / f"{name}.pt", frames)
             ev = evaluate_preds(preds, frames)
             sample_ev = {k: v for k, v in evaluate_preds(preds[:len(sample_val)], sample_val).items()

@@ -141,13 +141,13 @@ WHY_NOT: dict[str, str] = {
                                             "their neighbours and scores 0 on six stuff classes (notebook 06, "
                                             "appendix), whose labels exist only in the frustum and come in pieces",
     "SAL > lifted, frustum": "inside the frustum the baseline is the teacher itself (its segments and image tokens); "
-                             "the model's segments there are weaker than its teacher's and its tokens share an "
-                             "offset that biases every class score (notebook 07, appendix)",
-    "SAL > lifted, full cloud": "seeds 0 and 2 beat the baseline (10.4, 9.1 vs 5.9), seed 1 does not (4.6): the "
-                                "model's class tokens share an offset that biases every class score (notebook 07, "
-                                "appendix), so its full-cloud segments are often named wrong",
-    "gap grows on the full cloud": "it grows only as far as SAL beats the baseline on the full cloud, which one seed "
-                                   "of three does not",
+                             "the student's tokens, even from the refitted head (ours), name its segments less well "
+                             "than the teacher's name theirs: naming efficiency 0.31 against 0.76 on 24 scans of two "
+                             "never-tuned streets (docs/research_log.md)",
+    "SAL > lifted, full cloud": "with the refitted token head (ours) seeds 0 / 1 / 2 give 13.7 / 8.3 / 13.5 vs 5.9 "
+                                "(the paper's head: 10.4 / 4.6 / 9.1); on 24 scans of two never-tuned streets 8.9 vs "
+                                "9.1 (docs/research_log.md)",
+    "gap grows on the full cloud": "it grows only as far as SAL beats the baseline on the full cloud (the row above)",
     "super-classes > default": "unexpected: coarser classes are easier for any token; check the super-class GT mapping",
     "prompt engineering helps (super)": "LiteCLIP learnt from captions that use the class and super-class names "
                                         "themselves, so Table E.1's extra prompts add little (notebook 02)",
@@ -259,7 +259,9 @@ def measure_claims(scans: Sequence[str] | None = None) -> Results:
     sal = checkpoint_source(ckpt, encoder)
     t4 = zs.pseudo_label_scores(frames, with_mask_cache(build_stages(get_config("classroom"))))
     t4["SAL model"] = zs.model_scores(frames, sal)
-    sources = {"SAL": sal, "lifted": str(samples.pseudo_dir())}
+    from .partial_labels import PAPER_LOSS                            # the paper's token head, measured beside
+    sources = {"SAL": sal, PAPER_LOSS: checkpoint_source(ckpt, encoder, token_head="shared"),
+               "lifted": str(samples.pseudo_dir())}
     z, _ = zs.zero_shot(seq, sources, encoder, scans)
     z_ne, _ = prompt_engineering.without_prompt_engineering(seq, sources, encoder, scans)
     return results(zs.pseudo_label_table(t4), z, z_ne, meta={
