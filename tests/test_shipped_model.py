@@ -70,7 +70,7 @@ def test_both_token_heads_of_the_shipped_student_agree_across_the_result_files()
     seed-0 student's zero-shot PQ on the same four val scans, with the refitted head (ours, "SAL") and
     with the paper's shared head ("SAL paper loss"): the numbers must be the same, and the refit must
     not be the paper's head under another name."""
-    from sal_lite.experiments.partial_labels import PAPER_LOSS
+    from sal_lite.experiments.zero_shot import PAPER_LOSS
     from sal_lite.experiments.report import CLAIMS_FILE
     from sal_lite.experiments.results import read_results
     claims, t1 = read_results(ASSETS / CLAIMS_FILE), read_results(ASSETS / samples.TABLE1_FILE)

@@ -71,7 +71,6 @@ SHIPPED = {"mix": "sal_classroom_pseudo", "gt": "sal_classroom_gt"}   # variant 
 #: ours (not in the paper): variants whose final-layer token head is refitted to their own queries after
 #: training (``refit-tokens``, :mod:`sal_lite.model.token_refit`); segments and the paper's head are kept
 REFIT = ("mix",)
-PAPER_LOSS = "SAL paper loss"                       # the zero-shot rows of the paper's token head (L_token, shared head)
 METRIC = ("class-agnostic PQ x100, semantic oracle, stuff merged, min 50 points; "
           "pq_all = mean over 19 classes, pq_present = mean over classes present in GT")
 _EVAL_KEYS = ("full", "frustum", "per_scan_full", "class_full", "outside", "class_outside", "thing_spans", "sample")
@@ -541,7 +540,7 @@ def seed_rows(out_dir: str | Path, seeds: Sequence[int], frames, sample_val, str
             enc = get_encoder()
             for c in ckpts:                                # SAL: the shipped tokens (refitted, ours); paper loss: the
                 srcs = {"SAL": checkpoint_source(c, enc),  # shared head the paper's L_token trained
-                        PAPER_LOSS: checkpoint_source(c, enc, token_head="shared")}
+                        zero_shot.PAPER_LOSS: checkpoint_source(c, enc, token_head="shared")}
                 zs, _ = zero_shot.zero_shot(samples.kitti_sequence(), srcs, enc, [f.scan_id for f in sample_val])
                 for method in srcs:
                     for where in ("frustum", "full"):

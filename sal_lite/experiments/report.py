@@ -259,8 +259,7 @@ def measure_claims(scans: Sequence[str] | None = None) -> Results:
     sal = checkpoint_source(ckpt, encoder)
     t4 = zs.pseudo_label_scores(frames, with_mask_cache(build_stages(get_config("classroom"))))
     t4["SAL model"] = zs.model_scores(frames, sal)
-    from .partial_labels import PAPER_LOSS                            # the paper's token head, measured beside
-    sources = {"SAL": sal, PAPER_LOSS: checkpoint_source(ckpt, encoder, token_head="shared"),
+    sources = {"SAL": sal, zs.PAPER_LOSS: checkpoint_source(ckpt, encoder, token_head="shared"),
                "lifted": str(samples.pseudo_dir())}
     z, _ = zs.zero_shot(seq, sources, encoder, scans)
     z_ne, _ = prompt_engineering.without_prompt_engineering(seq, sources, encoder, scans)

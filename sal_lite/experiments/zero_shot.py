@@ -33,6 +33,9 @@ PSEUDO_LABEL_VARIANTS: dict[str, dict[str, Any]] = {
 }
 AGNOSTIC_METRICS = ("pq", "pq_things", "pq_stuff", "sq")   # means over the classes present in GT
 ZS_METRICS = ("pq", "sq", "pq_things", "pq_stuff", "miou")
+#: the zero-shot rows of the paper's token head (shared by every decoder layer) beside the shipped, refitted
+#: one (ours, ``SAL``): ``checkpoint_source(ckpt, encoder, token_head="shared")``
+PAPER_LOSS = "SAL paper loss"
 
 
 def pseudo_label_scores(frames: Sequence, stages, preset: str = "classroom") -> dict[str, object]:
