@@ -98,7 +98,7 @@ def fit_head(embeds: np.ndarray, tokens: np.ndarray, hidden: int, steps: int = 3
 
 def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, steps: int = 3000,
                      lr: float = 3e-3, batch: int = 256, seed: int = 0,
-                     min_points: int = 50, rotations: int = 4, progress: bool = True, seq_labels: int = 0) -> dict:
+                     min_points: int = 50, rotations: int = 4, progress: bool = True) -> dict:
     """Refit the token head of checkpoint ``ckpt`` on ``samples`` (module docstring) and write the
     checkpoint to ``out`` (atomically); returns the settings and counts stored under
     ``"token_refit"``."""
@@ -113,9 +113,6 @@ def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, s
         raise ValueError(f"refit: training tokens have sizes {sorted(dims)}, the checkpoint's token head "
                          f"{model.token_dim}")
     torch.manual_seed(seed)
-    if seq_labels:                                        # experiment: labels carried from neighbouring scans
-        from .propagate import propagate_samples
-        samples = propagate_samples(samples, seq_labels)
     emb, tok = collect_pairs(model, samples, min_points, rotations, seed, progress)
     shared = model.decoder.heads.token                    # the paper's head: kept (``load_model(token_head="shared")``)
     head = fit_head(emb, tok, shared[0].out_features, steps, lr, batch, seed=seed)
@@ -124,7 +121,7 @@ def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, s
         state[f"decoder.final_token.{k}"] = v.detach().clone()
     preset = {**ck["preset"], "model": {**ck["preset"]["model"], "final_token_head": True}}
     info = {"pairs": int(len(emb)), "scans": len(samples), "steps": steps, "lr": lr, "batch": batch, "seed": seed,
-            "min_points": min_points, "rotations": rotations, "seq_labels": seq_labels, "source": str(ckpt),
+            "min_points": min_points, "rotations": rotations, "source": str(ckpt),
             "loss": "1 - cos (paper L_token)"}
     ck = {k: ck[k] for k in ("token_dim", "epoch") if k in ck} | {"preset": preset, "model": state, "token_refit": info}
     out = Path(out)
@@ -146,8 +143,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=seed_int, default=0, help="seed of the head's init and batches")
     p.add_argument("--rotations", type=positive_int, default=4,
                    help="predict each training scan this many times, rotated about z over the circle")
-    p.add_argument("--seq-labels", type=nonneg_int, default=0,
-                   help="experiment: carry labels from this many scans before / after (model.propagate)")
     p.add_argument("--threads", type=nonneg_int, default=0, help="torch CPU threads (0 = torch default)")
 
 
@@ -170,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
     for st in args.streets:
         samples += load_street(st, "pseudo")
     info = refit_token_head(args.ckpt, samples, out, steps=args.steps, seed=args.seed,
-                            rotations=args.rotations, seq_labels=args.seq_labels)
+                            rotations=args.rotations)
     print(f"refit the token head on {info['pairs']} matched segments of {info['scans']} scans "
           f"in {info['wall_s']} s; checkpoint {out}")
     return 0
