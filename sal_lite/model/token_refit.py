@@ -5,12 +5,13 @@ Why. The decoder's heads are shared by every layer and trained with deep supervi
 (App. A.2): L_token is also applied to the prediction of the *initial* queries, which are the same
 learned vectors for every scan. For them the best token under ``1 − cos`` is the mean of all
 the tokens that query slot was matched to, and the shared token head learns to map every query
-near that mean: in the shipped classroom model a kept query's first-layer token has cosine
+near that mean: in the classroom model the paper's recipe trains, a kept query's first-layer token has cosine
 0.90 with its final token on a scan of a fresh street (docs/research_log.md, the naming entry).
 The final queries do carry what the object is — a head fitted to them alone names the matched
 segments of fresh streets about twice as well — but the jointly trained head reads them through
 the shared offset, so every predicted token leans toward the same direction (the collapse that
-notebook 07 measures) and text prompts find little.
+notebook 07 measures, for the paper's head and this one) and text prompts find little. The shipped
+pseudo-trained checkpoint carries this refit (``partial_labels.REFIT``).
 
 What. With the backbone, decoder, objectness and mask heads frozen (segments unchanged, to the
 bit), the model predicts every training scan as at inference, ``rotations`` times rotated about z
