@@ -350,3 +350,29 @@ def test_options_removed_after_pre_cleanup_are_no_train_flags(flag, capsys):
     with pytest.raises(SystemExit):
         _args(flag, "1")
     assert f"unrecognized arguments: {flag}" in capsys.readouterr().err
+
+
+def test_only_the_refit_variants_are_refitted_and_their_command_says_so(monkeypatch, tmp_path):
+    """table1 refits the REFIT variants (ours) after training, and records the refit-tokens line that
+    does the same (its defaults are refit_token_head's); Table 2 rows (train_variant without refit) are not."""
+    import inspect
+    from sal_lite.experiments import partial_labels as table1
+    from sal_lite.model import token_refit
+    seen = []
+    monkeypatch.setattr(table1, "run_jobs", lambda todo, jobs: seen.extend(todo) or {})
+    table1.train_variants(["mix", "gt", "filter"], "seq", "pseudo", tmp_path, extra_seeds=(1,))
+    assert {(j["name"], j["seed"]): j["refit"] for j in seen} == {
+        ("mix", 0): True, ("gt", 0): False, ("filter", 0): False, ("mix", 1): True, ("gt", 1): False}
+    assert inspect.signature(table1.train_variant).parameters["refit"].default is False
+    line = table1.table1_command("mix", "runs/table1/mix.pt", table1.scale_streets(), table1.SCALE_EPOCHS)
+    train_part, refit_part = line.split("; ")
+    assert train_part == "python -m sal_lite " + " ".join(
+        table1.cli_command("mix", "runs/table1/mix.pt", streets=table1.scale_streets(), epochs=table1.SCALE_EPOCHS))
+    p = argparse.ArgumentParser()
+    token_refit.add_arguments(p)
+    args = p.parse_args(refit_part.split()[4:])
+    defaults = inspect.signature(token_refit.refit_token_head).parameters
+    assert args.ckpt == args.out == "runs/table1/mix.pt" and args.overwrite
+    assert (args.rotations, args.steps, args.seed) == tuple(defaults[k].default for k in ("rotations", "steps", "seed"))
+    assert [str(s) for s in args.streets] == [str(s) for s in table1.scale_streets()]
+    assert "; " not in table1.table1_command("gt", "runs/table1/gt.pt")

@@ -53,11 +53,10 @@ def resolve_scans(seq, text: str | None) -> list[str]:
 
 
 def train_command() -> str:
-    """The command that trains the shipped checkpoint (Table 1's ``mix`` variant, classroom recipe
-    at scale: its rendered streets are built by ``python -m sal_lite table1``)."""
-    from .partial_labels import SCALE_EPOCHS, cli_command, scale_streets
-    return "python -m sal_lite " + " ".join(cli_command("mix", "sal_lite/assets/sal_classroom_pseudo.pt",
-                                                        streets=scale_streets(), epochs=SCALE_EPOCHS))
+    """The commands that make the shipped checkpoint (Table 1's ``mix`` variant, classroom recipe at
+    scale, then its token-head refit; the rendered streets are built by ``python -m sal_lite table1``)."""
+    from .partial_labels import SCALE_EPOCHS, scale_streets, table1_command
+    return table1_command("mix", "sal_lite/assets/sal_classroom_pseudo.pt", scale_streets(), SCALE_EPOCHS)
 
 
 def load_checkpoint_source(arg: Path | None, encoder) -> tuple[Callable | None, str]:

@@ -138,12 +138,15 @@ def scale_streets(root: str | Path | None = None) -> tuple[Path, ...]:
 
 def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None, out: str | Path,
                   preset: str = "classroom", epochs: int | None = None, progress: bool = False,
-                  streets: tuple = (), seed: int = SEED, queries: int | None = None, extra: dict | None = None) -> dict:
+                  streets: tuple = (), seed: int = SEED, queries: int | None = None, extra: dict | None = None,
+                  refit: bool = False) -> dict:
     """Train one variant on the first 12 scans of ``seq_dir`` plus every scan of the rendered
     ``streets`` folders (:mod:`sal_lite.experiments.streets`; in this process; the one code
     path of this module, :mod:`.scaling` and ``reproduce``) with training ``seed`` (and
-    ``queries`` decoder queries, default the preset's; ``extra``: see :func:`variant_preset`); returns
-    wall seconds, steps, scans and final loss."""
+    ``queries`` decoder queries, default the preset's; ``extra``: see :func:`variant_preset`); ``refit``
+    (ours): then refit its token head in place (:mod:`sal_lite.model.token_refit`; Table 1 asks it for the
+    :data:`REFIT` variants, whose tokens the zero-shot tables read). Returns wall seconds, steps, scans and
+    final loss (and ``refit_s``)."""
     from ..model.data import load_samples, load_street
     from ..model.train import train
     labels, _ = VARIANTS[name]
@@ -154,7 +157,7 @@ def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None
     rows = train(variant_preset(name, preset, epochs, seed, queries, extra), data, out, progress=progress)
     res = {"wall_s": round(time.perf_counter() - t0, 1), "steps": len(rows), "scans": len(data),
            "final_loss": rows[-1].get("loss")}
-    if name in REFIT:                                      # ours: the token-head refit, in place
+    if refit:                                              # ours: the token-head refit, in place
         from ..model.token_refit import refit_token_head
         res["refit_s"] = refit_token_head(out, data, out, progress=progress)["wall_s"]
     return res
@@ -162,11 +165,21 @@ def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None
 
 def refit_cli_command(out: str | Path, data: str | Path = "data_samples/kitti/sequences/00",
                       labels_root: str | Path = "data_samples/pseudo/kitti", streets: tuple = ()) -> list[str]:
-    """The ``python -m sal_lite refit-tokens`` arguments that :func:`train_variant` runs after training a
-    :data:`REFIT` variant into ``out`` (in place; its defaults: 4 rotations, 3000 steps, seed 0)."""
+    """The ``python -m sal_lite refit-tokens`` arguments that :func:`train_variant` runs with ``refit``
+    after training into ``out`` (in place; its defaults: 4 rotations, 3000 steps, seed 0)."""
     return ["refit-tokens", "--ckpt", str(out), "--data", str(data), "--labels-root", str(labels_root),
             "--limit", str(TRAIN_IDS), *(["--streets", *map(str, streets)] if streets else []),
             "--threads", "1", "--out", str(out), "--overwrite"]
+
+
+def table1_command(name: str, out: str | Path, streets: tuple = (), epochs: int | None = None,
+                   seed: int = SEED) -> str:
+    """The shell line that makes Table 1's variant ``name`` at ``out`` as ``table1`` does: the ``train``
+    command (:func:`cli_command`) and, for the :data:`REFIT` variants, the ``refit-tokens`` after it."""
+    cmd = "python -m sal_lite " + " ".join(cli_command(name, out, streets=streets, epochs=epochs, seed=seed))
+    if name in REFIT:
+        cmd += "; python -m sal_lite " + " ".join(refit_cli_command(out, streets=streets))
+    return cmd
 
 
 def _worker(job: dict) -> tuple[str, dict]:
@@ -216,7 +229,7 @@ def train_variants(names, seq_dir, pseudo_root, out_dir: Path, preset: str = "cl
     runs = [(n, SEED) for n in names] + [(n, k) for k in extra_seeds if k != SEED for n in names if n in SEEDED]
     todo = [dict(key=run_key(n, k), name=n, seq_dir=str(seq_dir), pseudo_root=str(pseudo_root) if pseudo_root else None,
                  out=str(seed_checkpoint(out_dir, n, k)), preset=preset, epochs=epochs,
-                 streets=tuple(str(x) for x in streets), seed=k) for n, k in runs]
+                 streets=tuple(str(x) for x in streets), seed=k, refit=n in REFIT) for n, k in runs]
     return run_jobs(todo, jobs)
 
 
@@ -524,10 +537,7 @@ def seed_rows(out_dir: str | Path, seeds: Sequence[int], frames, sample_val, str
         ckpts = [seed_checkpoint(out_dir, name, k) for k in seeds]
         if not all(c.is_file() for c in ckpts):
             continue
-        commands[f"partial_labels:{name}"] = [
-            "python -m sal_lite " + " ".join(cli_command(name, c, streets=streets, epochs=epochs, seed=k))
-            + ("; python -m sal_lite " + " ".join(refit_cli_command(c, streets=streets)) if name in REFIT else "")
-            for c, k in zip(ckpts, seeds)]
+        commands[f"partial_labels:{name}"] = [table1_command(name, c, streets, epochs, k) for c, k in zip(ckpts, seeds)]
         fit[f"partial_labels:{name}"] = [last_dice(c) for c in ckpts]
         vals = per_seed.setdefault(f"partial_labels:{name}", {})
         for c in ckpts:
@@ -599,10 +609,7 @@ def run_table1(out_dir: Path, names=tuple(VARIANTS), jobs: int = 2, evaluate_onl
     st_cmd = scale_streets(root) if scale else ()
     for name in VARIANTS:
         if (out_dir / f"{name}.pt").is_file():
-            cmd = "python -m sal_lite " + " ".join(cli_command(name, out_dir / f"{name}.pt", streets=st_cmd,
-                                                               epochs=epochs))
-            if name in REFIT:
-                cmd += "; python -m sal_lite " + " ".join(refit_cli_command(out_dir / f"{name}.pt", streets=st_cmd))
+            cmd = table1_command(name, out_dir / f"{name}.pt", st_cmd, epochs)
             preds = predict_frames(out_dir / f"{name}.pt", frames)
             ev = evaluate_preds(preds, frames)
             sample_ev = {k: v for k, v in evaluate_preds(preds[:len(sample_val)], sample_val).items()
