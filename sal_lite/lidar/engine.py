@@ -30,10 +30,11 @@ from ..masks.records import DEFAULT_PRESET
 from ..utils import seed_everything, timer
 from .dbscan import PAPER_RADII
 from .fusion import FusedMasks, insert_or_merge
-from .refine import MODES, refine
+from .refine import MODES, refine, split_by_clusters
 from .unproject import ids_to_masks, label_point_cloud, to_instance
 
 log = logging.getLogger(__name__)
+CALIB_REFINE = ("none", "edges")        # EngineConfig.calib_refine
 STAGE_KEYS = ("masks", "tokens", "unprojection", "ground", "dbscan", "refine", "fusion")
 
 
@@ -52,6 +53,10 @@ class EngineConfig:
     erode_px: int = 0                     # image-erosion baseline (paper Table 4, "SAM+Erosion"); 0 = off
     min_points: int = 5                   # lidar points a mask needs (not in the paper)
     occlusion_cell_px: int = 0            # z-buffer test (not in the paper); 0 = off
+    deskew: bool = False                  # motion compensation before unprojection (ours; motion.py)
+    calib_refine: str = "none"            # "edges": per-sequence rotation refinement (ours; calibration.py)
+    split_radius: float = 0.0             # > 0: split masks by DBSCAN clusters of this radius (ours; refine.py)
+    split_min_points: int = 10            # ... parts of at least this many points
     fusion_iou: float = 0.01              # multi-view IoU threshold, Table A.1
     token_weighting: str = "mean"         # plain mean over views (see fusion.py)
     refine: str = "replace"               # "replace" (paper) | "filter" | "none"
@@ -65,6 +70,11 @@ class EngineConfig:
     def __post_init__(self) -> None:
         if self.refine not in MODES:
             raise ValueError(f"refine must be one of {MODES}, got {self.refine!r}")
+        if not (isinstance(self.split_radius, (int, float)) and np.isfinite(self.split_radius) and self.split_radius >= 0):
+            raise ValueError(f"split_radius (--split-radius) must be a finite distance >= 0 metres (0 = off), "
+                             f"got {self.split_radius!r}")
+        if self.calib_refine not in CALIB_REFINE:
+            raise ValueError(f"calib_refine must be one of {CALIB_REFINE}, got {self.calib_refine!r}")
         if self.flatten_sort not in ("area", "score"):
             raise ValueError(f"flatten_sort must be 'area' or 'score', got {self.flatten_sort!r}")
         pps = self.points_per_side
@@ -98,6 +108,12 @@ PRESETS: dict[str, EngineConfig] = {
     # ensemble costs little more than one radius).
     "classroom": _from_stage_presets("classroom", mask_preset="classroom"),
 }
+
+
+#: ours, not in the paper (issue #40, docs/design.md "Where stuff loses its label"): the engine steps aimed at
+#: the causes :mod:`sal_lite.lidar.attribution` finds — motion compensation, the calibration refinement, a
+#: 64 x 64 click grid for thin structures and the 3D split of masks; ``get_config(preset, **STUFF_FIXES)``
+STUFF_FIXES: dict[str, Any] = dict(deskew=True, calib_refine="edges", points_per_side=64, split_radius=0.5)
 
 
 def get_config(preset: str = DEFAULT_PRESET, **overrides: Any) -> EngineConfig:
@@ -211,21 +227,43 @@ def _warn(stats: dict, msg: str) -> None:
     stats["warnings"].append(msg)
 
 
-def build_pool(xyz: np.ndarray, stages: Stages, config: EngineConfig, t: dict) -> list:
-    """Ground removal, then the DBSCAN pool on non-ground points (indices into the full scan)."""
+def build_pool(xyz: np.ndarray, stages: Stages, config: EngineConfig, t: dict, trace: dict | None = None) -> list:
+    """Ground removal, then the DBSCAN pool on non-ground points (indices into the full scan).
+    ``trace`` (optional): receives the ground mask as ``trace["ground"]``."""
     with timer(t, "ground"):
         ground = np.asarray(stages.ground(xyz, config.ground), bool)
     if ground.shape != (len(xyz),):
         raise ValueError(f"ground removal returned shape {ground.shape}, expected ({len(xyz)},)")
+    if trace is not None:
+        trace["ground"] = ground
     keep = np.flatnonzero(~ground)
     with timer(t, "dbscan"):
         pool = stages.cluster(xyz[keep], tuple(config.radii), config.min_samples) if len(keep) else []
     return [keep[np.asarray(c, np.int64)] for c in pool]
 
 
-def camera_masks(frame: Frame, cam, stages: Stages, config: EngineConfig, t: dict, stats: dict
-                 ) -> tuple[list, np.ndarray]:
-    """Alg. 1 L6-L10 for one camera -> (lidar masks, (K, D) tokens); empty on bad input."""
+def split_labels(xyz: np.ndarray, ground: np.ndarray | None, stages: Stages, config: EngineConfig, t: dict
+                 ) -> np.ndarray:
+    """(N,) part labels for :func:`sal_lite.lidar.refine.split_by_clusters`: 0 for the ground (the pool's
+    ground mask; computed here without one), 1 + the DBSCAN label at ``config.split_radius`` elsewhere."""
+    from .dbscan import dbscan_ensemble
+    if ground is None:
+        with timer(t, "ground"):
+            ground = np.asarray(stages.ground(xyz, config.ground), bool)
+    keep = np.flatnonzero(~ground)
+    labels = np.zeros(len(xyz), np.int64)                   # 0: the ground, one part of its own
+    with timer(t, "dbscan"):
+        if len(keep):
+            labels[keep] = 1 + dbscan_ensemble(xyz[keep], radii=(config.split_radius,),
+                                               min_samples=config.min_samples)[0]
+    return labels
+
+
+def camera_masks(frame: Frame, cam, stages: Stages, config: EngineConfig, t: dict, stats: dict,
+                 trace: dict | None = None) -> tuple[list, np.ndarray]:
+    """Alg. 1 L6-L10 for one camera -> (lidar masks, (K, D) tokens); empty on bad input.
+    ``trace`` (optional, for :mod:`sal_lite.lidar.attribution`): receives ``covered`` (N,) bool, the
+    points whose pixel lies in a flattened mask, before the ``min_points`` filter."""
     where = f"scan {frame.scan_id!r}, camera {cam.name}"
     if cam.image is None:
         raise ValueError(f"{where}: no image loaded (the engine needs the camera image)")
@@ -251,6 +289,8 @@ def camera_masks(frame: Frame, cam, stages: Stages, config: EngineConfig, t: dic
     with timer(t, "unprojection"):
         ids, kept = label_point_cloud(frame.xyz, flat, cam, config.min_points, config.occlusion_cell_px)
         masks = ids_to_masks(ids, len(kept))
+    if trace is not None:
+        trace["covered"] = label_point_cloud(frame.xyz, flat, cam, 1, config.occlusion_cell_px)[0] > 0
     cs["masks_lidar"] = len(kept)
     with timer(t, "tokens"):
         tokens = np.asarray(stages.encode(cam.image, [flat[i] for i in kept]), np.float32)
@@ -259,31 +299,62 @@ def camera_masks(frame: Frame, cam, stages: Stages, config: EngineConfig, t: dic
     return masks, tokens
 
 
-def pseudo_label_scan(frame: Frame, stages: Stages, config: EngineConfig | None = None) -> PseudoLabel:
+def pseudo_label_scan(frame: Frame, stages: Stages, config: EngineConfig | None = None,
+                      trace: dict | None = None, sequence=None, cache: dict | None = None) -> PseudoLabel:
     """Pseudo-label one scan (paper Alg. 1). ``frame`` needs its camera images loaded.
 
     Returns instance (N,) int32 (0 = unlabelled, 1..K contiguous) and tokens (K, D) float32;
     ``stats`` holds per-stage seconds (``timings``), per-camera mask counts, the number of
-    replaced masks, label coverage and any warnings.
+    replaced masks, label coverage and any warnings. ``trace`` (optional, a dict; the diagnostic
+    :func:`sal_lite.lidar.attribution.trace_scan` reads it) receives what each stage did to each
+    point: ``ground`` (N,) bool and, per camera, ``cameras[i]`` = {``covered``, ``unprojected``
+    (the lidar masks before refinement), ``refined``} (no change to the result).
+
+    ``sequence`` (the scan's :class:`~sal_lite.data.kitti.Sequence`) is needed when ``config.deskew`` or
+    ``config.calib_refine`` is on (:mod:`sal_lite.lidar.prepare`: poses, times and the other scans);
+    ``cache``: a dict kept across the scans of a run, so a sequence's calibration is refined once. The
+    corrections applied are in ``stats["calib_correction"]``.
     """
     config = config or PRESETS["classroom"]
     seed_everything(config.seed)
+    calib: dict = {}
+    if config.deskew or config.calib_refine != "none":
+        if sequence is None:
+            raise ValueError(f"scan {frame.scan_id!r}: deskew / calib_refine need the scan's sequence "
+                             f"(pseudo_label_scan(..., sequence=seq), as the runner passes it)")
+        from .prepare import prepare_frame
+        frame, calib = prepare_frame(frame, sequence, config, cache)
     n = len(frame.points)
     t: dict[str, float] = {k: 0.0 for k in STAGE_KEYS}
     stats: dict[str, Any] = {"scan_id": frame.scan_id, "n_points": n, "cameras": [], "warnings": [],
                              "replaced": 0, "pool_size": 0}
+    if calib:
+        stats["calib_correction"] = calib
     cams = [c for c in frame.cameras if config.cameras is None or c.name in config.cameras]
     if not cams:
         _warn(stats, f"scan {frame.scan_id!r}: no camera to pseudo-label from "
                      f"(frame has {[c.name for c in frame.cameras]}, config.cameras={config.cameras})")
     in_any = any(project_points(frame.xyz, c).valid.any() for c in cams) if n else False
-    pool = build_pool(frame.xyz, stages, config, t) if config.refine != "none" and in_any else []
+    aux: dict = {} if trace is None else trace
+    pool = build_pool(frame.xyz, stages, config, t, aux) if config.refine != "none" and in_any else []
     stats["pool_size"] = len(pool)
+    split = split_labels(frame.xyz, aux.get("ground"), stages, config, t) if config.split_radius > 0 and in_any else None
     fused = FusedMasks(n, stages.dim)
+    if trace is not None:
+        trace.setdefault("ground", np.zeros(n, bool))
+        trace["cameras"] = []
     for cam in cams:
-        masks, tokens = camera_masks(frame, cam, stages, config, t, stats)
+        cam_trace = None if trace is None else {"covered": np.zeros(n, bool)}
+        masks, tokens = camera_masks(frame, cam, stages, config, t, stats, cam_trace)
+        if cam_trace is not None:
+            cam_trace["unprojected"] = list(masks)
+            trace["cameras"].append(cam_trace)
         with timer(t, "refine"):
             masks, kept, n_rep = refine(masks, pool, n, config.refine, config.dbscan_iou)
+            if split is not None:
+                masks, kept = split_by_clusters(masks, kept, split, config.split_min_points)
+        if cam_trace is not None:
+            cam_trace["refined"] = list(masks)
         stats["replaced"] += n_rep
         stats["cameras"][-1]["masks_refined"] = len(masks)
         with timer(t, "fusion"):

@@ -49,7 +49,7 @@ import numpy as np
 from ..data.checks import check_sequence, load_frame
 from ..errors import Interrupted, UserError
 from ..utils import (LOCK_NAME, DeferredSignals, OutputLock, atomic_write, claim_out_dir, ensure_writable_dir,
-                     ignore_signals_in_worker, nonneg_int, positive_int, remove_stale_temps)
+                     ignore_signals_in_worker, nonneg_float, nonneg_int, positive_int, remove_stale_temps)
 from .engine import (STAGE_KEYS, EngineConfig, build_stages, get_config, model_fingerprint,
                      pseudo_label_scan)
 from .pseudo_io import pseudo_path, read_pseudo, write_pseudo
@@ -227,11 +227,13 @@ def process_scan(task: Task, out: str) -> dict:
     t0 = time.perf_counter()
     frame = load_frame(seqs[folder], sid, images=True, labels=False)
     load_s = time.perf_counter() - t0
-    res = pseudo_label_scan(frame, _WORKER["stages"], _WORKER["config"])
+    res = pseudo_label_scan(frame, _WORKER["stages"], _WORKER["config"], sequence=seqs[folder],
+                            cache=_WORKER.setdefault("prepare", {}))
     path = pseudo_path(out, name, sid)
     remove_stale_temps(path)                      # a killed attempt's; never a live writer's
     settings = res.settings(_WORKER["config"]) | {
         "inputs_sha256": inputs_sha256(folder, sid), "models": _WORKER["models"], "sequence": name}
+
     write_pseudo(path, res.instance, res.tokens, settings)
     return {"scan": f"{name}/{sid}", "timings": res.stats["timings"] | {"load": round(load_s, 4)},
             "n_instances": res.stats["n_instances"], "warnings": res.stats["warnings"]}
@@ -413,6 +415,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--erode-px", type=nonneg_int, default=None, help="image-erosion baseline (0 = off)")
     p.add_argument("--points-per-side", type=positive_int, default=None, metavar="N",
                    help="click grid of the mask generator, N x N (litesam / sam; default: the preset's, Table A.1: 32)")
+    g = p.add_argument_group("ours, not in the paper (docs/design.md, 'Where stuff loses its label')")
+    g.add_argument("--deskew", choices=("on", "off"), default=None,
+                   help="motion-compensate each sweep to the camera instant before unprojection, from the "
+                        "sequence's poses and times (sal_lite.lidar.motion; default: the preset's)")
+    g.add_argument("--calib-refine", choices=("edges", "none"), default=None,
+                   help="refine each camera's rotation per sequence from lidar depth edges vs image edges "
+                        "(sal_lite.lidar.calibration; default: the preset's)")
+    g.add_argument("--split-radius", type=nonneg_float, default=None, metavar="M",
+                   help="split each refined mask into its parts in different DBSCAN clusters of radius M "
+                        "metres and the ground (sal_lite.lidar.refine.split_by_clusters; 0 = off; default: the preset's)")
     p.add_argument("--workers", type=positive_int, default=1, help="processes (one scan each)")
     p.add_argument("--shard", default="0/1", help="K/N: this process does scans K, K+N, ... (K from 0)")
     p.add_argument("--overwrite", action="store_true", help="redo scans that already have a file")
@@ -423,7 +435,9 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     config = get_config(args.preset, mask_backend=args.backend, sam_checkpoint=args.sam_checkpoint,
                         token_backend=args.clip, clip_checkpoint=args.clip_checkpoint,
-                        refine=args.refine, erode_px=args.erode_px, points_per_side=args.points_per_side)
+                        refine=args.refine, erode_px=args.erode_px, points_per_side=args.points_per_side,
+                        deskew=None if args.deskew is None else args.deskew == "on",
+                        calib_refine=args.calib_refine, split_radius=args.split_radius)
     s = run_dataset(args.data, args.out, config, args.workers, parse_shard(args.shard),
                     args.overwrite, not args.no_progress)
     print(f"shard {s['shard']}: {s['processed']} scans written, {s['skipped']} already done "

@@ -130,3 +130,32 @@ def pq_curves(x: Sequence[float], curves: Mapping[str, Sequence[float]], ax=None
     ax.grid(alpha=0.3)
     ax.legend()
     return ax
+
+
+def attribution_bars(results: Mapping[str, dict], classes: Sequence[str] | None = None, axes=None,
+                     title: str = "where the GT points in view end"):
+    """Stacked bars, one per class, of the causes of :func:`sal_lite.experiments.stuff_attribution.
+    attribution_on_scans` (share of the class's points in view), one panel per named result."""
+    from ..lidar.attribution import CAUSE_TEXT, CAUSES
+    names = list(results)
+    if axes is None:
+        _, axes = plt.subplots(1, len(names), figsize=(5.2 * len(names), 3.8), dpi=80, sharey=True, squeeze=False)
+        axes = axes[0]
+    colours = plt.get_cmap("tab10")(np.arange(len(CAUSES)))
+    colours[0] = (0.75, 0.75, 0.75, 1.0)                       # kept: grey, the rest stand out
+    for ax, name in zip(axes, names):
+        counts = results[name]["counts"]
+        cls = [c for c in (classes or counts) if c in counts]
+        share = np.array([[counts[c][k] for k in CAUSES] for c in cls], float)
+        share /= share.sum(1, keepdims=True)
+        left = np.zeros(len(cls))
+        for j, k in enumerate(CAUSES):
+            ax.barh(cls, share[:, j], left=left, color=colours[j], label=CAUSE_TEXT[k])
+            left += share[:, j]
+        ax.set_xlim(0, 1)
+        ax.invert_yaxis()
+        ax.set_title(f"{name}: kept {results[name]['coverage_mean']:.2f} (stuff mean)", fontsize=9)
+        ax.set_xlabel("share of the class's points in view")
+    axes[-1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    axes[0].figure.suptitle(title, fontsize=10)
+    return axes
