@@ -534,8 +534,6 @@ CASES: tuple[Case, ...] = (
          ("--image-scale", "[0.01, 4]")),
     Case("erode_neg", "pseudo-label --erode-px -3 (was stored in the settings)",
          (*PL, "--data", "{seq}", "--out", "{outdir}", "--erode-px", "-3"), ("--erode-px", ">= 0", "'-3'")),
-    Case("split_radius_neg", "pseudo-label --split-radius -1",
-         (*PL, "--data", "{seq}", "--out", "{outdir}", "--split-radius", "-1"), ("--split-radius", ">= 0", "'-1'")),
     Case("obj_threshold_nan", "predict --obj-threshold nan (was 0 instances, exit 0)",
          (*PRED, "--obj-threshold", "nan"), ("--obj-threshold", "[0, 1]", "'nan'")),
     Case("obj_threshold_5", "predict --obj-threshold 5", (*PRED, "--obj-threshold", "5"),

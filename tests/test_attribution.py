@@ -1,6 +1,6 @@
 """Where points in view lose their label (sal_lite.lidar.attribution) and the engine steps aimed at the
-causes it finds: motion compensation (lidar.motion), calibration refinement (lidar.calibration) and
-the 3D split of masks (lidar.refine.split_by_clusters). Ours, not in the paper (issue #40)."""
+causes it finds: motion compensation (lidar.motion) and calibration refinement (lidar.calibration).
+Ours, not in the paper (issue #40)."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,7 +9,6 @@ import pytest
 from sal_lite.data.frame import Frame
 from sal_lite.lidar.attribution import CAUSES, attribute, attribution_counts, mask_majority, trace_scan
 from sal_lite.lidar.engine import get_config, pseudo_label_scan
-from sal_lite.lidar.refine import split_by_clusters
 from test_engine import fake_stages, make_frame
 
 SAMPLE = "data_samples/kitti/sequences/00"
@@ -83,27 +82,6 @@ def test_trace_changes_nothing_and_sees_the_bleeding():
     assert bled.sum() > 10 and (codes[bled] == _code("ground")).all()
 
 
-def test_split_by_clusters_keeps_tokens_and_small_parts():
-    labels = np.array([0, 0, 0, 1, 1, 1, 1, 2, -1, 1])
-    masks = [np.arange(10), np.array([3, 4])]
-    out, kept = split_by_clusters(masks, np.array([7, 8]), labels, min_points=3)
-    assert [m.tolist() for m in out] == [[0, 1, 2], [3, 4, 5, 6, 7, 8, 9], [3, 4]]   # 7 and 8 join the largest
-    assert kept.tolist() == [7, 7, 8]
-
-
-def test_engine_split_separates_objects_sharing_a_mask():
-    frame, gt = make_frame()
-    merged = lambda image: [{"segmentation": image.any(-1), "area": int(image.any(-1).sum()), "predicted_iou": 1.0}]
-    config = get_config("classroom", refine="none")
-    one = pseudo_label_scan(frame, fake_stages(generate=merged), config)
-    assert len(np.unique(one.instance[gt > 0])) == 1             # one mask holds both boxes
-    two = pseudo_label_scan(frame, fake_stages(generate=merged), get_config("classroom", refine="none",
-                                                                             split_radius=0.6))
-    a, b = np.unique(two.instance[gt == 1]), np.unique(two.instance[gt == 2])
-    assert len(a) == 1 and len(b) == 1 and a[0] != b[0] and len(two.tokens) >= 2
-    np.testing.assert_allclose(two.tokens[a[0] - 1], two.tokens[b[0] - 1])   # both keep the mask's token
-
-
 def test_deskew_moves_points_to_the_camera_instant():
     from sal_lite.lidar.motion import deskew, firing_times
     pts = np.array([[10, 0, 0, 0], [0, 10, 0, 0], [0, -10, 0, 0], [-10, 1e-9, 0, 0]], np.float32)
@@ -162,3 +140,13 @@ def test_engine_applies_the_sequence_correction_once():
     res2 = pseudo_label_scan(seq.frame(seq.scan_ids[3]), fake_stages(generate=whole), config, sequence=seq,
                              cache=cache)
     assert len(cache["calib"]) == 1 and res2.stats["calib_correction"] == res.stats["calib_correction"]
+
+
+def test_real_kitti_car_points_and_their_causes(real_dir):
+    from sal_lite.experiments.stuff_attribution import kitti_object_attribution
+    r = kitti_object_attribution(real_dir / "kitti_000008")
+    car = r["counts"]["car"]
+    n = sum(car.values())
+    assert n > 4000                                                  # the six labelled cars' points
+    assert car["pixel_class"] == 0                                   # no 2D ground truth on a real frame
+    assert 0.3 < car["kept"] / n < 0.95                              # measured 0.62: LiteSAM joins near cars to the road

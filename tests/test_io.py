@@ -140,14 +140,6 @@ def test_projection_matches_hand_computation():
 
 
 # ---------------------------------------------------------------- real KITTI frame facts
-def _points_in_box(xyz_cam: np.ndarray, obj) -> np.ndarray:
-    c, s = np.cos(obj.rotation_y), np.sin(obj.rotation_y)
-    R = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-    loc = (xyz_cam - obj.location) @ R
-    h, w, l = obj.dims
-    return (np.abs(loc[:, 0]) < l / 2) & (np.abs(loc[:, 2]) < w / 2) & (loc[:, 1] < 0) & (loc[:, 1] > -h)
-
-
 def test_real_kitti_all_points_project_into_image(real_dir):
     frame, _ = load_kitti_object_frame(real_dir / "kitti_000008")
     assert len(frame.points) == 17238
@@ -162,7 +154,7 @@ def test_real_kitti_car_points_inside_2d_boxes(real_dir):
     cars = [o for o in objs if o.type == "Car"]
     assert len(cars) == 6
     for o in cars:
-        inside = _points_in_box(xyz_cam, o)
+        inside = o.contains(xyz_cam)
         assert inside.sum() > 20
         u, v = pr.uv[inside].T
         x1, y1, x2, y2 = o.box2d

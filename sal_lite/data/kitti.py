@@ -424,6 +424,14 @@ class KittiObject:
         R = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
         return (R @ np.stack([x, y, z])).T + self.location
 
+    def contains(self, xyz_cam: np.ndarray) -> np.ndarray:
+        """(N,) bool: the points (rectified camera frame, metres) inside the 3D box."""
+        h, w, l = self.dims
+        c, s = np.cos(self.rotation_y), np.sin(self.rotation_y)
+        d = np.asarray(xyz_cam, np.float64) - self.location
+        u, v = c * d[:, 0] - s * d[:, 2], s * d[:, 0] + c * d[:, 2]      # along the length / the width
+        return (np.abs(u) <= l / 2) & (np.abs(v) <= w / 2) & (d[:, 1] <= 0) & (d[:, 1] >= -h)
+
 
 def read_kitti_objects(path: str | Path) -> list[KittiObject]:
     path = Path(path)

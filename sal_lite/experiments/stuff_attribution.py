@@ -160,3 +160,31 @@ def coverage_table(results: dict[str, dict]) -> str:
         f"{r['teacher_pq']['frustum_present']:.1f} ({r['teacher_pq']['things']:.1f} / {r['teacher_pq']['stuff']:.1f})"
         for r in results.values()) + " |")
     return "\n".join(rows)
+
+
+NOT_CAR = 19        # kitti_object_attribution: the class of every point outside the boxes
+
+
+def kitti_object_attribution(folder: str | Path, classes: Sequence[str] = ("Car",), config=None) -> dict:
+    """The attribution on a KITTI 3D-object frame (``velodyne.bin``, ``image_2.png``, ``calib.txt``,
+    ``label_2.txt``, e.g. ``../shared/real/kitti_000008``): its only GT are the labelled boxes, so the
+    points inside boxes of ``classes`` count as class car (learning id 1) and every other point as one
+    class "not a car" (so a car point is kept when its segment is mostly car points); only the car
+    points are counted. One frame has no sequence, so ``deskew`` / ``calib_refine`` must be off.
+    Returns ``{"counts": {"car": {cause: points}}, "codes": (N,) causes (-1: not counted), "frame"}``."""
+    from ..data import load_kitti_object_frame
+    from ..data.frame import frustum_mask
+    from ..lidar.engine import build_stages, get_config
+    frame, objs = load_kitti_object_frame(folder)
+    config = config or get_config("classroom")
+    cam = frame.cameras[0]
+    xyz_cam = frame.xyz @ cam.T_cam_lidar[:3, :3].T + cam.T_cam_lidar[:3, 3]
+    sem = np.full(len(frame.points), NOT_CAR, np.int64)
+    for o in objs:
+        if o.type in classes:
+            sem[o.contains(xyz_cam)] = 1
+    res, trace = trace_scan(frame, build_stages(config), config)
+    codes = attribute(res.instance, trace, sem, frustum_mask(frame))
+    counts = attribution_counts(codes, sem)
+    return {"counts": {"car": dict(zip(CAUSES, (int(x) for x in counts[1])))}, "codes": codes, "frame": frame,
+            "instance": res.instance}

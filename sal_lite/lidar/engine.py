@@ -30,7 +30,7 @@ from ..masks.records import DEFAULT_PRESET
 from ..utils import seed_everything, timer
 from .dbscan import PAPER_RADII
 from .fusion import FusedMasks, insert_or_merge
-from .refine import MODES, refine, split_by_clusters
+from .refine import MODES, refine
 from .unproject import ids_to_masks, label_point_cloud, to_instance
 
 log = logging.getLogger(__name__)
@@ -55,8 +55,6 @@ class EngineConfig:
     occlusion_cell_px: int = 0            # z-buffer test (not in the paper); 0 = off
     deskew: bool = False                  # motion compensation before unprojection (ours; motion.py)
     calib_refine: str = "none"            # "edges": per-sequence rotation refinement (ours; calibration.py)
-    split_radius: float = 0.0             # > 0: split masks by DBSCAN clusters of this radius (ours; refine.py)
-    split_min_points: int = 10            # ... parts of at least this many points
     fusion_iou: float = 0.01              # multi-view IoU threshold, Table A.1
     token_weighting: str = "mean"         # plain mean over views (see fusion.py)
     refine: str = "replace"               # "replace" (paper) | "filter" | "none"
@@ -70,9 +68,6 @@ class EngineConfig:
     def __post_init__(self) -> None:
         if self.refine not in MODES:
             raise ValueError(f"refine must be one of {MODES}, got {self.refine!r}")
-        if not (isinstance(self.split_radius, (int, float)) and np.isfinite(self.split_radius) and self.split_radius >= 0):
-            raise ValueError(f"split_radius (--split-radius) must be a finite distance >= 0 metres (0 = off), "
-                             f"got {self.split_radius!r}")
         if self.calib_refine not in CALIB_REFINE:
             raise ValueError(f"calib_refine must be one of {CALIB_REFINE}, got {self.calib_refine!r}")
         if self.flatten_sort not in ("area", "score"):
@@ -111,9 +106,9 @@ PRESETS: dict[str, EngineConfig] = {
 
 
 #: ours, not in the paper (issue #40, docs/design.md "Where stuff loses its label"): the engine steps aimed at
-#: the causes :mod:`sal_lite.lidar.attribution` finds — motion compensation, the calibration refinement, a
-#: 64 x 64 click grid for thin structures and the 3D split of masks; ``get_config(preset, **STUFF_FIXES)``
-STUFF_FIXES: dict[str, Any] = dict(deskew=True, calib_refine="edges", points_per_side=64, split_radius=0.5)
+#: the causes :mod:`sal_lite.lidar.attribution` finds — motion compensation, the calibration refinement and a
+#: 64 x 64 click grid for thin structures; ``get_config(preset, **STUFF_FIXES)``
+STUFF_FIXES: dict[str, Any] = dict(deskew=True, calib_refine="edges", points_per_side=64)
 
 
 def get_config(preset: str = DEFAULT_PRESET, **overrides: Any) -> EngineConfig:
@@ -242,23 +237,6 @@ def build_pool(xyz: np.ndarray, stages: Stages, config: EngineConfig, t: dict, t
     return [keep[np.asarray(c, np.int64)] for c in pool]
 
 
-def split_labels(xyz: np.ndarray, ground: np.ndarray | None, stages: Stages, config: EngineConfig, t: dict
-                 ) -> np.ndarray:
-    """(N,) part labels for :func:`sal_lite.lidar.refine.split_by_clusters`: 0 for the ground (the pool's
-    ground mask; computed here without one), 1 + the DBSCAN label at ``config.split_radius`` elsewhere."""
-    from .dbscan import dbscan_ensemble
-    if ground is None:
-        with timer(t, "ground"):
-            ground = np.asarray(stages.ground(xyz, config.ground), bool)
-    keep = np.flatnonzero(~ground)
-    labels = np.zeros(len(xyz), np.int64)                   # 0: the ground, one part of its own
-    with timer(t, "dbscan"):
-        if len(keep):
-            labels[keep] = 1 + dbscan_ensemble(xyz[keep], radii=(config.split_radius,),
-                                               min_samples=config.min_samples)[0]
-    return labels
-
-
 def camera_masks(frame: Frame, cam, stages: Stages, config: EngineConfig, t: dict, stats: dict,
                  trace: dict | None = None) -> tuple[list, np.ndarray]:
     """Alg. 1 L6-L10 for one camera -> (lidar masks, (K, D) tokens); empty on bad input.
@@ -335,10 +313,8 @@ def pseudo_label_scan(frame: Frame, stages: Stages, config: EngineConfig | None 
         _warn(stats, f"scan {frame.scan_id!r}: no camera to pseudo-label from "
                      f"(frame has {[c.name for c in frame.cameras]}, config.cameras={config.cameras})")
     in_any = any(project_points(frame.xyz, c).valid.any() for c in cams) if n else False
-    aux: dict = {} if trace is None else trace
-    pool = build_pool(frame.xyz, stages, config, t, aux) if config.refine != "none" and in_any else []
+    pool = build_pool(frame.xyz, stages, config, t, trace) if config.refine != "none" and in_any else []
     stats["pool_size"] = len(pool)
-    split = split_labels(frame.xyz, aux.get("ground"), stages, config, t) if config.split_radius > 0 and in_any else None
     fused = FusedMasks(n, stages.dim)
     if trace is not None:
         trace.setdefault("ground", np.zeros(n, bool))
@@ -351,8 +327,6 @@ def pseudo_label_scan(frame: Frame, stages: Stages, config: EngineConfig | None 
             trace["cameras"].append(cam_trace)
         with timer(t, "refine"):
             masks, kept, n_rep = refine(masks, pool, n, config.refine, config.dbscan_iou)
-            if split is not None:
-                masks, kept = split_by_clusters(masks, kept, split, config.split_min_points)
         if cam_trace is not None:
             cam_trace["refined"] = list(masks)
         stats["replaced"] += n_rep

@@ -113,30 +113,3 @@ def refine(masks: LidarMasks, pool: LidarMasks, n_points: int, mode: str = "repl
     out, kept, replaced = replace(masks, pool, n_points, iou_threshold)
     return out, kept, int(replaced.sum())
 
-
-def split_by_clusters(masks: LidarMasks, kept: np.ndarray, labels: np.ndarray, min_points: int = 10
-                      ) -> tuple[LidarMasks, np.ndarray]:
-    """Each mask split into its parts that lie in different clusters of ``labels`` (ours, not in the
-    paper; ``EngineConfig.split_radius``): an image mask that spans two objects apart in 3D (a pole in
-    front of a facade, both inside the facade's mask) becomes one segment per object.
-
-    labels: (N,) cluster id per point, -1 for ground or no cluster. Parts of at least ``min_points``
-    points become masks of their own; smaller parts and unclustered points stay with the largest part.
-    Returns (masks, kept) with ``kept`` extended: each part keeps its mask's index (and so its token).
-    """
-    out, idx = [], []
-    labels = np.asarray(labels, np.int64)
-    for m, k in zip(masks, np.asarray(kept, np.int64)):
-        m = np.asarray(m, np.int64)
-        u, inv, cnt = np.unique(labels[m], return_inverse=True, return_counts=True)
-        big = np.flatnonzero((u >= 0) & (cnt >= min_points))
-        if len(big) <= 1:
-            out.append(m)
-            idx.append(k)
-            continue
-        main = big[np.argmax(cnt[big])]
-        part = np.where(np.isin(inv, big), inv, main)
-        for j in big:
-            out.append(m[part == j])
-            idx.append(k)
-    return out, np.asarray(idx, np.int64)

@@ -49,7 +49,7 @@ import numpy as np
 from ..data.checks import check_sequence, load_frame
 from ..errors import Interrupted, UserError
 from ..utils import (LOCK_NAME, DeferredSignals, OutputLock, atomic_write, claim_out_dir, ensure_writable_dir,
-                     ignore_signals_in_worker, nonneg_float, nonneg_int, positive_int, remove_stale_temps)
+                     ignore_signals_in_worker, nonneg_int, positive_int, remove_stale_temps)
 from .engine import (STAGE_KEYS, EngineConfig, build_stages, get_config, model_fingerprint,
                      pseudo_label_scan)
 from .pseudo_io import pseudo_path, read_pseudo, write_pseudo
@@ -422,9 +422,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--calib-refine", choices=("edges", "none"), default=None,
                    help="refine each camera's rotation per sequence from lidar depth edges vs image edges "
                         "(sal_lite.lidar.calibration; default: the preset's)")
-    g.add_argument("--split-radius", type=nonneg_float, default=None, metavar="M",
-                   help="split each refined mask into its parts in different DBSCAN clusters of radius M "
-                        "metres and the ground (sal_lite.lidar.refine.split_by_clusters; 0 = off; default: the preset's)")
     p.add_argument("--workers", type=positive_int, default=1, help="processes (one scan each)")
     p.add_argument("--shard", default="0/1", help="K/N: this process does scans K, K+N, ... (K from 0)")
     p.add_argument("--overwrite", action="store_true", help="redo scans that already have a file")
@@ -437,7 +434,7 @@ def run(args: argparse.Namespace) -> int:
                         token_backend=args.clip, clip_checkpoint=args.clip_checkpoint,
                         refine=args.refine, erode_px=args.erode_px, points_per_side=args.points_per_side,
                         deskew=None if args.deskew is None else args.deskew == "on",
-                        calib_refine=args.calib_refine, split_radius=args.split_radius)
+                        calib_refine=args.calib_refine)
     s = run_dataset(args.data, args.out, config, args.workers, parse_shard(args.shard),
                     args.overwrite, not args.no_progress)
     print(f"shard {s['shard']}: {s['processed']} scans written, {s['skipped']} already done "
