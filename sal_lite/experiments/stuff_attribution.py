@@ -105,10 +105,7 @@ def attribution_on_scans(jobs: Sequence[tuple], masks: str = "engine", config=No
                 raise RuntimeError(f"{pseudo_file}: the traced pseudo-labels differ from this file "
                                    f"(built with other weights or settings? rebuild it)")
         sem = gt_learning(frame.labels, sid)[0]
-        if config.deskew or config.calib_refine != "none":             # the pixels the engine saw
-            from ..lidar.prepare import prepare_frame
-            frame = prepare_frame(frame, seq, config, calib)[0]
-        pix = pixel_classes(frame, seq.root) if (Path(seq.root) / "gt2d").is_dir() else None
+        pix = pixel_classes(trace["frame"], seq.root) if (Path(seq.root) / "gt2d").is_dir() else None
         total += attribution_counts(attribute(res.instance, trace, sem, in_view, pix), sem)
         preds.append(res.instance)
         gts.append(frame.labels)

@@ -285,8 +285,9 @@ def pseudo_label_scan(frame: Frame, stages: Stages, config: EngineConfig | None 
     ``stats`` holds per-stage seconds (``timings``), per-camera mask counts, the number of
     replaced masks, label coverage and any warnings. ``trace`` (optional, a dict; the diagnostic
     :func:`sal_lite.lidar.attribution.trace_scan` reads it) receives what each stage did to each
-    point: ``ground`` (N,) bool and, per camera, ``cameras[i]`` = {``covered``, ``unprojected``
-    (the lidar masks before refinement), ``refined``} (no change to the result).
+    point: ``ground`` (N,) bool, ``frame`` (the frame as labelled, after :mod:`sal_lite.lidar.prepare`) and,
+    per camera, ``cameras[i]`` = {``covered``, ``unprojected`` (the lidar masks before refinement),
+    ``refined``} (no change to the result).
 
     ``sequence`` (the scan's :class:`~sal_lite.data.kitti.Sequence`) is needed when ``config.deskew`` or
     ``config.calib_refine`` is on (:mod:`sal_lite.lidar.prepare`: poses, times and the other scans);
@@ -318,7 +319,7 @@ def pseudo_label_scan(frame: Frame, stages: Stages, config: EngineConfig | None 
     fused = FusedMasks(n, stages.dim)
     if trace is not None:
         trace.setdefault("ground", np.zeros(n, bool))
-        trace["cameras"] = []
+        trace["frame"], trace["cameras"] = frame, []
     for cam in cams:
         cam_trace = None if trace is None else {"covered": np.zeros(n, bool)}
         masks, tokens = camera_masks(frame, cam, stages, config, t, stats, cam_trace)

@@ -112,4 +112,3 @@ def refine(masks: LidarMasks, pool: LidarMasks, n_points: int, mode: str = "repl
         return out, kept, 0
     out, kept, replaced = replace(masks, pool, n_points, iou_threshold)
     return out, kept, int(replaced.sum())
-

@@ -233,7 +233,6 @@ def process_scan(task: Task, out: str) -> dict:
     remove_stale_temps(path)                      # a killed attempt's; never a live writer's
     settings = res.settings(_WORKER["config"]) | {
         "inputs_sha256": inputs_sha256(folder, sid), "models": _WORKER["models"], "sequence": name}
-
     write_pseudo(path, res.instance, res.tokens, settings)
     return {"scan": f"{name}/{sid}", "timings": res.stats["timings"] | {"load": round(load_s, 4)},
             "n_instances": res.stats["n_instances"], "warnings": res.stats["warnings"]}
