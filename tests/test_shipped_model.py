@@ -60,9 +60,10 @@ def test_shipped_checkpoints_load_though_they_store_removed_options(stem):
     stored = load_checkpoint(ASSETS / f"{stem}.pt")["preset"]
     assert set(stored["train"]) & set(REMOVED_TRAIN) and not removed_settings(stored)
     model, preset = load_model(ASSETS / f"{stem}.pt")
-    refit = stem == table1.SHIPPED["mix"]                 # its final-layer token head is the refit (ours)
-    assert preset.model == replace(CLASSROOM.model, final_token_head=refit) and preset.train.seq_labels == 0
-    assert (model.decoder.final_token is not None) == refit
+    refit = stem == table1.SHIPPED["mix"]                 # its final-layer token head and namer are the refit (ours)
+    assert preset.model == replace(CLASSROOM.model, final_token_head=refit, segment_namer=128 if refit else 0)
+    assert preset.train.seq_labels == 0
+    assert (model.decoder.final_token is not None) == refit and (model.namer is not None) == refit
 
 
 def test_both_token_heads_of_the_shipped_student_agree_across_the_result_files():

@@ -104,7 +104,8 @@ def test_refit_fits_the_head_to_queries_and_keeps_the_rest(tmp_path, one_torch_t
     s = Sample(pts, label, tok)
     emb, t = collect_pairs(m, [s], min_points=1)
     assert len(emb) == len(np.unique(label[label > 0])) and emb.shape[1] == preset.model.d_model
-    info = refit_token_head(ckpt, [s], tmp_path / "r.pt", steps=50, min_points=1, rotations=1, progress=False)
+    info = refit_token_head(ckpt, [s], tmp_path / "r.pt", steps=50, min_points=1, rotations=1, progress=False,
+                            namer=0)
     assert info["pairs"] == len(emb)
     new = torch.load(tmp_path / "r.pt", weights_only=True)
     old = model.state_dict()
@@ -153,8 +154,81 @@ def test_final_token_head_gives_the_last_layers_tokens_only(tmp_path, one_torch_
     inst, _, _ = predict_segments(m, pts)
     assert inst.max() >= 1
     s = Sample(pts, inst.astype(np.int64), np.eye(int(inst.max()), 8, dtype=np.float32))
-    refit_token_head(ckpt, [s], tmp_path / "r.pt", steps=20, min_points=1, rotations=1, progress=False)
+    refit_token_head(ckpt, [s], tmp_path / "r.pt", steps=20, min_points=1, rotations=1, progress=False, namer=0)
     new, old = torch.load(tmp_path / "r.pt", weights_only=True)["model"], model.state_dict()
     changed = {k for k in old if not torch.equal(old[k], new[k])}
     assert changed and all(k.startswith("decoder.final_token.") for k in changed) and set(new) == set(old)
 
+
+
+def _shapes(rng, n, kind):
+    """n segments of 200 points at random azimuths and ranges: kind 0 a vertical pole (0.2 m wide, 3 m
+    tall), kind 1 a flat ground patch (3 x 3 m)."""
+    out = []
+    for _ in range(n):
+        az, r = rng.uniform(-np.pi, np.pi), rng.uniform(5, 30)
+        c = np.array([r * np.cos(az), r * np.sin(az), -1.7])
+        if kind == 0:
+            d = np.c_[rng.uniform(-0.1, 0.1, (200, 2)), rng.uniform(0, 3, 200)]
+        else:
+            d = np.c_[rng.uniform(-1.5, 1.5, (200, 2)), rng.normal(0, 0.02, 200)]
+        out.append(np.c_[c + d, rng.uniform(0, 1, 200)].astype(np.float32))
+    return out
+
+
+def test_segment_sets_do_not_depend_on_azimuth_and_the_namer_learns_shapes(one_torch_thread):
+    from sal_lite.model.augment import rotate_z
+    from sal_lite.model.namer import fit_namer, segment_sets
+    rng = np.random.default_rng(0)
+    segs = _shapes(rng, 3, 0) + _shapes(rng, 3, 1)
+    pts = np.concatenate(segs)
+    inst = np.repeat(np.arange(1, 7), 200)
+    a, g = segment_sets(pts, inst, 6, 64)
+    b, h = segment_sets(rotate_z(pts, 1.1), inst, 6, 64)              # the same scan, turned about z
+    assert np.allclose(a, b, atol=1e-4) and np.allclose(g, h, atol=1e-4)
+    assert np.allclose(g[:3, 5], 3 / 12 ** 0.5, atol=0.08) and np.all(g[3:, 5] < 0.05)   # height spread: poles, patches
+    assert np.allclose(g[:, 2], np.log(200))
+    # poles -> token e0, patches -> e1; named at unseen azimuths and ranges
+    train = [_shapes(rng, 40, k) for k in (0, 1)]
+    sets, glob = segment_sets(np.concatenate(train[0] + train[1]), np.repeat(np.arange(1, 81), 200), 80, 128)
+    tokens = np.repeat(np.eye(2, 8, dtype=np.float32), 40, axis=0)
+    namer = fit_namer(sets, glob, tokens, set_points=32, steps=150, seed=0)
+    test = _shapes(rng, 10, 0) + _shapes(rng, 10, 1)
+    y = namer.name_segments(np.concatenate(test), np.repeat(np.arange(1, 21), 200), 20)
+    assert np.array_equal(y[:, :2].argmax(1), np.repeat([0, 1], 10))
+    assert np.allclose(np.linalg.norm(y, axis=1), 1, atol=1e-5)
+    again = fit_namer(sets, glob, tokens, set_points=32, steps=150, seed=0)
+    assert np.array_equal(again.name_segments(np.concatenate(test), np.repeat(np.arange(1, 21), 200), 20), y)
+
+
+def test_refit_fits_a_segment_namer_that_names_the_segments(tmp_path, one_torch_thread):
+    from sal_lite.model.data import Sample
+    from sal_lite.model.infer import load_model, predict_points
+    from sal_lite.model.network import SALModel
+    from sal_lite.model.presets import CLASSROOM, replace
+    from sal_lite.model.token_refit import refit_token_head
+    from sal_lite.model.train import train
+    preset = replace(CLASSROOM, model=replace(CLASSROOM.model, num_queries=8))
+    torch.manual_seed(0)
+    model = SALModel(preset.model, 8)
+    ckpt = tmp_path / "m.pt"
+    torch.save({"model": model.state_dict(), "preset": preset.to_dict(), "token_dim": 8, "epoch": 1}, ckpt)
+    rng = np.random.default_rng(2)
+    pts = np.c_[rng.uniform(-20, 20, (3000, 3)), rng.uniform(0, 1, 3000)].astype(np.float32)
+    m, _ = load_model(ckpt)
+    inst, _ = predict_points(m, pts)
+    s = Sample(pts, inst.astype(np.int64), np.eye(int(inst.max()), 8, dtype=np.float32))
+    info = refit_token_head(ckpt, [s], tmp_path / "r.pt", steps=20, min_points=1, rotations=1, progress=False,
+                            namer=16, namer_steps=20)
+    assert info["namer"]["set_points"] == 16 and info["namer"]["teacher_segments"] == int(inst.max())
+    new = torch.load(tmp_path / "r.pt", weights_only=True)
+    added = set(new["model"]) - set(model.state_dict())
+    assert {k.split(".")[0] for k in added} == {"decoder", "namer"} and new["preset"]["model"]["segment_namer"] == 16
+    named, _ = load_model(tmp_path / "r.pt")
+    inst2, tok2 = predict_points(named, pts)
+    assert np.array_equal(inst2, inst)                                     # segments unchanged
+    assert np.array_equal(tok2, named.namer.name_segments(pts, inst2, int(inst2.max())))
+    query, _ = load_model(tmp_path / "r.pt", token_head="query")          # the refitted query head's tokens
+    assert query.namer is None and not np.allclose(predict_points(query, pts)[1], tok2)
+    with pytest.raises(ValueError, match="segment_namer is fitted by refit-tokens"):
+        train(replace(preset, model=replace(preset.model, segment_namer=16)), [s], tmp_path / "t.pt", progress=False)

@@ -141,12 +141,12 @@ WHY_NOT: dict[str, str] = {
                                             "their neighbours and scores 0 on six stuff classes (notebook 06, "
                                             "appendix), whose labels exist only in the frustum and come in pieces",
     "SAL > lifted, frustum": "inside the frustum the baseline is the teacher itself (its segments and image tokens); "
-                             "the student's tokens, even from the refitted head (ours), name its segments less well "
-                             "than the teacher's name theirs: naming efficiency 0.31 against 0.76 on 24 scans of two "
+                             "the student's tokens, even from the segment namer (ours), name its segments less well "
+                             "than the teacher's name theirs: naming efficiency 0.41 against 0.72 on 24 scans of two "
                              "never-tuned streets (docs/research_log.md)",
-    "SAL > lifted, full cloud": "with the refitted token head (ours) seeds 0 / 1 / 2 give 13.7 / 8.3 / 13.5 vs 5.9 "
-                                "(the paper's head: 10.4 / 4.6 / 9.1); on 24 scans of two never-tuned streets 8.9 vs "
-                                "9.1 (docs/research_log.md)",
+    "SAL > lifted, full cloud": "with the segment namer (ours) seeds 0 / 1 / 2 give 14.9 / 10.3 / 10.7 vs 5.9 "
+                                "(the paper's head: 10.4 / 4.6 / 9.1); on 24 scans of two never-tuned streets 14.1 vs "
+                                "10.2 (docs/research_log.md)",
     "gap grows on the full cloud": "it grows only as far as SAL beats the baseline on the full cloud (the row above)",
     "super-classes > default": "unexpected: coarser classes are easier for any token; check the super-class GT mapping",
     "prompt engineering helps (super)": "LiteCLIP learnt from captions that use the class and super-class names "

@@ -56,10 +56,12 @@ def load_checkpoint(path: str | Path, preset: str | None = None, token_dim: int 
     return ck
 
 
-#: which head gives the final layer's CLIP tokens: ``final`` — the checkpoint's final-layer head where it
-#: has one (``ModelConfig.final_token_head``, written by ``train`` with it or by ``refit-tokens``; ours), else
-#: the shared one; ``shared`` — the head shared by every decoder layer, trained with the paper's L_token
-TOKEN_HEADS = ("final", "shared")
+#: where the final layer's CLIP tokens come from: ``final`` — the checkpoint's segment namer where it has one
+#: (``ModelConfig.segment_namer``, fitted by ``refit-tokens``; ours), else its final-layer query head (``query``);
+#: ``query`` — the final-layer head where the checkpoint has one (``ModelConfig.final_token_head``, written by
+#: ``train`` with it or by ``refit-tokens``; ours), else the shared one; ``shared`` — the head shared by every
+#: decoder layer, trained with the paper's L_token
+TOKEN_HEADS = ("final", "query", "shared")
 
 
 def load_model(path: str | Path, preset: str | None = None, token_dim: int | None = None,
@@ -72,6 +74,8 @@ def load_model(path: str | Path, preset: str | None = None, token_dim: int | Non
     p = preset_from_dict(ck["preset"])
     model = SALModel(p.model, int(ck["token_dim"]))
     load_state(model, ck["model"], path, "SAL model checkpoint")
+    if token_head in ("query", "shared"):
+        model.namer = None
     if token_head == "shared":
         model.decoder.final_token = None
     model.infer_cfg = p.infer            # predict_points / predict_segments default to the checkpoint's own settings
@@ -148,13 +152,15 @@ def predict_segments(model: SALModel, points: np.ndarray, cfg: InferConfig | Non
 
 def predict_points(model: SALModel, points: np.ndarray, cfg: InferConfig | None = None,
                    final_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """One scan (N, 4) float32 -> (instance (N,) int32 0..K, tokens (K, D) float32).
-
-    An empty scan gives empty outputs. cfg defaults to the checkpoint preset's InferConfig.
+    """One scan (N, 4) float32 -> (instance (N,) int32 0..K, tokens (K, D) float32): each segment's
+    token from the model's segment namer where it has one (``model.namer``, :mod:`.namer`; ours), else
+    from its query. An empty scan gives empty outputs. cfg defaults to the checkpoint preset's InferConfig.
     """
     inst, final, kept = predict_segments(model, points, cfg, final_only)
     if not final:
         return inst, np.zeros((0, model.token_dim), np.float32)
+    if getattr(model, "namer", None) is not None:
+        return inst, model.namer.name_segments(points, inst, len(kept))
     return inst, final["tokens"][kept].numpy().astype(np.float32)
 
 

@@ -14,6 +14,7 @@ from torch import nn
 
 from .backbone import SparseUNet
 from .decoder import QueryDecoder, mlp
+from .namer import SegmentNamer
 from .presets import ModelConfig
 from .sparse import SparseTensor, voxel_mean, voxelize
 
@@ -58,6 +59,9 @@ class SALModel(nn.Module):
         self.decoder = QueryDecoder(d, cfg.heads, cfg.num_queries, cfg.num_layers, cfg.ffn_dim, self.token_dim,
                                     cfg.final_token_head)
         self.aux_token = mlp(c0, c0, self.token_dim, 2) if self.token_dim > 0 else None
+        # ours: names the predicted segments from their points (fitted after training, model.namer)
+        self.namer = (SegmentNamer(self.token_dim, set_points=cfg.segment_namer)
+                      if cfg.segment_namer > 0 and self.token_dim > 0 else None)
 
     def voxel_input(self, points: list[torch.Tensor]):
         """Voxelise a batch. Returns SparseTensor (V_total, 7), per-scan point2voxel (into the

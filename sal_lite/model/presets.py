@@ -27,6 +27,8 @@ class ModelConfig:
     pos_min_wavelength: float = 2.0  # metres, shortest Fourier wavelength (used when pos_freqs > 0)
     final_token_head: bool = False  # ours (not in the paper): the last decoder layer's CLIP token comes from a head
                                     # of its own; the shared head (deep supervision) still serves the earlier layers
+    segment_namer: int = 0  # ours: > 0, each segment's token comes from the segment namer (model.namer), which reads
+                            # this many of its points; fitted by refit-tokens after training, never by train (0 = off)
 
 
 @dataclass(frozen=True)

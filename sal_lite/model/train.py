@@ -210,6 +210,9 @@ def train(preset: Preset, samples: list[Sample], out: str | Path, resume: bool =
     """
     from tqdm import tqdm
     out, t = Path(out), preset.train
+    if preset.model.segment_namer:
+        raise ValueError(f"preset {preset.name!r}: model.segment_namer is fitted by refit-tokens after training, "
+                         f"not by train; expected 0")
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     rank, world = _dist()
     if t.seq_labels > 0:                             # every step on sequence labels
