@@ -159,7 +159,7 @@ def predict_points(model: SALModel, points: np.ndarray, cfg: InferConfig | None 
     inst, final, kept = predict_segments(model, points, cfg, final_only)
     if not final:
         return inst, np.zeros((0, model.token_dim), np.float32)
-    if getattr(model, "namer", None) is not None:
+    if model.namer is not None:
         return inst, model.namer.name_segments(points, inst, len(kept))
     return inst, final["tokens"][kept].numpy().astype(np.float32)
 

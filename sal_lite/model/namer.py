@@ -46,6 +46,8 @@ def segment_sets(points: np.ndarray, inst: np.ndarray, k: int, set_points: int,
     rng = np.random.default_rng(0) if rng is None else rng
     points = np.asarray(points, np.float32)
     inst = np.asarray(inst, np.int64)
+    if len(inst) == 0:
+        return np.zeros((k, set_points, POINT_FEATURES), np.float32), np.zeros((k, GLOBAL_FEATURES), np.float32)
     counts = np.bincount(inst, minlength=k + 1)[:k + 1]
     n = np.maximum(counts[1:], 1).astype(np.float64)
     xyz = points[:, :3].astype(np.float64)
@@ -63,11 +65,11 @@ def segment_sets(points: np.ndarray, inst: np.ndarray, k: int, set_points: int,
                                           sa * sa * cxx - 2 * ca * sa * cxy + ca * ca * cyy,    # tangential
                                           czz], 1), 0))
     order = np.argsort(inst + rng.random(len(inst)) * 0.5)                    # by segment, random within
-    starts = np.cumsum(counts)[:k] if k else np.zeros(0, np.int64)            # first point of segments 1..k
+    starts = np.cumsum(counts)[:k]                                            # first point of segments 1..k
     real = counts[1:] > 0
-    pick = order[np.minimum(starts[:, None] + np.arange(set_points)[None] % np.maximum(counts[1:], 1)[:, None],
-                            len(order) - 1)] if len(order) else np.zeros((k, set_points), np.int64)
-    drawn = points[pick].astype(np.float64) if len(order) else np.zeros((k, set_points, 4))
+    within = np.arange(set_points)[None] % np.maximum(counts[1:], 1)[:, None]  # cycles through a small segment
+    pick = order[np.minimum(starts[:, None] + within, len(order) - 1)]        # (an empty one: zeroed below)
+    drawn = points[pick].astype(np.float64)
     d = drawn[..., :3] - c[:, None]
     cs, sn = ca[:, None], sa[:, None]
     loc = np.stack([cs * d[..., 0] + sn * d[..., 1], -sn * d[..., 0] + cs * d[..., 1], d[..., 2]], -1)
@@ -128,7 +130,7 @@ def fit_namer(sets: np.ndarray, glob: np.ndarray, tokens: np.ndarray, set_points
     for _ in tqdm(range(steps), desc="namer: fit", unit="step", disable=not progress):
         idx = torch.from_numpy(rng.integers(0, len(x), batch))
         pick = torch.from_numpy(rng.integers(0, S, (batch, set_points)))
-        xb = torch.gather(x[idx], 1, pick[..., None].expand(-1, -1, x.shape[2])).clone()
+        xb = torch.gather(x[idx], 1, pick[..., None].expand(-1, -1, x.shape[2]))
         xb[torch.from_numpy(rng.random(batch) < 0.5), :, 1] *= -1                # mirror: tangential axis
         loss = (1 - (namer(xb, g[idx]) * t[idx]).sum(1)).mean()
         opt.zero_grad(set_to_none=True)
