@@ -204,6 +204,7 @@ def test_segment_sets_do_not_depend_on_azimuth_and_the_namer_learns_shapes(one_t
 def test_refit_fits_a_segment_namer_that_names_the_segments(tmp_path, one_torch_thread):
     from sal_lite.model.data import Sample
     from sal_lite.model.infer import load_model, predict_points
+    from sal_lite.model.namer import SHARPEN, segment_sets
     from sal_lite.model.network import SALModel
     from sal_lite.model.presets import CLASSROOM, replace
     from sal_lite.model.token_refit import refit_token_head
@@ -228,7 +229,37 @@ def test_refit_fits_a_segment_namer_that_names_the_segments(tmp_path, one_torch_
     inst2, tok2 = predict_points(named, pts)
     assert np.array_equal(inst2, inst)                                     # segments unchanged
     assert np.array_equal(tok2, named.namer.name_segments(pts, inst2, int(inst2.max())))
+    # the calibration's means: the namer's raw tokens of the scan's predicted segments, the teacher's tokens
+    nm = named.namer
+    raw = nm.raw_tokens(*segment_sets(pts, inst2, int(inst2.max()), 16))
+    assert info["namer"]["sharpen"] == SHARPEN and info["namer"]["calibration_segments"] == int(inst2.max())
+    assert np.allclose(nm.namer_mean.numpy(), raw.numpy().mean(0), atol=1e-5)
+    assert np.allclose(nm.teacher_mean.numpy(), s.tokens.mean(0), atol=1e-6)
+    assert np.allclose(tok2, nm.calibrate(raw).numpy(), atol=1e-6) and not np.allclose(tok2, raw.numpy(), atol=1e-3)
     query, _ = load_model(tmp_path / "r.pt", token_head="query")          # the refitted query head's tokens
     assert query.namer is None and not np.allclose(predict_points(query, pts)[1], tok2)
     with pytest.raises(ValueError, match="segment_namer is fitted by refit-tokens"):
         train(replace(preset, model=replace(preset.model, segment_namer=16)), [s], tmp_path / "t.pt", progress=False)
+
+
+def test_calibration_moves_tokens_off_the_namers_mean_onto_the_teachers():
+    """Raw tokens that all lean to one generic direction (index 4) are named by it; calibrated, each
+    is named by its own class again; sharpen 0 leaves them raw."""
+    from sal_lite.model.namer import SegmentNamer
+    e = np.eye(8, dtype=np.float32)
+    raw = 0.8 * e[4] + 0.3 * e[:4]
+    raw = torch.from_numpy(raw / np.linalg.norm(raw, axis=1, keepdims=True))
+    teacher = 0.3 * e[4] + 0.9 * e[:4]
+    texts = e[:5]
+    nm = SegmentNamer(8)
+    assert np.array_equal((nm.calibrate(raw).numpy() @ texts.T).argmax(1), [4, 4, 4, 4])   # uncalibrated
+    nm.set_calibration(raw, teacher, sharpen=1.25)
+    cal = nm.calibrate(raw).numpy()
+    assert np.array_equal((cal @ texts.T).argmax(1), [0, 1, 2, 3])
+    assert np.allclose(np.linalg.norm(cal, axis=1), 1, atol=1e-6)
+    expect = teacher.mean(0) / np.linalg.norm(teacher, axis=1).mean() + 1.25 * (raw.numpy() - raw.numpy().mean(0))
+    assert np.allclose(cal, expect / np.linalg.norm(expect, axis=1, keepdims=True), atol=1e-5)
+    nm.set_calibration(raw, teacher, sharpen=0)
+    assert torch.equal(nm.calibrate(raw), raw)
+    with pytest.raises(ValueError, match="namer calibration"):
+        nm.set_calibration(raw[:0], teacher, sharpen=1.25)

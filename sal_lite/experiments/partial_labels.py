@@ -166,7 +166,7 @@ def train_variant(name: str, seq_dir: str | Path, pseudo_root: str | Path | None
 def refit_cli_command(out: str | Path, data: str | Path = "data_samples/kitti/sequences/00",
                       labels_root: str | Path = "data_samples/pseudo/kitti", streets: tuple = ()) -> list[str]:
     """The ``python -m sal_lite refit-tokens`` arguments that :func:`train_variant` runs with ``refit``
-    after training into ``out`` (in place; its defaults: 4 rotations, 3000 steps, seed 0)."""
+    after training into ``out`` (in place; its defaults: 8 rotations, 3000 head and 6000 namer steps, seed 0)."""
     return ["refit-tokens", "--ckpt", str(out), "--data", str(data), "--labels-root", str(labels_root),
             "--limit", str(TRAIN_IDS), *(["--streets", *map(str, streets)] if streets else []),
             "--threads", "1", "--out", str(out), "--overwrite"]

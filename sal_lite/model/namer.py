@@ -23,6 +23,16 @@ segment of the model that matches one (the pairs of the token-head refit, whose 
 ones the namer meets at inference) — fitted with the paper's token loss ``1 − cos``, AdamW, cosine
 learning-rate decay, random point draws and mirror images (tangential axis) as augmentation.
 Deterministic for a fixed seed on CPU; the draws at inference use a fixed seed per scan.
+
+Calibration (ours). Fitted with ``1 − cos``, a namer unsure of a segment answers with the mean of the
+tokens it might mean, and every segment's token carries the namer's mean token (its tokens over the
+predicted segments of the training scans sit at mean pairwise cosine ≈ 0.40, the teacher's at 0.32);
+the mean favours generic names ("other-vehicle" took 44 % of the building points outside the camera
+on the development streets). At inference each token is moved onto the teacher's mean and its
+deviation scaled, ``t ← normalise(m_teacher + a · (t − m_namer))``, with ``m_namer`` the namer's mean
+token over every predicted segment of the training scans, ``m_teacher`` the mean teacher token of
+their pseudo-labels and ``a`` = :data:`SHARPEN` (our assumption, chosen on development streets; both
+means are fitted by ``refit-tokens`` on the training scans only, never on scans it is evaluated on).
 """
 from __future__ import annotations
 
@@ -33,6 +43,7 @@ from torch import nn
 
 POINT_FEATURES = 5    # radial, tangential, up offsets from the centroid (turned frame), height z, remission
 GLOBAL_FEATURES = 6   # centroid range, centroid height, log point count, spread (std) along the 3 turned axes
+SHARPEN = 1.5         # calibration: the scale of a token's deviation from the namer's mean (module docstring)
 
 
 def segment_sets(points: np.ndarray, inst: np.ndarray, k: int, set_points: int,
@@ -80,7 +91,8 @@ def segment_sets(points: np.ndarray, inst: np.ndarray, k: int, set_points: int,
 
 
 class SegmentNamer(nn.Module):
-    """(sets (K, S, 5), globals (K, 6)) -> unit tokens (K, token_dim) (module docstring)."""
+    """(sets (K, S, 5), globals (K, 6)) -> raw unit tokens (K, token_dim); :meth:`name_segments` gives
+    the calibrated ones (module docstring)."""
 
     def __init__(self, token_dim: int, width: int = 256, hidden: int = 256, set_points: int = 128):
         super().__init__()
@@ -91,20 +103,54 @@ class SegmentNamer(nn.Module):
                                   nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, self.token_dim))
         self.register_buffer("glob_mean", torch.zeros(GLOBAL_FEATURES))
         self.register_buffer("glob_std", torch.ones(GLOBAL_FEATURES))
+        # calibration (module docstring); these defaults leave the tokens as they are
+        self.register_buffer("namer_mean", torch.zeros(self.token_dim))
+        self.register_buffer("teacher_mean", torch.zeros(self.token_dim))
+        self.register_buffer("sharpen", torch.ones(()))
 
     def forward(self, sets: torch.Tensor, glob: torch.Tensor) -> torch.Tensor:
+        """Raw unit tokens (before calibration: what the fit fits)."""
         f = self.point(sets)
         z = torch.cat([f.max(1).values, f.mean(1), (glob - self.glob_mean) / self.glob_std], 1)
         return F.normalize(self.head(z), dim=-1)
 
+    def calibrate(self, tokens: torch.Tensor) -> torch.Tensor:
+        """Raw unit tokens (K, D) -> calibrated unit tokens (module docstring)."""
+        return F.normalize(self.teacher_mean + self.sharpen * (tokens - self.namer_mean), dim=-1)
+
+    @torch.no_grad()
+    def raw_tokens(self, sets: np.ndarray, glob: np.ndarray, batch: int = 4096) -> torch.Tensor:
+        """Raw unit tokens (M, D) of ``sets`` (M, S, 5) / ``glob`` (M, 6), in batches."""
+        dev = self.glob_mean.device
+        if not len(sets):
+            return torch.zeros((0, self.token_dim), device=dev)
+        return torch.cat([self(torch.from_numpy(sets[i:i + batch]).to(dev), torch.from_numpy(glob[i:i + batch]).to(dev))
+                          for i in range(0, len(sets), batch)])
+
+    @torch.no_grad()
+    def set_calibration(self, raw: torch.Tensor, teacher_tokens: np.ndarray, sharpen: float = SHARPEN) -> None:
+        """Fit the calibration (module docstring): ``namer_mean`` = the mean of ``raw`` (the raw tokens of
+        every predicted segment of the training scans, :meth:`raw_tokens`), ``teacher_mean`` = the mean of
+        the unit ``teacher_tokens``, ``sharpen`` = ``sharpen`` (0: no calibration, tokens stay raw)."""
+        if sharpen == 0:
+            self.namer_mean.zero_()
+            self.teacher_mean.zero_()
+            self.sharpen.fill_(1.0)
+            return
+        if not len(raw) or not len(teacher_tokens):
+            raise ValueError("namer calibration: no predicted segments or no teacher tokens")
+        t = F.normalize(torch.as_tensor(np.ascontiguousarray(teacher_tokens, np.float32)), dim=1)
+        self.namer_mean.copy_(raw.double().mean(0).float())
+        self.teacher_mean.copy_(t.double().mean(0).float())
+        self.sharpen.fill_(float(sharpen))
+
     @torch.no_grad()
     def name_segments(self, points: np.ndarray, inst: np.ndarray, k: int) -> np.ndarray:
-        """Tokens (k, token_dim) float32 of segments 1..k of one scan (fixed-seed draws)."""
+        """Calibrated tokens (k, token_dim) float32 of segments 1..k of one scan (fixed-seed draws)."""
         if k == 0:
             return np.zeros((0, self.token_dim), np.float32)
         sets, glob = segment_sets(points, inst, k, self.set_points)
-        dev = self.glob_mean.device
-        return self(torch.from_numpy(sets).to(dev), torch.from_numpy(glob).to(dev)).cpu().numpy().astype(np.float32)
+        return self.calibrate(self.raw_tokens(sets, glob)).cpu().numpy().astype(np.float32)
 
 
 def fit_namer(sets: np.ndarray, glob: np.ndarray, tokens: np.ndarray, set_points: int = 128, steps: int = 3000,

@@ -28,7 +28,8 @@ same architecture (3-layer MLP) is fitted to these pairs with the paper's loss `
 (``ModelConfig.final_token_head``; one fitted before is replaced). With ``namer`` > 0 (the default) a
 segment namer is fitted to the same pairs' predicted segments and to every labelled segment of the
 training scans (``ModelConfig.segment_namer``; one fitted before is replaced), and names the segments
-at inference (``load_model(..., token_head="query")`` reads the refitted query head instead). The
+at inference, calibrated (its tokens moved onto the teacher's mean and their deviation scaled by
+``sharpen``, :mod:`.namer`), (``load_model(..., token_head="query")`` reads the refitted query head instead). The
 checkpoint keeps every other weight, the shared head included (``load_model(..., token_head="shared")``
 reads the paper's tokens again), and records the refit under ``"token_refit"``.
 
@@ -46,12 +47,12 @@ import torch
 import torch.nn.functional as F
 
 from ..evaluate.tokens import match_segments
-from ..utils import atomic_write, nonneg_int, positive_int, seed_int
+from ..utils import atomic_write, float_in, nonneg_int, positive_int, seed_int
 from .augment import TWO_PI, rotate_z
 from .data import Sample
 from .decoder import mlp
 from .infer import load_checkpoint, load_model, predict_segments
-from .namer import fit_namer, segment_sets
+from .namer import SHARPEN, fit_namer, segment_sets
 
 
 def collect_pairs(model, samples: list[Sample], min_points: int = 50, rotations: int = 1, seed: int = 0,
@@ -63,10 +64,11 @@ def collect_pairs(model, samples: list[Sample], min_points: int = 50, rotations:
     the circle (a random offset in each of ``rotations`` equal sectors), so that the pairs see the
     labelled objects at every azimuth, as the full cloud holds them. ``set_points`` > 0: also the
     segment namer's sets and globals of each pair's predicted segment (:func:`~.namer.segment_sets`,
-    that many points each), returned after the tokens."""
+    ``4 · set_points`` points each), then those of every predicted segment of each scan's first view
+    (``set_points`` points, drawn as at inference: the namer's calibration), returned after the tokens."""
     from tqdm import tqdm
     rng, draws = np.random.default_rng(seed), np.random.default_rng([seed, 1])   # draws: the namer's sets
-    emb, tok, sets, glob = [], [], [], []
+    emb, tok, sets, glob, cal_sets, cal_glob = [], [], [], [], [], []
     views = [(s, k) for s in samples if s.tokens is not None and len(s.tokens) and len(s.points)
              for k in range(rotations)]
     for s, k in tqdm(views, desc="refit: predict", unit="view", disable=not progress):
@@ -79,6 +81,11 @@ def collect_pairs(model, samples: list[Sample], min_points: int = 50, rotations:
         inside = np.where(s.instance > 0, inst, 0)                        # the labelled part of each segment
         sizes = np.bincount(inside, minlength=len(kept) + 1)
         pairs = [(p, t) for p, t in match_segments(inside, s.instance, min_points) if sizes[p] >= min_points]
+        if set_points and k == 0:                                        # calibration: every segment
+            a, b = segment_sets(pts, inst, len(kept), set_points)
+            real = np.bincount(inst, minlength=len(kept) + 1)[1:] > 0
+            cal_sets.append(a[real])
+            cal_glob.append(b[real])
         if set_points and pairs:
             a, b = segment_sets(pts, inst, len(kept), 4 * set_points, draws)
         for p, t in pairs:
@@ -91,7 +98,9 @@ def collect_pairs(model, samples: list[Sample], min_points: int = 50, rotations:
         raise ValueError("refit: no predicted segment matches a labelled segment (IoU > 0.5); "
                          "expected pseudo-labelled training scans with tokens")
     out = np.stack(emb).astype(np.float32), np.stack(tok).astype(np.float32)
-    return out + (np.stack(sets), np.stack(glob)) if set_points else out
+    if not set_points:
+        return out
+    return out + (np.stack(sets), np.stack(glob), np.concatenate(cal_sets), np.concatenate(cal_glob))
 
 
 def teacher_sets(samples: list[Sample], set_points: int, min_points: int = 50, seed: int = 0
@@ -139,8 +148,8 @@ def fit_head(embeds: np.ndarray, tokens: np.ndarray, hidden: int, steps: int = 3
 
 def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, steps: int = 3000,
                      lr: float = 3e-3, batch: int = 256, seed: int = 0,
-                     min_points: int = 50, rotations: int = 4, progress: bool = True, namer: int = 128,
-                     namer_steps: int = 3000) -> dict:
+                     min_points: int = 50, rotations: int = 8, progress: bool = True, namer: int = 128,
+                     namer_steps: int = 6000, sharpen: float = SHARPEN) -> dict:
     """Refit the token head of checkpoint ``ckpt`` on ``samples`` (module docstring) and, with ``namer``
     > 0, fit a segment namer reading that many points per segment (:mod:`.namer`, ours) on the same
     pairs and the pseudo-labels' own segments; write the checkpoint to ``out`` (atomically); returns
@@ -171,10 +180,13 @@ def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, s
         fitted = fit_namer(np.concatenate([named[0], ts]), np.concatenate([named[1], tg]),
                            np.concatenate([tok, tt]) if len(tt) else tok, namer, namer_steps, seed=seed,
                            progress=progress)
+        teacher = np.concatenate([s.tokens for s in samples if s.tokens is not None and len(s.tokens)])
+        fitted.set_calibration(fitted.raw_tokens(named[2], named[3]), teacher, sharpen)
         for k, v in fitted.state_dict().items():          # ModelConfig.segment_namer
             state[f"namer.{k}"] = v.detach().clone()
         info["namer"] = {"set_points": namer, "steps": namer_steps, "pairs": int(len(emb) + len(tt)),
-                         "teacher_segments": int(len(tt))}
+                         "teacher_segments": int(len(tt)), "sharpen": sharpen,
+                         "calibration_segments": int(len(named[2]))}
     preset = {**ck["preset"], "model": {**ck["preset"]["model"], "final_token_head": True, "segment_namer": namer}}
     ck = {k: ck[k] for k in ("token_dim", "epoch") if k in ck} | {"preset": preset, "model": state, "token_refit": info}
     out = Path(out)
@@ -194,11 +206,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing checkpoint at --out")
     p.add_argument("--steps", type=positive_int, default=3000, help="optimiser steps of the head fit")
     p.add_argument("--seed", type=seed_int, default=0, help="seed of the head's init and batches")
-    p.add_argument("--rotations", type=positive_int, default=4,
+    p.add_argument("--rotations", type=positive_int, default=8,
                    help="predict each training scan this many times, rotated about z over the circle")
     p.add_argument("--namer", type=nonneg_int, default=128, metavar="POINTS",
                    help="also fit the segment namer (ours), reading this many points per segment (0 = no namer)")
-    p.add_argument("--namer-steps", type=positive_int, default=3000, help="optimiser steps of the namer fit")
+    p.add_argument("--namer-steps", type=positive_int, default=6000, help="optimiser steps of the namer fit")
+    p.add_argument("--sharpen", type=float_in(0, 10), default=SHARPEN,
+                   help="the namer's calibration (ours): each token moved onto the teacher's mean token and its "
+                        "deviation from the namer's mean scaled by this (0 = raw namer tokens)")
     p.add_argument("--threads", type=nonneg_int, default=0, help="torch CPU threads (0 = torch default)")
 
 
@@ -221,7 +236,8 @@ def run(args: argparse.Namespace) -> int:
     for st in args.streets:
         samples += load_street(st, "pseudo")
     info = refit_token_head(args.ckpt, samples, out, steps=args.steps, seed=args.seed,
-                            rotations=args.rotations, namer=args.namer, namer_steps=args.namer_steps)
+                            rotations=args.rotations, namer=args.namer, namer_steps=args.namer_steps,
+                            sharpen=args.sharpen)
     named = (f" and the segment namer on {info['namer']['pairs']} segments" if "namer" in info else "")
     print(f"refit the token head on {info['pairs']} matched segments of {info['scans']} scans{named} "
           f"in {info['wall_s']} s; checkpoint {out}")
