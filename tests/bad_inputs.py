@@ -670,6 +670,9 @@ CASES: tuple[Case, ...] = (
     Case("refit_rotations_zero", "refit-tokens --rotations 0",
          ("refit-tokens", "--ckpt", "{ckpt}", "--data", "{seq}", "--out", "{outdir}/r.pt", "--rotations", "0"),
          ("--rotations", "positive integer", "0")),
+    Case("refit_sharpen_negative", "refit-tokens --sharpen -1 (the namer's calibration)",
+         ("refit-tokens", "--ckpt", "{ckpt}", "--data", "{seq}", "--out", "{outdir}/r.pt", "--sharpen", "-1"),
+         ("--sharpen", "[0, 10]", "-1")),
     Case("bench_tokens_street_neg", "bench tokens --streets -5 (a street seed)", ("bench", "tokens", "--streets", "-5"),
          ("--streets", "seed", "'-5'")),
     Case("convert_second_cam2img", "convert toolbox-info: the second sample's cam2img 2x2 (was: checked after --out "

@@ -64,6 +64,11 @@ def test_shipped_checkpoints_load_though_they_store_removed_options(stem):
     assert preset.model == replace(CLASSROOM.model, final_token_head=refit, segment_namer=128 if refit else 0)
     assert preset.train.seq_labels == 0
     assert (model.decoder.final_token is not None) == refit and (model.namer is not None) == refit
+    if refit:                                             # its namer is calibrated (ours): two means and the scale
+        from sal_lite.model.namer import SHARPEN
+        info = load_checkpoint(ASSETS / f"{stem}.pt")["token_refit"]["namer"]
+        assert float(model.namer.sharpen) == info["sharpen"] == SHARPEN
+        assert 0.3 < float(model.namer.namer_mean.norm()) < 0.95 and 0.3 < float(model.namer.teacher_mean.norm()) < 0.95
 
 
 def test_both_token_heads_of_the_shipped_student_agree_across_the_result_files():

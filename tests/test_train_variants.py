@@ -373,6 +373,7 @@ def test_only_the_refit_variants_are_refitted_and_their_command_says_so(monkeypa
     args = p.parse_args(refit_part.split()[4:])
     defaults = inspect.signature(token_refit.refit_token_head).parameters
     assert args.ckpt == args.out == "runs/table1/mix.pt" and args.overwrite
-    assert (args.rotations, args.steps, args.seed) == tuple(defaults[k].default for k in ("rotations", "steps", "seed"))
+    keys = ("rotations", "steps", "seed", "namer", "namer_steps", "sharpen")
+    assert tuple(getattr(args, k) for k in keys) == tuple(defaults[k].default for k in keys)
     assert [str(s) for s in args.streets] == [str(s) for s in table1.scale_streets()]
     assert "; " not in table1.table1_command("gt", "runs/table1/gt.pt")
