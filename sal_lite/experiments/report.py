@@ -141,12 +141,13 @@ WHY_NOT: dict[str, str] = {
                                             "their neighbours and scores 0 on six stuff classes (notebook 06, "
                                             "appendix), whose labels exist only in the frustum and come in pieces",
     "SAL > lifted, frustum": "inside the frustum the baseline is the teacher itself (its segments and image tokens); "
-                             "the student's tokens, even from the segment namer (ours), name its segments less well "
-                             "than the teacher's name theirs: naming efficiency 0.41 against 0.72 on 24 scans of two "
-                             "never-tuned streets (docs/research_log.md)",
-    "SAL > lifted, full cloud": "with the segment namer (ours) seeds 0 / 1 / 2 give 14.9 / 10.3 / 10.7 vs 5.9 "
-                                "(the paper's head: 10.4 / 4.6 / 9.1); on 24 scans of two never-tuned streets 14.1 vs "
-                                "10.2 (docs/research_log.md)",
+                             "the student's tokens, from the calibrated segment namer (ours), name its segments less "
+                             "well than the teacher's name theirs (naming efficiency 0.47 against 0.66 on 48 scans of "
+                             "four never-tuned streets), and its segments there are below the teacher's "
+                             "(class-agnostic 52.6 vs 58.1; docs/research_log.md)",
+    "SAL > lifted, full cloud": "with the calibrated segment namer (ours) seeds 0 / 1 / 2 give 20.8 / 13.4 / 17.0 vs "
+                                "5.9 (the paper's head: 10.4 / 4.6 / 9.1); on 48 scans of four never-tuned streets "
+                                "16.7 vs 9.4 (docs/research_log.md)",
     "gap grows on the full cloud": "it grows only as far as SAL beats the baseline on the full cloud (the row above)",
     "super-classes > default": "unexpected: coarser classes are easier for any token; check the super-class GT mapping",
     "prompt engineering helps (super)": "LiteCLIP learnt from captions that use the class and super-class names "
