@@ -30,7 +30,7 @@ predicted segments of the training scans sit at mean pairwise cosine ≈ 0.40, t
 the mean favours generic names ("other-vehicle" took 44 % of the building points outside the camera
 on the development streets). At inference each token is moved onto the teacher's mean and its
 deviation scaled, ``t ← normalise(m_teacher + a · (t − m_namer))``, with ``m_namer`` the namer's mean
-token over every predicted segment of the training scans, ``m_teacher`` the mean teacher token of
+token over every predicted segment of the training scans (one view each), ``m_teacher`` the mean teacher token of
 their pseudo-labels and ``a`` = :data:`SHARPEN` (our assumption, chosen on development streets; both
 means are fitted by ``refit-tokens`` on the training scans only, never on scans it is evaluated on).
 """

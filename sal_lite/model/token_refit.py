@@ -28,8 +28,8 @@ same architecture (3-layer MLP) is fitted to these pairs with the paper's loss `
 (``ModelConfig.final_token_head``; one fitted before is replaced). With ``namer`` > 0 (the default) a
 segment namer is fitted to the same pairs' predicted segments and to every labelled segment of the
 training scans (``ModelConfig.segment_namer``; one fitted before is replaced), and names the segments
-at inference, calibrated (its tokens moved onto the teacher's mean and their deviation scaled by
-``sharpen``, :mod:`.namer`), (``load_model(..., token_head="query")`` reads the refitted query head instead). The
+at inference, calibrated: its tokens are moved onto the teacher's mean and their deviation scaled by
+``sharpen`` (:mod:`.namer`; ``load_model(..., token_head="query")`` reads the refitted query head instead). The
 checkpoint keeps every other weight, the shared head included (``load_model(..., token_head="shared")``
 reads the paper's tokens again), and records the refit under ``"token_refit"``.
 
@@ -165,7 +165,7 @@ def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, s
         raise ValueError(f"refit: training tokens have sizes {sorted(dims)}, the checkpoint's token head "
                          f"{model.token_dim}")
     torch.manual_seed(seed)
-    emb, tok, *named = collect_pairs(model, samples, min_points, rotations, seed, progress, namer)
+    emb, tok, *named = collect_pairs(model, samples, min_points, rotations, seed, progress, namer)  # + namer sets
     shared = model.decoder.heads.token                    # the paper's head: kept (``load_model(token_head="shared")``)
     head = fit_head(emb, tok, shared[0].out_features, steps, lr, batch, seed=seed)
     state = {k: v for k, v in ck["model"].items()
@@ -176,17 +176,18 @@ def refit_token_head(ckpt: str | Path, samples: list[Sample], out: str | Path, s
             "min_points": min_points, "rotations": rotations, "source": str(ckpt),
             "loss": "1 - cos (paper L_token)"}
     if namer:
+        pair_sets, pair_glob, cal_sets, cal_glob = named
         ts, tg, tt = teacher_sets(samples, namer, min_points, seed)
-        fitted = fit_namer(np.concatenate([named[0], ts]), np.concatenate([named[1], tg]),
+        fitted = fit_namer(np.concatenate([pair_sets, ts]), np.concatenate([pair_glob, tg]),
                            np.concatenate([tok, tt]) if len(tt) else tok, namer, namer_steps, seed=seed,
                            progress=progress)
         teacher = np.concatenate([s.tokens for s in samples if s.tokens is not None and len(s.tokens)])
-        fitted.set_calibration(fitted.raw_tokens(named[2], named[3]), teacher, sharpen)
+        fitted.set_calibration(fitted.raw_tokens(cal_sets, cal_glob), teacher, sharpen)
         for k, v in fitted.state_dict().items():          # ModelConfig.segment_namer
             state[f"namer.{k}"] = v.detach().clone()
         info["namer"] = {"set_points": namer, "steps": namer_steps, "pairs": int(len(emb) + len(tt)),
                          "teacher_segments": int(len(tt)), "sharpen": sharpen,
-                         "calibration_segments": int(len(named[2]))}
+                         "calibration_segments": int(len(cal_sets))}
     preset = {**ck["preset"], "model": {**ck["preset"]["model"], "final_token_head": True, "segment_namer": namer}}
     ck = {k: ck[k] for k in ("token_dim", "epoch") if k in ck} | {"preset": preset, "model": state, "token_refit": info}
     out = Path(out)
